@@ -1,0 +1,145 @@
+//! `aurora bench`: wall-clock figures for whole runs and for the neighbour index, measured
+//! in one process so that ratios between them are meaningful on a shared machine.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::config::{Config, Preset};
+use super::{reference_points, run, RunOptions};
+use crate::archive::index::{squared_distance, NeighbourIndex};
+use crate::descriptor::Variant;
+
+/// What to measure.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    pub generations: u64,
+    pub repeats: usize,
+    pub threads: usize,
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
+}
+
+/// Times `repeats` full runs of a configuration; returns the median seconds and final size.
+fn time_run(config: &Config, options: &BenchOptions) -> Result<(f64, usize)> {
+    let dir = std::env::temp_dir().join(format!("aurora-bench-{}", std::process::id()));
+    let mut times = Vec::new();
+    let mut size = 0;
+    for _ in 0..options.repeats {
+        let t = Instant::now();
+        let summary = run(
+            config,
+            &RunOptions {
+                out: Some(dir.clone()),
+                force: true,
+                quiet: true,
+                threads: options.threads,
+            },
+        )?;
+        times.push(t.elapsed().as_secs_f64());
+        size = summary.last.size;
+    }
+    std::fs::remove_dir_all(&dir)?;
+    Ok((median(times), size))
+}
+
+/// Nearest-two queries per second through the index and by brute force, over `n` points.
+fn index_throughput(n: usize) -> (f64, f64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let points: Vec<[f64; 2]> = (0..n)
+        .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+        .collect();
+    let queries: Vec<[f64; 2]> = (0..20_000)
+        .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+        .collect();
+    let mut index = NeighbourIndex::new(2);
+    points.iter().for_each(|p| index.push(p));
+    let t = Instant::now();
+    let mut check = 0.0;
+    for q in &queries {
+        check += index.nearest(q, 2, None)[1].0;
+    }
+    let tree = queries.len() as f64 / t.elapsed().as_secs_f64();
+    let brute_queries = &queries[..2_000];
+    let t = Instant::now();
+    for q in brute_queries {
+        let (mut a, mut b) = (f64::INFINITY, f64::INFINITY);
+        for p in &points {
+            let d = squared_distance(q, p);
+            if d < a {
+                (a, b) = (d, a);
+            } else if d < b {
+                b = d;
+            }
+        }
+        check -= b.sqrt();
+    }
+    let brute = brute_queries.len() as f64 / t.elapsed().as_secs_f64();
+    std::hint::black_box(check);
+    (tree, brute)
+}
+
+/// Runs the benchmark and prints its figures.
+pub fn bench(options: &BenchOptions) -> Result<()> {
+    let g = options.generations;
+    let config = |preset, variant, generations| Config {
+        generations,
+        ..Config::preset(preset, variant)
+    };
+    // Build (or load) the references first, so no timed run pays for them.
+    for preset in [Preset::Thesis, Preset::Cully2019] {
+        reference_points(&Config::preset(preset, Variant::Handcoded))?;
+    }
+    println!(
+        "full runs, median of {} (wall-clock seconds, {} threads):",
+        options.repeats,
+        if options.threads == 0 {
+            "all".to_string()
+        } else {
+            options.threads.to_string()
+        }
+    );
+    let cases = [
+        ("handcoded thesis", Preset::Thesis, Variant::Handcoded, g),
+        (
+            "handcoded thesis, 4x generations",
+            Preset::Thesis,
+            Variant::Handcoded,
+            4 * g,
+        ),
+        ("genotype thesis", Preset::Thesis, Variant::Genotype, g),
+        (
+            "handcoded cully2019",
+            Preset::Cully2019,
+            Variant::Handcoded,
+            g,
+        ),
+    ];
+    let mut base = None;
+    for (name, preset, variant, generations) in cases {
+        let c = config(preset, variant, generations);
+        let (secs, size) = time_run(&c, options)?;
+        let ratio = base
+            .map(|b: f64| format!("  ({:.2}x the first)", secs / b))
+            .unwrap_or_default();
+        base.get_or_insert(secs);
+        println!(
+            "  {name:34} {generations:>6} gens x {:>3} offspring: {secs:8.3} s, final archive {size}{ratio}",
+            c.offspring
+        );
+    }
+    println!("neighbour index, 2-nearest queries per second:");
+    for n in [1_000, 10_000, 100_000] {
+        let (tree, brute) = index_throughput(n);
+        println!(
+            "  {n:>7} points: kd-tree {tree:12.0}/s, brute force {brute:10.0}/s ({:.0}x)",
+            tree / brute
+        );
+    }
+    Ok(())
+}

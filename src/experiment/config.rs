@@ -1,0 +1,496 @@
+//! The run configuration: one struct, two presets as values of it, and the layering
+//! preset < config file < flags.
+//!
+//! A resolved configuration is written to every run directory as `config.toml`; feeding it
+//! back with `--config` repeats the run exactly, because every setting is in it.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::archive::threshold::ThresholdRule;
+use crate::archive::{Batch, Rule, RuleParams};
+use crate::descriptor::Variant;
+use crate::metrics::reference::ReferenceSpec;
+use crate::search::curiosity::Weights;
+use crate::search::mutation::{Bounding, Mutation};
+use crate::task::ballistic::{Ballistic, GenotypeDescriptor};
+use crate::task::Task;
+use crate::UsageError;
+
+/// A named bundle of defaults (spec: `thesis` reproduces the thesis's system, `cully2019`
+/// Cully's original ballistic code).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    Thesis,
+    #[value(name = "cully2019")]
+    #[serde(rename = "cully2019")]
+    Cully2019,
+}
+
+/// The task a run searches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaskName {
+    Ballistic,
+}
+
+/// How the initial population enters the archive (spec section 7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Initialisation {
+    /// Taken as drawn, without the novelty test (the thesis).
+    AsIs,
+    /// Inserted through the archive rule, batch after batch (sferes2).
+    ArchiveRule,
+}
+
+/// Everything that determines a run's results. Field docs give units and meaning; the
+/// presets give the defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// The task (only `ballistic` so far).
+    pub task: TaskName,
+    /// How behaviour descriptors are obtained (spec section 3).
+    pub variant: Variant,
+    /// The preset the defaults came from (recorded; changing it here changes nothing else).
+    pub preset: Preset,
+    /// Seed of the run's random number generator.
+    pub seed: u64,
+    /// Number of generations.
+    pub generations: u64,
+    /// Offspring drawn per generation ("QD iterations").
+    pub offspring: usize,
+    /// Live individuals per initial batch.
+    pub initial_population: usize,
+    /// Number of initial batches.
+    pub initial_batches: usize,
+    pub initialisation: Initialisation,
+    /// Archive insertion rule (spec section 4).
+    pub rule: Rule,
+    /// What the offspring of one generation are compared against.
+    pub batch: Batch,
+    /// ε of the replacement tests.
+    pub epsilon: f64,
+    /// k nearest neighbours that define novelty in the `cully2019` rule.
+    pub novelty_neighbours: usize,
+    /// Novelty threshold l: fixed value, or the starting value of an adaptive rule.
+    pub threshold: f64,
+    pub threshold_rule: ThresholdRule,
+    /// K of the volume-adaptive threshold maxdist/√K.
+    pub vat_k: f64,
+    /// α of container-size control.
+    pub csc_alpha: f64,
+    /// Generations between container-size control steps.
+    pub csc_period: u64,
+    /// Target archive size of container-size control.
+    pub csc_target: usize,
+    /// Curiosity wheel weights (spec section 5).
+    pub curiosity: Weights,
+    /// Mutation bounding (spec section 6).
+    pub mutation: Bounding,
+    /// Distribution index η_m of polynomial mutation.
+    pub mutation_eta: f64,
+    /// Probability that each gene mutates.
+    pub mutation_rate: f64,
+    /// Drop children identical to their parent before evaluation (the thesis).
+    pub discard_clones: bool,
+    /// Generations after which the learned variants retrain their encoder (spec section 7).
+    pub retrain_schedule: Vec<u64>,
+    /// Genotype-grid points per gene of the reference distribution.
+    pub reference_grid: usize,
+    /// Threshold l of the reference distribution's archive.
+    pub reference_threshold: f64,
+    /// Seed of the reference distribution's shuffle.
+    pub reference_seed: u64,
+    /// The ballistic task's gene mapping (spec section 1).
+    pub ballistic: Ballistic,
+}
+
+impl Config {
+    /// The defaults of a preset for a variant.
+    pub fn preset(preset: Preset, variant: Variant) -> Self {
+        let thesis = preset == Preset::Thesis;
+        Self {
+            task: TaskName::Ballistic,
+            variant,
+            preset,
+            seed: 1,
+            generations: 5000,
+            offspring: 200,
+            initial_population: 200,
+            initial_batches: if thesis { 1 } else { 2 },
+            initialisation: if thesis {
+                Initialisation::AsIs
+            } else {
+                Initialisation::ArchiveRule
+            },
+            rule: if thesis {
+                Rule::Thesis
+            } else {
+                Rule::Cully2019
+            },
+            batch: if thesis {
+                Batch::Snapshot
+            } else {
+                Batch::Sequential
+            },
+            epsilon: 0.1,
+            novelty_neighbours: 15,
+            threshold: 0.01,
+            threshold_rule: match variant {
+                Variant::Handcoded => ThresholdRule::Fixed,
+                Variant::Genotype => ThresholdRule::Vat,
+            },
+            vat_k: 60000.0,
+            csc_alpha: 5e-6,
+            csc_period: 10,
+            csc_target: 10000,
+            curiosity: if thesis {
+                Weights::Thesis
+            } else {
+                Weights::Cully2019
+            },
+            mutation: if thesis {
+                Bounding::Bounded
+            } else {
+                Bounding::Clip
+            },
+            mutation_eta: 10.0,
+            mutation_rate: 0.1,
+            discard_clones: thesis,
+            retrain_schedule: if thesis {
+                vec![0, 50, 150, 350, 750, 1550, 3150]
+            } else {
+                vec![1, 51, 151, 351, 751, 1551, 3151]
+            },
+            reference_grid: 300,
+            reference_threshold: 0.01,
+            reference_seed: 0,
+            ballistic: if thesis {
+                Ballistic {
+                    gene_min: 0.001,
+                    gene_max: 0.999,
+                    gene_offset: 0.0,
+                    gene_scale: 1.0,
+                    genotype_descriptor: GenotypeDescriptor::Raw,
+                }
+            } else {
+                Ballistic {
+                    gene_min: 0.0,
+                    gene_max: 1.0,
+                    gene_offset: 0.1,
+                    gene_scale: 0.8,
+                    genotype_descriptor: GenotypeDescriptor::Phenotype,
+                }
+            },
+        }
+    }
+
+    /// Resolves the configuration: the preset's defaults (for the chosen variant), then the
+    /// file, then `flags` (a table of top-level keys, as a file would hold them).
+    pub fn resolve(file: Option<&Path>, flags: toml::Table) -> Result<Self, UsageError> {
+        let file_table = match file {
+            Some(path) => read_table(path)?,
+            None => toml::Table::new(),
+        };
+        let pick = |key: &str| flags.get(key).or_else(|| file_table.get(key)).cloned();
+        let preset: Preset = match pick("preset") {
+            Some(v) => parse_value("preset", v)?,
+            None => Preset::Thesis,
+        };
+        let variant: Variant = match pick("variant") {
+            Some(v) => parse_value("variant", v)?,
+            None => Variant::Handcoded,
+        };
+        let mut table = toml::Table::try_from(Self::preset(preset, variant))
+            .expect("a config serialises to a table");
+        merge(&mut table, file_table);
+        merge(&mut table, flags);
+        // Counts are unsigned: name a negative one plainly rather than as a type error.
+        for key in COUNT_KEYS {
+            if let Some(v) = table
+                .get(*key)
+                .and_then(toml::Value::as_integer)
+                .filter(|v| *v < 1)
+            {
+                return Err(UsageError(format!("{key} must be at least 1 (got {v})")));
+            }
+        }
+        let config: Self = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| {
+                UsageError(format!("config: {}", one_line(&e.to_string())))
+            })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks every value against its allowed range.
+    pub fn validate(&self) -> Result<(), UsageError> {
+        let fail = |msg: String| Err(UsageError(msg));
+        let counts = [
+            self.generations,
+            self.offspring as u64,
+            self.initial_population as u64,
+            self.initial_batches as u64,
+            self.novelty_neighbours as u64,
+            self.csc_period,
+        ];
+        for (name, v) in COUNT_KEYS.iter().zip(counts) {
+            if v < 1 {
+                return fail(format!("{name} must be at least 1 (got {v})"));
+            }
+        }
+        if !(self.threshold > 0.0 && self.threshold.is_finite()) {
+            return fail(format!(
+                "threshold must be a number > 0 (got {})",
+                self.threshold
+            ));
+        }
+        if !(0.0..1.0).contains(&self.epsilon) {
+            return fail(format!("epsilon must be in [0, 1) (got {})", self.epsilon));
+        }
+        if !(self.vat_k > 0.0 && self.vat_k.is_finite()) {
+            return fail(format!("vat_k must be a number > 0 (got {})", self.vat_k));
+        }
+        if !(self.csc_alpha >= 0.0 && self.csc_alpha.is_finite()) {
+            return fail(format!(
+                "csc_alpha must be a number ≥ 0 (got {})",
+                self.csc_alpha
+            ));
+        }
+        if !(self.mutation_eta >= 0.0 && self.mutation_eta.is_finite()) {
+            return fail(format!(
+                "mutation_eta must be a number ≥ 0 (got {})",
+                self.mutation_eta
+            ));
+        }
+        if !(self.mutation_rate > 0.0 && self.mutation_rate <= 1.0) {
+            return fail(format!(
+                "mutation_rate must be in (0, 1] (got {})",
+                self.mutation_rate
+            ));
+        }
+        if self.retrain_schedule.windows(2).any(|w| w[0] >= w[1]) {
+            return fail("retrain_schedule must be strictly increasing".into());
+        }
+        if self.reference_grid < 2 {
+            return fail(format!(
+                "reference_grid must be at least 2 (got {})",
+                self.reference_grid
+            ));
+        }
+        if !(self.reference_threshold > 0.0 && self.reference_threshold.is_finite()) {
+            return fail(format!(
+                "reference_threshold must be a number > 0 (got {})",
+                self.reference_threshold
+            ));
+        }
+        let b = &self.ballistic;
+        let finite = [b.gene_min, b.gene_max, b.gene_offset, b.gene_scale];
+        if finite.iter().any(|v| !v.is_finite()) || b.gene_min >= b.gene_max {
+            return fail(format!(
+                "ballistic.gene_min must be below ballistic.gene_max (got [{}, {}])",
+                b.gene_min, b.gene_max
+            ));
+        }
+        Ok(())
+    }
+
+    /// The configured task.
+    pub fn task(&self) -> &dyn Task {
+        match self.task {
+            TaskName::Ballistic => &self.ballistic,
+        }
+    }
+
+    pub fn rule_params(&self) -> RuleParams {
+        RuleParams {
+            rule: self.rule,
+            epsilon: self.epsilon,
+            novelty_neighbours: self.novelty_neighbours,
+        }
+    }
+
+    pub fn mutation(&self) -> Mutation {
+        Mutation {
+            eta: self.mutation_eta,
+            rate: self.mutation_rate,
+            bounding: self.mutation,
+        }
+    }
+
+    pub fn reference_spec(&self) -> ReferenceSpec {
+        ReferenceSpec {
+            grid: self.reference_grid,
+            threshold: self.reference_threshold,
+            seed: self.reference_seed,
+            epsilon: self.epsilon,
+        }
+    }
+
+    /// A file-name-safe key naming the task and everything its reference depends on.
+    pub fn reference_key(&self) -> String {
+        let b = &self.ballistic;
+        let s = self.reference_spec();
+        format!(
+            "ballistic-g{}_{}-p{}_{}-n{}-l{}-e{}-s{}",
+            b.gene_min,
+            b.gene_max,
+            b.gene_offset,
+            b.gene_scale,
+            s.grid,
+            s.threshold,
+            s.epsilon,
+            s.seed
+        )
+    }
+
+    /// The configuration as the `config.toml` of a run directory.
+    pub fn to_toml(&self) -> String {
+        format!(
+            "# aurora run configuration; `aurora run --config <this file>` repeats the run.\n{}",
+            toml::to_string(self).expect("a config serialises")
+        )
+    }
+}
+
+/// Settings that count something and must be at least 1.
+const COUNT_KEYS: &[&str] = &[
+    "generations",
+    "offspring",
+    "initial_population",
+    "initial_batches",
+    "novelty_neighbours",
+    "csc_period",
+];
+
+fn read_table(path: &Path) -> Result<toml::Table, UsageError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| UsageError(format!("cannot read config file {}: {e}", path.display())))?;
+    text.parse::<toml::Table>().map_err(|e| {
+        let line = e
+            .span()
+            .map(|s| format!(" at line {}", text[..s.start].lines().count().max(1)))
+            .unwrap_or_default();
+        UsageError(format!(
+            "config file {} is not valid TOML{line}: {}",
+            path.display(),
+            one_line(e.message())
+        ))
+    })
+}
+
+/// Deserialises one setting, naming it and the allowed values in the error.
+fn parse_value<T: serde::de::DeserializeOwned>(key: &str, v: toml::Value) -> Result<T, UsageError> {
+    v.clone()
+        .try_into()
+        .map_err(|e: toml::de::Error| UsageError(format!("{key}: {}", one_line(&e.to_string()))))
+}
+
+/// Overlays `top` onto `base`, table by table.
+fn merge(base: &mut toml::Table, top: toml::Table) {
+    for (key, value) in top {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
+/// Joins a multi-line message into one line.
+pub fn one_line(s: &str) -> String {
+    s.split('\n')
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flags(pairs: &[(&str, toml::Value)]) -> toml::Table {
+        pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.clone()))
+            .collect()
+    }
+
+    #[test]
+    fn presets_differ_where_the_spec_says() {
+        let t = Config::preset(Preset::Thesis, Variant::Handcoded);
+        let c = Config::preset(Preset::Cully2019, Variant::Handcoded);
+        assert_eq!((t.rule, c.rule), (Rule::Thesis, Rule::Cully2019));
+        assert_eq!((t.batch, c.batch), (Batch::Snapshot, Batch::Sequential));
+        assert_eq!(
+            (t.curiosity, c.curiosity),
+            (Weights::Thesis, Weights::Cully2019)
+        );
+        assert_eq!(
+            (t.mutation, c.mutation),
+            (Bounding::Bounded, Bounding::Clip)
+        );
+        assert_eq!((t.discard_clones, c.discard_clones), (true, false));
+        assert_eq!((t.initial_batches, c.initial_batches), (1, 2));
+        assert_eq!(t.retrain_schedule[1], 50);
+        assert_eq!(c.retrain_schedule[0], 1);
+        assert_eq!(
+            (c.ballistic.gene_offset, c.ballistic.gene_scale),
+            (0.1, 0.8)
+        );
+        let g = Config::preset(Preset::Thesis, Variant::Genotype);
+        assert_eq!(g.threshold_rule, ThresholdRule::Vat);
+        assert_eq!(t.threshold_rule, ThresholdRule::Fixed);
+    }
+
+    #[test]
+    fn flags_beat_the_file_which_beats_the_preset() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.toml");
+        std::fs::write(
+            &path,
+            "preset = \"cully2019\"\ngenerations = 7\nseed = 3\n[ballistic]\ngene_min = 0.05\n",
+        )
+        .unwrap();
+        let c = Config::resolve(Some(&path), flags(&[("seed", 9.into())])).unwrap();
+        assert_eq!(c.preset, Preset::Cully2019);
+        assert_eq!(c.rule, Rule::Cully2019); // from the file's preset
+        assert_eq!(c.generations, 7); // file over preset
+        assert_eq!(c.seed, 9); // flag over file
+        assert_eq!(c.ballistic.gene_min, 0.05); // nested key merged
+        assert_eq!(c.ballistic.gene_scale, 0.8); // its siblings kept
+                                                 // A flag's preset beats the file's.
+        let c = Config::resolve(Some(&path), flags(&[("preset", "thesis".into())])).unwrap();
+        assert_eq!(c.rule, Rule::Thesis);
+        // The written config resolves back to itself.
+        std::fs::write(&path, c.to_toml()).unwrap();
+        assert_eq!(Config::resolve(Some(&path), toml::Table::new()).unwrap(), c);
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let err =
+            |pairs: &[(&str, toml::Value)]| Config::resolve(None, flags(pairs)).unwrap_err().0;
+        assert!(err(&[("generations", 0.into())]).contains("generations must be at least 1"));
+        assert!(err(&[("threshold", 0.0.into())]).contains("threshold must be"));
+        assert!(err(&[("epsilon", 1.0.into())]).contains("epsilon must be in [0, 1)"));
+        assert!(err(&[("variant", "nope".into())]).contains("variant"));
+        assert!(err(&[("rule", "nope".into())]).contains("cully2019"));
+        assert!(err(&[("no_such_key", 1.into())]).contains("no_such_key"));
+        assert!(err(&[("generations", (-5).into())])
+            .contains("generations must be at least 1 (got -5)"));
+        for msg in [
+            err(&[("variant", "nope".into())]),
+            err(&[("no_such_key", 1.into())]),
+        ] {
+            assert!(!msg.contains('\n'), "{msg}");
+        }
+    }
+}

@@ -1,0 +1,20 @@
+//! aurora: AURORA quality-diversity search (Cully 2019) and its recurrent-encoder extension.
+//!
+//! The layout follows the algorithm: [`task`] evaluates genotypes, [`descriptor`] turns
+//! evaluations into behaviour descriptors, [`archive`] keeps the novel ones, [`search`]
+//! selects and mutates parents and runs generations, [`metrics`] scores an archive against a
+//! reference distribution, and [`experiment`] holds the configuration, the run directory and
+//! the benchmark. The `aurora` binary is a thin CLI over [`experiment`].
+
+pub mod archive;
+pub mod descriptor;
+pub mod experiment;
+pub mod metrics;
+pub mod search;
+pub mod task;
+
+/// An error in what the user asked for (a flag, a config value, a file, an output
+/// directory): the binary prints it on one line and exits with status 2.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
