@@ -4,15 +4,18 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Result;
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use aurora::archive::threshold::ThresholdRule;
 use aurora::archive::{Batch, Rule};
 use aurora::descriptor::Variant;
 use aurora::experiment::bench::{bench, BenchOptions};
-use aurora::experiment::config::{one_line, Config, Preset, TaskName};
+use aurora::experiment::config::{merge, one_line, read_table, Config, Preset, TaskName};
 use aurora::experiment::output::atomic_write;
-use aurora::experiment::{enum_name, reference_points, run, RunOptions};
+use aurora::experiment::sweep::Sweep;
+use aurora::experiment::{
+    enum_name, install_interrupt_handler, reference_points, resume, run, Interrupted, RunOptions,
+};
 use aurora::metrics::reference;
 use aurora::search::curiosity::Weights;
 use aurora::UsageError;
@@ -35,6 +38,12 @@ struct Cli {
 enum Command {
     /// Run one search and write its run directory.
     Run(RunArgs),
+    /// Continue a stopped or killed run from its last checkpoint.
+    Resume(ResumeArgs),
+    /// Run a grid of settings crossed with seeds; a stopped sweep continues where it stopped.
+    Sweep(SweepArgs),
+    /// Reproduce the thesis's experiment: every variant for several seeds.
+    Reproduce(ReproduceArgs),
     /// Write the reference distribution the metrics compare against, and print its size.
     Reference(ReferenceArgs),
     /// Time whole runs and the neighbour index, and print the figures.
@@ -45,6 +54,91 @@ enum Command {
 #[derive(Args)]
 #[command(allow_negative_numbers = true)]
 struct RunArgs {
+    #[command(flatten)]
+    settings: SettingsArgs,
+    /// Run directory [default: runs/<variant>-<preset>-s<seed>-<time>].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Overwrite the run directory if it already holds a run.
+    #[arg(long)]
+    force: bool,
+    #[command(flatten)]
+    exec: ExecArgs,
+}
+
+#[derive(Args)]
+struct ResumeArgs {
+    /// The run directory to continue.
+    dir: PathBuf,
+    #[command(flatten)]
+    exec: ExecArgs,
+}
+
+#[derive(Args)]
+struct SweepArgs {
+    /// Sweep file: `seeds = N`, a [base] table of settings and a [grid] table of lists.
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Sweep directory; runs go to DIR/runs/<name>.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Runs at once [default: one per core].
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    jobs: usize,
+    #[command(flatten)]
+    exec: ExecArgs,
+}
+
+#[derive(Args)]
+#[command(allow_negative_numbers = true)]
+struct ReproduceArgs {
+    /// Seeds per variant (seeds 1..=N).
+    #[arg(long, value_name = "N", default_value_t = 5)]
+    seeds: u64,
+    /// Output directory; runs go to DIR/runs/<variant>-s<seed>.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Runs at once [default: one per core].
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    jobs: usize,
+    #[command(flatten)]
+    settings: SettingsArgs,
+    #[command(flatten)]
+    exec: ExecArgs,
+}
+
+/// How runs are carried out; none of it changes their results.
+#[derive(Args)]
+struct ExecArgs {
+    /// No progress bar or summary.
+    #[arg(long, short)]
+    quiet: bool,
+    /// Evaluation threads per run; results do not depend on it [default: one per core].
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    threads: usize,
+    /// Generations between checkpoints (0: none); a killed run resumes from the last one.
+    #[arg(long, value_name = "K", default_value_t = 100)]
+    checkpoint_every: u64,
+    /// Keep the checkpoints of a run once it is complete.
+    #[arg(long)]
+    keep_checkpoints: bool,
+}
+
+impl ExecArgs {
+    fn options(&self) -> RunOptions {
+        RunOptions {
+            quiet: self.quiet,
+            threads: self.threads,
+            checkpoint_every: self.checkpoint_every,
+            keep_checkpoints: self.keep_checkpoints,
+            ..RunOptions::default()
+        }
+    }
+}
+
+/// The settings flags shared by `run` and `reproduce`.
+#[derive(Args)]
+struct SettingsArgs {
     /// TOML file of settings (any key of a run's config.toml; missing keys come from the
     /// preset).
     #[arg(long, value_name = "FILE")]
@@ -90,18 +184,6 @@ struct RunArgs {
     /// `--set mutation_rate=0.2 --set ballistic.gene_min=0.0`.
     #[arg(long, value_name = "KEY=VALUE")]
     set: Vec<String>,
-    /// Run directory [default: runs/<variant>-<preset>-s<seed>-<time>].
-    #[arg(long, value_name = "DIR")]
-    out: Option<PathBuf>,
-    /// Overwrite the run directory if it already holds a run.
-    #[arg(long)]
-    force: bool,
-    /// No progress bar or summary.
-    #[arg(long, short)]
-    quiet: bool,
-    /// Evaluation threads; results do not depend on it [default: one per core].
-    #[arg(long, value_name = "N", default_value_t = 0)]
-    threads: usize,
 }
 
 #[derive(Args)]
@@ -127,7 +209,7 @@ struct BenchArgs {
     threads: usize,
 }
 
-impl RunArgs {
+impl SettingsArgs {
     /// The flags given, as a table of config keys.
     fn flag_table(&self) -> Result<toml::Table, UsageError> {
         let mut t = toml::Table::new();
@@ -146,7 +228,7 @@ impl RunArgs {
                         "--set {item}: expected KEY=VALUE, e.g. --set mutation_rate=0.2"
                     ))
                 })?;
-            merge_into(&mut t, parsed);
+            merge(&mut t, parsed);
         }
         let mut put = |key: &str, v: Option<toml::Value>| {
             if let Some(v) = v {
@@ -173,18 +255,6 @@ impl RunArgs {
     }
 }
 
-/// `--set` values accumulate, nested tables included.
-fn merge_into(base: &mut toml::Table, top: toml::Table) {
-    for (k, v) in top {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge_into(b, t),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
@@ -200,6 +270,10 @@ fn main() -> ExitCode {
     };
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.is::<Interrupted>() => {
+            eprintln!("{e}");
+            ExitCode::from(130)
+        }
         Err(e) => {
             eprintln!("error: {}", one_line(&format!("{e:#}")));
             if e.downcast_ref::<UsageError>().is_some() {
@@ -226,14 +300,71 @@ fn clap_one_line(rendered: &str) -> String {
 fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Run(args) => {
-            let config = Config::resolve(args.config.as_deref(), args.flag_table()?)?;
-            let options = RunOptions {
-                out: args.out,
-                force: args.force,
-                quiet: args.quiet,
-                threads: args.threads,
+            let s = &args.settings;
+            let config = Config::resolve(s.config.as_deref(), s.flag_table()?)?;
+            install_interrupt_handler()?;
+            run(
+                &config,
+                &RunOptions {
+                    out: args.out,
+                    force: args.force,
+                    ..args.exec.options()
+                },
+            )?;
+        }
+        Command::Resume(args) => {
+            install_interrupt_handler()?;
+            if resume(&args.dir, &args.exec.options())?.is_none() {
+                println!(
+                    "{} is already complete; nothing to resume",
+                    args.dir.display()
+                );
+            }
+        }
+        Command::Sweep(args) => {
+            let sweep = Sweep::read(&args.config)?;
+            install_interrupt_handler()?;
+            std::fs::create_dir_all(&args.out)?;
+            atomic_write(&args.out.join("sweep.toml"), &std::fs::read(&args.config)?)?;
+            sweep.execute(&args.out, args.jobs, &args.exec.options())?;
+        }
+        Command::Reproduce(args) => {
+            let s = &args.settings;
+            let mut base = match &s.config {
+                Some(path) => read_table(path)?,
+                None => toml::Table::new(),
             };
-            run(&config, &options)?;
+            merge(&mut base, s.flag_table()?);
+            if base.contains_key("variant") || base.contains_key("seed") {
+                return Err(UsageError(
+                    "reproduce runs every variant over seeds 1..=N: leave out --variant and --seed"
+                        .into(),
+                )
+                .into());
+            }
+            anyhow::ensure!(
+                args.seeds >= 1,
+                UsageError("--seeds must be at least 1".into())
+            );
+            let mut sweep = toml::Table::new();
+            sweep.insert("base".into(), toml::Value::Table(base));
+            let variants = Variant::value_variants()
+                .iter()
+                .map(|v| toml::Value::String(enum_name(v)))
+                .collect();
+            let mut grid = toml::Table::new();
+            grid.insert("variant".into(), toml::Value::Array(variants));
+            sweep.insert("grid".into(), toml::Value::Table(grid));
+            sweep.insert("seeds".into(), toml::Value::Integer(args.seeds as i64));
+            let sweep = Sweep::from_table(sweep)?;
+            install_interrupt_handler()?;
+            if !args.exec.quiet {
+                eprintln!(
+                    "reference distribution: {} points",
+                    reference_points(&sweep.runs[0].config)?.len()
+                );
+            }
+            sweep.execute(&args.out, args.jobs, &args.exec.options())?;
         }
         Command::Reference(args) => {
             let config = Config::preset(args.preset, Variant::Handcoded);

@@ -39,6 +39,7 @@ fn time_run(config: &Config, options: &BenchOptions) -> Result<(f64, usize)> {
                 force: true,
                 quiet: true,
                 threads: options.threads,
+                ..RunOptions::default()
             },
         )?;
         times.push(t.elapsed().as_secs_f64());

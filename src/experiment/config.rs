@@ -189,6 +189,17 @@ impl Config {
         }
     }
 
+    /// Reads a configuration from TOML text (a run's `config.toml`).
+    pub fn parse(text: &str) -> Result<Self, UsageError> {
+        let table = text.parse::<toml::Table>().map_err(|e| {
+            UsageError(format!(
+                "config is not valid TOML: {}",
+                one_line(e.message())
+            ))
+        })?;
+        Self::resolve_tables(table, toml::Table::new())
+    }
+
     /// Resolves the configuration: the preset's defaults (for the chosen variant), then the
     /// file, then `flags` (a table of top-level keys, as a file would hold them).
     pub fn resolve(file: Option<&Path>, flags: toml::Table) -> Result<Self, UsageError> {
@@ -196,6 +207,11 @@ impl Config {
             Some(path) => read_table(path)?,
             None => toml::Table::new(),
         };
+        Self::resolve_tables(file_table, flags)
+    }
+
+    /// [`Config::resolve`] from tables already read.
+    pub fn resolve_tables(file_table: toml::Table, flags: toml::Table) -> Result<Self, UsageError> {
         let pick = |key: &str| flags.get(key).or_else(|| file_table.get(key)).cloned();
         let preset: Preset = match pick("preset") {
             Some(v) => parse_value("preset", v)?,
@@ -368,7 +384,8 @@ const COUNT_KEYS: &[&str] = &[
     "csc_period",
 ];
 
-fn read_table(path: &Path) -> Result<toml::Table, UsageError> {
+/// Reads a TOML settings file, naming the file and the line of a syntax error.
+pub fn read_table(path: &Path) -> Result<toml::Table, UsageError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| UsageError(format!("cannot read config file {}: {e}", path.display())))?;
     text.parse::<toml::Table>().map_err(|e| {
@@ -392,7 +409,7 @@ fn parse_value<T: serde::de::DeserializeOwned>(key: &str, v: toml::Value) -> Res
 }
 
 /// Overlays `top` onto `base`, table by table.
-fn merge(base: &mut toml::Table, top: toml::Table) {
+pub fn merge(base: &mut toml::Table, top: toml::Table) {
     for (key, value) in top {
         match (base.get_mut(&key), value) {
             (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),

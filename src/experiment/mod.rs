@@ -4,8 +4,13 @@
 pub mod bench;
 pub mod config;
 pub mod output;
+pub mod sweep;
 
+pub mod checkpoint;
+
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
@@ -14,6 +19,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::metrics::{reference, GroundTruthHistogram};
 use crate::search::{GenerationStats, Search};
 use crate::UsageError;
+use checkpoint::Checkpoint;
 use config::Config;
 use output::{archive_csv, atomic_write, metrics_csv, GenerationRecord};
 
@@ -28,6 +34,23 @@ pub struct RunOptions {
     pub quiet: bool,
     /// Worker threads for evaluation; 0 means one per core.
     pub threads: usize,
+    /// Generations between checkpoints; 0 disables them.
+    pub checkpoint_every: u64,
+    /// Keep the checkpoints of a completed run (they are removed by default).
+    pub keep_checkpoints: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            out: None,
+            force: false,
+            quiet: false,
+            threads: 0,
+            checkpoint_every: 100,
+            keep_checkpoints: false,
+        }
+    }
 }
 
 /// What a finished run reports.
@@ -35,6 +58,27 @@ pub struct RunOptions {
 pub struct RunSummary {
     pub dir: PathBuf,
     pub last: GenerationRecord,
+}
+
+/// Set by Ctrl-C or SIGTERM: runs stop after the current generation, with a checkpoint.
+pub static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Routes SIGINT and SIGTERM to [`STOP`]; a second signal ends the process at once.
+pub fn install_interrupt_handler() -> Result<()> {
+    ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+    })
+    .context("cannot install the Ctrl-C handler")
+}
+
+/// A run stopped by a signal after saving its state.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted after generation {generation}; the run is saved: continue it with `aurora resume {dir}`")]
+pub struct Interrupted {
+    pub dir: String,
+    pub generation: u64,
 }
 
 /// Generations between rewrites of `metrics.csv` during a run.
@@ -142,6 +186,29 @@ fn progress_bar(generations: u64, quiet: bool) -> ProgressBar {
     bar
 }
 
+/// A run is complete once its `archive.csv` is written (the last file a run writes).
+pub fn is_complete(dir: &Path) -> bool {
+    dir.join("archive.csv").exists()
+}
+
+/// Loads the reference of a configuration, writes it into the run directory and returns its
+/// histogram.
+fn reference_histogram(config: &Config, dir: &Path) -> Result<GroundTruthHistogram> {
+    let points = reference_points(config)?;
+    atomic_write(
+        &dir.join("reference.csv"),
+        reference::to_csv(&points).as_bytes(),
+    )?;
+    Ok(GroundTruthHistogram::from_points(&points))
+}
+
+fn worker_pool(threads: usize) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("cannot start the worker threads")
+}
+
 /// Runs a configuration to the end and writes its run directory.
 pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
     let dir = options
@@ -150,32 +217,132 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
         .unwrap_or_else(|| default_run_dir(config));
     prepare_run_dir(&dir, options.force)?;
     atomic_write(&dir.join("config.toml"), config.to_toml().as_bytes())?;
-    let points = reference_points(config)?;
-    atomic_write(
-        &dir.join("reference.csv"),
-        reference::to_csv(&points).as_bytes(),
-    )?;
-    let reference = GroundTruthHistogram::from_points(&points);
+    let reference = reference_histogram(config, &dir)?;
+    let pool = worker_pool(options.threads)?;
+    let search = Search::new(config, &pool, &reference);
+    drive(&dir, config, search, Vec::new(), options)
+}
 
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(options.threads)
-        .build()
-        .context("cannot start the worker threads")?;
-    let start = Instant::now();
-    let mut search = Search::new(config, &pool, &reference);
-    let bar = progress_bar(config.generations, options.quiet);
-    let mut records = Vec::with_capacity(config.generations as usize);
-    for _ in 0..config.generations {
-        let stats = search.step();
-        let rec = record(&stats, start.elapsed().as_secs_f64());
-        bar.set_message(format!("archive {} | KLC {:.4}", rec.size, rec.klc_mean));
-        bar.inc(1);
-        records.push(rec);
-        if (stats.generation + 1).is_multiple_of(METRICS_FLUSH_EVERY) {
-            atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
-        }
+/// Continues a run from its newest intact checkpoint (or, when it has none, runs it again
+/// from its `config.toml`, which gives the same results). `Ok(None)`: it was complete.
+pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
+    if !dir.join("config.toml").is_file() {
+        return Err(UsageError(format!(
+            "{} holds no run (no config.toml); start one with `aurora run --out {}`",
+            dir.display(),
+            dir.display()
+        ))
+        .into());
     }
+    if is_complete(dir) {
+        return Ok(None);
+    }
+    let (config, records, state) = match checkpoint::latest_good(dir)? {
+        Some(c) => (
+            Config::parse(&c.config_toml)?,
+            c.records.into_owned(),
+            Some(c.search),
+        ),
+        None => {
+            if !options.quiet {
+                eprintln!(
+                    "no usable checkpoint in {}: running it again from generation 0 (same seed, same results)",
+                    dir.display()
+                );
+            }
+            (
+                Config::resolve(Some(&dir.join("config.toml")), toml::Table::new())?,
+                Vec::new(),
+                None,
+            )
+        }
+    };
+    let reference = reference_histogram(&config, dir)?;
+    let pool = worker_pool(options.threads)?;
+    let search = match state {
+        Some(state) => Search::restore(&config, &pool, &reference, state),
+        None => Search::new(&config, &pool, &reference),
+    };
+    drive(dir, &config, search, records, options).map(Some)
+}
+
+/// Runs the remaining generations of a search, checkpointing as it goes, and writes the
+/// final files. An I/O failure ends the run with the last checkpoint intact.
+fn drive(
+    dir: &Path,
+    config: &Config,
+    mut search: Search,
+    mut records: Vec<GenerationRecord>,
+    options: &RunOptions,
+) -> Result<RunSummary> {
+    let config_toml = config.to_toml();
+    let mut writer = checkpoint::Writer::default();
+    let mut save = |search: &Search, records: &[GenerationRecord]| -> Result<()> {
+        if options.checkpoint_every == 0 {
+            return Ok(());
+        }
+        writer.submit(
+            dir,
+            &Checkpoint {
+                config_toml: Cow::Borrowed(&config_toml),
+                records: Cow::Borrowed(records),
+                search: search.state(),
+            },
+        )
+    };
+    let offset = records.last().map_or(0.0, |r| r.seconds);
+    let start = Instant::now();
+    let bar = progress_bar(config.generations, options.quiet);
+    bar.set_position(search.generation);
+    let mut generations = || -> Result<()> {
+        if search.generation == 0 {
+            save(&search, &records)?;
+        }
+        while search.generation < config.generations {
+            let stats = search.step();
+            let rec = record(&stats, offset + start.elapsed().as_secs_f64());
+            bar.set_message(format!("archive {} | KLC {:.4}", rec.size, rec.klc_mean));
+            bar.inc(1);
+            records.push(rec);
+            if stats.generation == 0 {
+                write_snapshot(dir, &search, 0)?;
+            }
+            let done = search.generation;
+            if done.is_multiple_of(METRICS_FLUSH_EVERY) {
+                atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
+            }
+            let stop = STOP.load(Ordering::SeqCst);
+            if stop
+                || (options.checkpoint_every > 0 && done.is_multiple_of(options.checkpoint_every))
+            {
+                save(&search, &records)?;
+            }
+            if stop {
+                atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
+                return Err(Interrupted {
+                    dir: dir.display().to_string(),
+                    generation: done,
+                }
+                .into());
+            }
+        }
+        Ok(())
+    };
+    let outcome = generations();
+    // The last checkpoint must be on disk before the run reports anything.
+    let outcome = writer.finish().and(outcome);
     bar.finish_and_clear();
+    outcome.map_err(|e| {
+        if e.is::<Interrupted>() {
+            e
+        } else {
+            e.context(format!(
+                "run stopped at generation {}; once that is fixed, continue it with `aurora resume {}`",
+                search.generation,
+                dir.display()
+            ))
+        }
+    })?;
     atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
     let archive = archive_csv(
         search.archive.members(),
@@ -183,6 +350,9 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
         search.archive.descriptor_dim(),
     );
     atomic_write(&dir.join("archive.csv"), archive.as_bytes())?;
+    if !options.keep_checkpoints {
+        checkpoint::remove_all(dir)?;
+    }
     let last = records.pop().expect("at least one generation");
     if !options.quiet {
         eprintln!(
@@ -195,5 +365,25 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
             last.coverage
         );
     }
-    Ok(RunSummary { dir, last })
+    Ok(RunSummary {
+        dir: dir.to_path_buf(),
+        last,
+    })
+}
+
+/// Saves the archive as it stands into `archives/g<generation>.csv` (for the figures).
+fn write_snapshot(dir: &Path, search: &Search, generation: u64) -> Result<()> {
+    let folder = dir.join("archives");
+    std::fs::create_dir_all(&folder)
+        .with_context(|| format!("cannot create {}", folder.display()))?;
+    let csv = archive_csv(
+        search.archive.members(),
+        search
+            .archive
+            .members()
+            .first()
+            .map_or(0, |m| m.genes.len()),
+        search.archive.descriptor_dim(),
+    );
+    atomic_write(&folder.join(format!("g{generation}.csv")), csv.as_bytes())
 }

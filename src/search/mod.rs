@@ -4,9 +4,12 @@
 pub mod curiosity;
 pub mod mutation;
 
+use std::borrow::Cow;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::archive::threshold::{container_size_control, volume_adaptive, ThresholdRule};
 use crate::archive::{Archive, Batch, Individual, Outcome};
@@ -46,6 +49,20 @@ pub struct Search<'a> {
     pub generation: u64,
 }
 
+/// Everything a search needs to continue exactly where it stopped; the rest of [`Search`]
+/// is rebuilt from the configuration (the neighbour index and the histogram from the
+/// members, with results that do not depend on how they were built).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SearchState<'a> {
+    /// The next generation to run.
+    pub generation: u64,
+    pub next_id: u64,
+    pub rng: ChaCha8Rng,
+    pub threshold: f64,
+    /// The archive's members in slot order, sensory data included.
+    pub members: Cow<'a, [Individual]>,
+}
+
 /// A child waiting for evaluation, with the parent it came from.
 struct Child {
     parent_slot: usize,
@@ -60,6 +77,52 @@ impl<'a> Search<'a> {
         pool: &'a rayon::ThreadPool,
         reference: &'a GroundTruthHistogram,
     ) -> Self {
+        let mut search = Self::empty(config, pool, reference);
+        search.initialise();
+        search
+    }
+
+    /// A search continuing from a saved state.
+    pub fn restore(
+        config: &'a Config,
+        pool: &'a rayon::ThreadPool,
+        reference: &'a GroundTruthHistogram,
+        state: SearchState<'_>,
+    ) -> Self {
+        let mut search = Self::empty(config, pool, reference);
+        search.generation = state.generation;
+        search.next_id = state.next_id;
+        search.rng = state.rng;
+        search.archive.threshold = state.threshold;
+        for member in state.members.into_owned() {
+            search.archive.push_unchecked(member);
+        }
+        search.histogram = GroundTruthHistogram::from_points(
+            search
+                .archive
+                .members()
+                .iter()
+                .map(|m| &m.evaluation.ground_truth),
+        );
+        search
+    }
+
+    /// The state to save, borrowing the archive.
+    pub fn state(&self) -> SearchState<'_> {
+        SearchState {
+            generation: self.generation,
+            next_id: self.next_id,
+            rng: self.rng.clone(),
+            threshold: self.archive.threshold,
+            members: Cow::Borrowed(self.archive.members()),
+        }
+    }
+
+    fn empty(
+        config: &'a Config,
+        pool: &'a rayon::ThreadPool,
+        reference: &'a GroundTruthHistogram,
+    ) -> Self {
         let task = config.task();
         let describer = describer(config.variant, task);
         let archive = Archive::new(
@@ -67,7 +130,7 @@ impl<'a> Search<'a> {
             config.rule_params(),
             config.threshold,
         );
-        let mut search = Self {
+        Self {
             config,
             task,
             describer,
@@ -78,9 +141,7 @@ impl<'a> Search<'a> {
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             next_id: 0,
             generation: 0,
-        };
-        search.initialise();
-        search
+        }
     }
 
     fn initialise(&mut self) {
@@ -311,6 +372,25 @@ mod tests {
                 epsilon: 0.1,
             }
         }
+    }
+
+    #[test]
+    fn a_restored_search_continues_identically() {
+        let config = Config::preset(Preset::Cully2019, Variant::Genotype);
+        let reference = GroundTruthHistogram::default();
+        let pool = pool();
+        let mut a = Search::new(&config, &pool, &reference);
+        for _ in 0..5 {
+            a.step();
+        }
+        let saved = postcard::to_allocvec(&a.state()).unwrap();
+        let state: SearchState = postcard::from_bytes(&saved).unwrap();
+        let mut b = Search::restore(&config, &pool, &reference, state);
+        for _ in 0..10 {
+            assert_eq!(a.step(), b.step());
+        }
+        assert_eq!(a.archive.members(), b.archive.members());
+        assert_eq!(a.histogram, b.histogram);
     }
 
     #[test]

@@ -1,0 +1,277 @@
+//! Checkpoints: the whole state of a run, saved atomically so that a run killed at any point
+//! continues from the last one and ends with the same files as an uninterrupted run.
+//!
+//! File format (`DIR/checkpoints/g<generation>.ckpt`, little-endian):
+//!
+//! | bytes | content |
+//! |---|---|
+//! | 8 | magic `AURORACK` |
+//! | 4 | format version ([`FORMAT_VERSION`]) |
+//! | 8 | payload length |
+//! | 4 | CRC-32 of the payload |
+//! | rest | payload: [`Checkpoint`] in `postcard` encoding |
+//!
+//! The payload holds the resolved configuration (as `config.toml` text), the metrics rows so
+//! far, and the search state (generation, id counter, RNG state, threshold, every member with
+//! its genes, sensory data, ground truth, descriptor and curiosity). The two newest
+//! checkpoints are kept, so a damaged newest one falls back to the one before.
+
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+
+use super::output::{atomic_write, GenerationRecord};
+use crate::search::SearchState;
+use crate::UsageError;
+
+/// Version of the checkpoint layout; bumped whenever the payload changes shape.
+pub const FORMAT_VERSION: u32 = 1;
+const MAGIC: &[u8; 8] = b"AURORACK";
+const HEADER: usize = 8 + 4 + 8 + 4;
+/// Checkpoints kept on disk.
+const KEEP: usize = 2;
+
+/// The saved state of a run.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Checkpoint<'a> {
+    /// The resolved configuration, as written to `config.toml`.
+    pub config_toml: Cow<'a, str>,
+    /// `metrics.csv` rows of the generations run so far.
+    pub records: Cow<'a, [GenerationRecord]>,
+    pub search: SearchState<'a>,
+}
+
+/// Why a checkpoint file cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("{0} is not an aurora checkpoint")]
+    NotACheckpoint(String),
+    #[error("{path} has checkpoint format version {found}; this aurora reads version {FORMAT_VERSION}: continue it with the aurora that wrote it, or start the run again")]
+    Version { path: String, found: u32 },
+    #[error("{0} is truncated or corrupt (checksum mismatch)")]
+    Corrupt(String),
+}
+
+pub fn checkpoint_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoints")
+}
+
+/// Encodes a checkpoint with its header.
+pub fn encode(checkpoint: &Checkpoint) -> Vec<u8> {
+    let payload = postcard::to_allocvec(checkpoint).expect("a checkpoint serialises");
+    let mut bytes = Vec::with_capacity(HEADER + payload.len());
+    bytes.extend_from_slice(MAGIC);
+    bytes.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    bytes.extend_from_slice(&payload);
+    bytes
+}
+
+/// Decodes and verifies a checkpoint; `name` is used in errors.
+pub fn decode(bytes: &[u8], name: &str) -> Result<Checkpoint<'static>, CheckpointError> {
+    if bytes.len() < 12 || &bytes[..8] != MAGIC {
+        return Err(CheckpointError::NotACheckpoint(name.into()));
+    }
+    let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
+    if version != FORMAT_VERSION {
+        return Err(CheckpointError::Version {
+            path: name.into(),
+            found: version,
+        });
+    }
+    let corrupt = || CheckpointError::Corrupt(name.into());
+    if bytes.len() < HEADER {
+        return Err(corrupt());
+    }
+    let len = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes")) as usize;
+    let crc = u32::from_le_bytes(bytes[20..24].try_into().expect("4 bytes"));
+    let payload = &bytes[HEADER..];
+    if payload.len() != len || crc32fast::hash(payload) != crc {
+        return Err(corrupt());
+    }
+    // serde always deserialises a Cow as owned, so nothing borrows from `bytes`.
+    postcard::from_bytes::<Checkpoint<'static>>(payload).map_err(|_| corrupt())
+}
+
+/// Saved checkpoints of a run, newest first.
+fn list(run_dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
+    let dir = checkpoint_dir(run_dir);
+    if !dir.exists() {
+        return Ok(Vec::new());
+    }
+    let mut found = Vec::new();
+    for entry in
+        std::fs::read_dir(&dir).with_context(|| format!("cannot read {}", dir.display()))?
+    {
+        let path = entry?.path();
+        let name = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default();
+        if let Some(g) = name
+            .strip_prefix('g')
+            .and_then(|n| n.strip_suffix(".ckpt"))
+            .and_then(|n| n.parse::<u64>().ok())
+        {
+            found.push((g, path));
+        }
+    }
+    found.sort_by(|a, b| b.0.cmp(&a.0));
+    Ok(found)
+}
+
+/// Saves a checkpoint atomically and removes all but the newest [`KEEP`].
+pub fn save(run_dir: &Path, checkpoint: &Checkpoint) -> Result<PathBuf> {
+    write_encoded(run_dir, checkpoint.search.generation, &encode(checkpoint))
+}
+
+fn write_encoded(run_dir: &Path, generation: u64, bytes: &[u8]) -> Result<PathBuf> {
+    let dir = checkpoint_dir(run_dir);
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let path = dir.join(format!("g{generation:08}.ckpt"));
+    atomic_write(&path, bytes)?;
+    for (_, old) in list(run_dir)?.into_iter().skip(KEEP) {
+        std::fs::remove_file(&old).with_context(|| format!("cannot remove {}", old.display()))?;
+    }
+    Ok(path)
+}
+
+/// Writes checkpoints on a background thread, so the search runs on while the disk works.
+/// The state is encoded on the caller's thread (it borrows the archive); one write is in
+/// flight at a time, and a failed write is reported by the next call.
+#[derive(Default)]
+pub struct Writer {
+    in_flight: Option<std::thread::JoinHandle<Result<PathBuf>>>,
+}
+
+impl Writer {
+    /// Encodes `checkpoint` and starts writing it, after the previous write has finished.
+    pub fn submit(&mut self, run_dir: &Path, checkpoint: &Checkpoint) -> Result<()> {
+        let bytes = encode(checkpoint);
+        self.finish()?;
+        let (dir, generation) = (run_dir.to_path_buf(), checkpoint.search.generation);
+        self.in_flight = Some(std::thread::spawn(move || {
+            write_encoded(&dir, generation, &bytes)
+        }));
+        Ok(())
+    }
+
+    /// Waits for the write in flight, if any.
+    pub fn finish(&mut self) -> Result<()> {
+        match self.in_flight.take() {
+            Some(handle) => handle
+                .join()
+                .map_err(|_| anyhow::anyhow!("the checkpoint writer panicked"))?
+                .map(|_| ()),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The newest checkpoint that reads back intact; damaged ones are reported on stderr and
+/// skipped. A checkpoint of another format version stops the search with an error.
+pub fn latest_good(run_dir: &Path) -> Result<Option<Checkpoint<'static>>> {
+    for (_, path) in list(run_dir)? {
+        let name = path.display().to_string();
+        let bytes = std::fs::read(&path).with_context(|| format!("cannot read {name}"))?;
+        match decode(&bytes, &name) {
+            Ok(c) => return Ok(Some(c)),
+            Err(e @ CheckpointError::Version { .. }) => {
+                return Err(UsageError(e.to_string()).into())
+            }
+            Err(e) => eprintln!("warning: {e}; trying the checkpoint before it"),
+        }
+    }
+    Ok(None)
+}
+
+/// Removes a run's checkpoints (once it is complete).
+pub fn remove_all(run_dir: &Path) -> Result<()> {
+    let dir = checkpoint_dir(run_dir);
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)
+            .with_context(|| format!("cannot remove {}", dir.display()))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn sample(generation: u64) -> Checkpoint<'static> {
+        Checkpoint {
+            config_toml: Cow::Owned("seed = 1\n".into()),
+            records: Cow::Owned(Vec::new()),
+            search: SearchState {
+                generation,
+                next_id: 7,
+                rng: rand_chacha::ChaCha8Rng::seed_from_u64(3),
+                threshold: 0.01,
+                members: Cow::Owned(Vec::new()),
+            },
+        }
+    }
+
+    #[test]
+    fn round_trip_and_damage_detection() {
+        let bytes = encode(&sample(4));
+        let back = decode(&bytes, "x").unwrap();
+        assert_eq!((back.search.generation, back.search.next_id), (4, 7));
+        assert_eq!(back.search.rng, sample(4).search.rng);
+        // Truncated, bit-flipped, foreign and future files are each told apart.
+        assert!(matches!(
+            decode(&bytes[..bytes.len() - 1], "x"),
+            Err(CheckpointError::Corrupt(_))
+        ));
+        let mut flipped = bytes.clone();
+        *flipped.last_mut().unwrap() ^= 1;
+        assert!(matches!(
+            decode(&flipped, "x"),
+            Err(CheckpointError::Corrupt(_))
+        ));
+        assert!(matches!(
+            decode(b"hello world, longer than a header", "x"),
+            Err(CheckpointError::NotACheckpoint(_))
+        ));
+        let mut future = bytes.clone();
+        future[8..12].copy_from_slice(&(FORMAT_VERSION + 1).to_le_bytes());
+        let err = decode(&future, "x").unwrap_err().to_string();
+        assert!(
+            err.contains("format version") && !err.contains('\n'),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn newest_good_checkpoint_wins_and_only_two_are_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        for g in [100, 200, 300] {
+            save(dir.path(), &sample(g)).unwrap();
+        }
+        let kept: Vec<u64> = list(dir.path())
+            .unwrap()
+            .into_iter()
+            .map(|(g, _)| g)
+            .collect();
+        assert_eq!(kept, vec![300, 200]);
+        assert_eq!(
+            latest_good(dir.path()).unwrap().unwrap().search.generation,
+            300
+        );
+        // Damage the newest: the one before it is used.
+        let newest = checkpoint_dir(dir.path()).join("g00000300.ckpt");
+        let bytes = std::fs::read(&newest).unwrap();
+        std::fs::write(&newest, &bytes[..bytes.len() / 2]).unwrap();
+        assert_eq!(
+            latest_good(dir.path()).unwrap().unwrap().search.generation,
+            200
+        );
+        remove_all(dir.path()).unwrap();
+        assert!(latest_good(dir.path()).unwrap().is_none());
+    }
+}

@@ -1,0 +1,323 @@
+//! Checkpoints, resume, interruption, sweeps and reproduction through the `aurora` binary.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn command(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_aurora"));
+    c.args(args).env(
+        "AURORA_CACHE_DIR",
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join("aurora-cache"),
+    );
+    c
+}
+
+fn run_ok(args: &[&str]) -> Output {
+    let out = command(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "aurora {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn spawn(args: &[&str]) -> Child {
+    command(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The files that must match between an interrupted and an uninterrupted run; metrics.csv
+/// without its wall-clock `seconds` column.
+fn fingerprint(dir: &Path) -> Vec<(String, String)> {
+    let read = |name: &str| {
+        std::fs::read_to_string(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+    };
+    let metrics: String = read("metrics.csv")
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string() + "\n")
+        .collect();
+    [
+        "config.toml",
+        "archive.csv",
+        "reference.csv",
+        "archives/g0.csv",
+    ]
+    .iter()
+    .map(|n| (n.to_string(), read(n)))
+    .chain([("metrics.csv".to_string(), metrics)])
+    .collect()
+}
+
+fn checkpoints(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir.join("checkpoints"))
+        .map(|d| {
+            d.map(|e| e.unwrap().path())
+                .filter(|p| p.extension().is_some_and(|e| e == "ckpt"))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// Waits until `dir` has at least `n` checkpoints (or the child exits).
+fn wait_for_checkpoints(child: &mut Child, dir: &Path, n: usize) {
+    let start = Instant::now();
+    while checkpoints(dir).len() < n && child.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no checkpoint appeared"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+const RUN: &[&str] = &[
+    "run",
+    "--generations",
+    "3000",
+    "--checkpoint-every",
+    "40",
+    "-q",
+];
+
+fn reference_run(t: &Path) -> PathBuf {
+    let dir = t.join("uninterrupted");
+    let mut args = RUN.to_vec();
+    args.extend(["--out", dir.to_str().unwrap()]);
+    run_ok(&args);
+    dir
+}
+
+#[test]
+fn killed_runs_resume_to_identical_files() {
+    let t = tempfile::tempdir().unwrap();
+    let expected = fingerprint(&reference_run(t.path()));
+    // Killed before any checkpoint (once the run directory exists), after the first few, and
+    // further on.
+    for (i, (checkpoints_first, extra_ms)) in
+        [(0, 0), (1, 0), (2, 150), (2, 700)].into_iter().enumerate()
+    {
+        let dir = t.path().join(format!("killed-{i}"));
+        let mut args = RUN.to_vec();
+        args.extend(["--out", dir.to_str().unwrap()]);
+        let mut child = spawn(&args);
+        let start = Instant::now();
+        while !dir.join("config.toml").exists() && child.try_wait().unwrap().is_none() {
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "the run never started"
+            );
+        }
+        wait_for_checkpoints(&mut child, &dir, checkpoints_first);
+        std::thread::sleep(Duration::from_millis(extra_ms));
+        let _ = child.kill(); // SIGKILL
+        child.wait().unwrap();
+        run_ok(&["resume", dir.to_str().unwrap(), "-q"]);
+        assert_eq!(
+            fingerprint(&dir),
+            expected,
+            "killed run {i} differs after resume"
+        );
+        assert!(
+            checkpoints(&dir).is_empty(),
+            "a complete run keeps no checkpoints"
+        );
+        let again = run_ok(&["resume", dir.to_str().unwrap()]);
+        assert!(String::from_utf8_lossy(&again.stdout).contains("already complete"));
+    }
+}
+
+#[test]
+fn sigint_saves_and_says_how_to_resume() {
+    let t = tempfile::tempdir().unwrap();
+    let expected = fingerprint(&reference_run(t.path()));
+    let dir = t.path().join("interrupted");
+    // Only the generation-0 checkpoint, then the one the signal writes.
+    let args = [
+        "run",
+        "--generations",
+        "3000",
+        "-q",
+        "--checkpoint-every",
+        "100000",
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    let mut child = spawn(&args);
+    // The generation-0 checkpoint shows the search has started.
+    wait_for_checkpoints(&mut child, &dir, 1);
+    std::thread::sleep(Duration::from_millis(200));
+    if child.try_wait().unwrap().is_none() {
+        let status = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+    }
+    let out = child.wait_with_output().unwrap();
+    if out.status.code() == Some(130) {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(&format!("aurora resume {}", dir.display())),
+            "{err}"
+        );
+        // The checkpoint written on the signal is the newest.
+        assert!(checkpoints(&dir).len() == 2, "{:?}", checkpoints(&dir));
+        run_ok(&["resume", dir.to_str().unwrap(), "-q"]);
+    } else {
+        // It finished before the signal arrived.
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    assert_eq!(fingerprint(&dir), expected);
+}
+
+#[test]
+fn corrupt_checkpoints_fall_back_and_foreign_versions_are_refused() {
+    let t = tempfile::tempdir().unwrap();
+    let expected = fingerprint(&reference_run(t.path()));
+    let dir = t.path().join("corrupt");
+    let mut args = RUN.to_vec();
+    args.extend(["--out", dir.to_str().unwrap()]);
+    let mut child = spawn(&args);
+    wait_for_checkpoints(&mut child, &dir, 2);
+    let _ = child.kill();
+    child.wait().unwrap();
+    if dir.join("archive.csv").exists() {
+        return; // finished before the kill: nothing to corrupt on this machine
+    }
+    let cps = checkpoints(&dir);
+    let newest = cps.last().unwrap().clone();
+    let bytes = std::fs::read(&newest).unwrap();
+    // A future format version is refused in one line, exit code 2, nothing touched.
+    let mut future = bytes.clone();
+    future[8] = future[8].wrapping_add(1);
+    std::fs::write(&newest, &future).unwrap();
+    let out = command(&["resume", dir.to_str().unwrap(), "-q"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("format version") && err.trim_end().lines().count() == 1,
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&newest).unwrap(), future);
+    // A truncated newest checkpoint is reported and the one before it is used.
+    std::fs::write(&newest, &bytes[..bytes.len() / 3]).unwrap();
+    let out = run_ok(&["resume", dir.to_str().unwrap(), "-q"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("truncated or corrupt"), "{err}");
+    assert_eq!(fingerprint(&dir), expected);
+}
+
+#[test]
+fn sweeps_skip_complete_runs_and_continue_stopped_ones() {
+    let t = tempfile::tempdir().unwrap();
+    let sweep = t.path().join("sweep.toml");
+    std::fs::write(
+        &sweep,
+        "seeds = [3, 4]\n[base]\ngenerations = 25\n[grid]\nvariant = [\"handcoded\", \"genotype\"]\n",
+    )
+    .unwrap();
+    let out = t.path().join("sweep");
+    let (s, o) = (sweep.to_str().unwrap(), out.to_str().unwrap());
+    run_ok(&["sweep", "--config", s, "--out", o, "--jobs", "2"]);
+    let runs = out.join("runs");
+    let names = [
+        "variant=genotype_seed=3",
+        "variant=genotype_seed=4",
+        "variant=handcoded_seed=3",
+        "variant=handcoded_seed=4",
+    ];
+    let mut found: Vec<String> = std::fs::read_dir(&runs)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    found.sort();
+    assert_eq!(found, names);
+    // Each equals the same settings run on their own.
+    let single = t.path().join("single");
+    run_ok(&[
+        "run",
+        "--variant",
+        "genotype",
+        "--seed",
+        "4",
+        "--generations",
+        "25",
+        "--out",
+        single.to_str().unwrap(),
+        "-q",
+    ]);
+    let archive = |d: &Path| std::fs::read_to_string(d.join("archive.csv")).unwrap();
+    assert_eq!(archive(&runs.join(names[1])), archive(&single));
+    // Again: everything is complete, nothing runs.
+    let again = run_ok(&["sweep", "--config", s, "--out", o]);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("4 complete, 0 to run"));
+    // A run that lost its final files is run again, alone, to the same result.
+    std::fs::remove_file(runs.join(names[1]).join("archive.csv")).unwrap();
+    let again = run_ok(&["sweep", "--config", s, "--out", o]);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("3 complete, 1 to run"));
+    assert_eq!(archive(&runs.join(names[1])), archive(&single));
+    // A changed sweep over the same folder is refused rather than mixed in.
+    std::fs::write(&sweep, "seeds = [3, 4]\n[base]\ngenerations = 26\n[grid]\nvariant = [\"handcoded\", \"genotype\"]\n").unwrap();
+    let out = command(&["sweep", "--config", s, "--out", o])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("other settings"));
+}
+
+#[test]
+fn reproduce_runs_every_variant_for_each_seed() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("repro");
+    run_ok(&[
+        "reproduce",
+        "--seeds",
+        "2",
+        "--generations",
+        "15",
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+    ]);
+    for variant in ["handcoded", "genotype"] {
+        for seed in [1, 2] {
+            let dir = out
+                .join("runs")
+                .join(format!("variant={variant}_seed={seed}"));
+            let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+            assert!(
+                config.contains("generations = 15") && config.contains(&format!("seed = {seed}"))
+            );
+            assert_eq!(
+                std::fs::read_to_string(dir.join("metrics.csv"))
+                    .unwrap()
+                    .lines()
+                    .count(),
+                16
+            );
+        }
+    }
+    let bad = command(&[
+        "reproduce",
+        "--variant",
+        "genotype",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .output()
+    .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+}
