@@ -8,8 +8,10 @@
 
 pub mod archive;
 pub mod descriptor;
+pub mod encoder;
 pub mod experiment;
 pub mod metrics;
+pub mod plot;
 pub mod search;
 pub mod task;
 

@@ -8,10 +8,11 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use aurora::archive::threshold::ThresholdRule;
 use aurora::archive::{Batch, Rule};
-use aurora::descriptor::Variant;
-use aurora::experiment::bench::{bench, BenchOptions};
+use aurora::descriptor::{EncoderKind, Variant};
+use aurora::encoder::model::Model;
+use aurora::experiment::bench::{bench, BenchOptions, Suite};
 use aurora::experiment::config::{merge, one_line, read_table, Config, Preset, TaskName};
-use aurora::experiment::output::atomic_write;
+use aurora::experiment::output::{atomic_write, format_f64};
 use aurora::experiment::sweep::Sweep;
 use aurora::experiment::{
     enum_name, install_interrupt_handler, reference_points, resume, run, Interrupted, RunOptions,
@@ -44,6 +45,15 @@ enum Command {
     Sweep(SweepArgs),
     /// Reproduce the thesis's experiment: every variant for several seeds.
     Reproduce(ReproduceArgs),
+    /// Redraw a run's figures from its files into DIR/figures/.
+    Plot(PlotArgs),
+    /// Compare runs: one line per variant (median and IQR over seeds), and a summary table.
+    Compare(CompareArgs),
+    /// The thesis's analyses of a learned run's encoder.
+    #[command(subcommand)]
+    Analyse(AnalyseCommand),
+    /// Describe trajectories with a saved model: rows of 100 values in, bd0,bd1 rows out.
+    Encode(EncodeArgs),
     /// Write the reference distribution the metrics compare against, and print its size.
     Reference(ReferenceArgs),
     /// Time whole runs and the neighbour index, and print the figures.
@@ -122,6 +132,9 @@ struct ExecArgs {
     /// Keep the checkpoints of a run once it is complete.
     #[arg(long)]
     keep_checkpoints: bool,
+    /// Do not draw figures at the end (`aurora plot DIR` draws them later).
+    #[arg(long)]
+    no_figures: bool,
 }
 
 impl ExecArgs {
@@ -131,6 +144,7 @@ impl ExecArgs {
             threads: self.threads,
             checkpoint_every: self.checkpoint_every,
             keep_checkpoints: self.keep_checkpoints,
+            figures: !self.no_figures,
             ..RunOptions::default()
         }
     }
@@ -180,10 +194,74 @@ struct SettingsArgs {
     /// Curiosity wheel weights [default: the preset's].
     #[arg(long)]
     curiosity: Option<Weights>,
+    /// Encoder of the learned variants [default: ae].
+    #[arg(long)]
+    encoder: Option<EncoderKind>,
+    /// Encoder training epoch cap E [default: 500].
+    #[arg(long, value_name = "E")]
+    epochs: Option<i64>,
+    /// Samples per optimiser step of the thesis training procedure [default: 1].
+    #[arg(long, value_name = "B")]
+    batch_size: Option<i64>,
     /// Any other setting, as KEY=VALUE in TOML syntax (repeatable), e.g.
     /// `--set mutation_rate=0.2 --set ballistic.gene_min=0.0`.
     #[arg(long, value_name = "KEY=VALUE")]
     set: Vec<String>,
+}
+
+#[derive(Args)]
+struct PlotArgs {
+    /// The run directory.
+    dir: PathBuf,
+}
+
+#[derive(Args)]
+struct CompareArgs {
+    /// Run directories (several seeds of one variant are pooled).
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
+    /// Where the figures and summary.csv go.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+}
+
+#[derive(Subcommand)]
+enum AnalyseCommand {
+    /// Pass a uniform genotype grid through the final encoder and measure how much of the
+    /// latent space it fills (thesis Figures 4.10, 4.14).
+    LatentFill {
+        /// The run directory (a learned variant).
+        dir: PathBuf,
+        /// Grid points per gene.
+        #[arg(long, default_value_t = aurora::plot::analyse::DEFAULT_GRID_PER_GENE)]
+        per_gene: usize,
+    },
+    /// Encode sample trajectories and time-shuffled copies: does the encoder use temporal
+    /// order? (thesis Figures 4.12, 4.15)
+    Shuffle {
+        /// The run directory (a learned variant).
+        dir: PathBuf,
+        /// Controllers sampled from the archive.
+        #[arg(long, default_value_t = aurora::plot::analyse::DEFAULT_SHUFFLE_SAMPLES)]
+        samples: usize,
+        /// Seed of the sampling and the shuffles.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+}
+
+#[derive(Args)]
+struct EncodeArgs {
+    /// A model file of a run (`DIR/model-<generation>.json`).
+    #[arg(long, value_name = "FILE")]
+    model: PathBuf,
+    /// CSV of trajectories, one per row, 100 values (x0..x49, y0..y49); a header row is
+    /// skipped.
+    #[arg(long, value_name = "FILE")]
+    input: PathBuf,
+    /// Output CSV [default: standard output].
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -207,6 +285,9 @@ struct BenchArgs {
     /// Evaluation threads [default: one per core].
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// What to measure (repeatable); `learned-run` takes minutes.
+    #[arg(long, value_delimiter = ',', default_values = ["core", "encoder"])]
+    suite: Vec<Suite>,
 }
 
 impl SettingsArgs {
@@ -251,6 +332,25 @@ impl SettingsArgs {
         );
         put("epsilon", self.epsilon.map(toml::Value::Float));
         put("curiosity", self.curiosity.map(|v| name(enum_name(&v))));
+        put("encoder", self.encoder.map(|v| name(enum_name(&v))));
+        let mut training = toml::Table::new();
+        for (key, v) in [("epochs", self.epochs), ("batch_size", self.batch_size)] {
+            if let Some(v) = v {
+                if v < 1 {
+                    return Err(UsageError(format!(
+                        "--{} must be at least 1 (got {v})",
+                        key.replace('_', "-")
+                    )));
+                }
+                training.insert(key.into(), toml::Value::Integer(v));
+            }
+        }
+        if !training.is_empty() {
+            merge(
+                &mut t,
+                toml::Table::from_iter([("training".to_string(), toml::Value::Table(training))]),
+            );
+        }
         Ok(t)
     }
 }
@@ -283,6 +383,46 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+/// The descriptors of the trajectories in a CSV file, as CSV.
+fn encode_csv(model: &Model, input: &std::path::Path) -> Result<String> {
+    let text = std::fs::read_to_string(input)
+        .map_err(|e| UsageError(format!("cannot read {}: {e}", input.display())))?;
+    let mut out = String::from("bd0,bd1\n");
+    for (i, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let values: Result<Vec<f64>, _> =
+            line.split(',').map(|v| v.trim().parse::<f64>()).collect();
+        let values = match values {
+            Ok(v) => v,
+            Err(_) if i == 0 => continue, // a header
+            Err(_) => {
+                return Err(UsageError(format!(
+                    "{} line {}: not a row of numbers",
+                    input.display(),
+                    i + 1
+                ))
+                .into())
+            }
+        };
+        if values.len() != aurora::encoder::network::INPUT {
+            return Err(UsageError(format!(
+                "{} line {}: {} values, a trajectory has {}",
+                input.display(),
+                i + 1,
+                values.len(),
+                aurora::encoder::network::INPUT
+            ))
+            .into());
+        }
+        let [a, b] = model.describe(&values);
+        out.push_str(&format!("{},{}\n", format_f64(a), format_f64(b)));
+    }
+    Ok(out)
 }
 
 /// Clap's error without the usage block and the pointer to --help, on one line.
@@ -326,7 +466,12 @@ fn dispatch(cli: Cli) -> Result<()> {
             install_interrupt_handler()?;
             std::fs::create_dir_all(&args.out)?;
             atomic_write(&args.out.join("sweep.toml"), &std::fs::read(&args.config)?)?;
-            sweep.execute(&args.out, args.jobs, &args.exec.options())?;
+            let dirs = sweep.execute(&args.out, args.jobs, &args.exec.options())?;
+            println!(
+                "{} runs complete in {}; `aurora compare` draws any set of them",
+                dirs.len(),
+                args.out.join("runs").display()
+            );
         }
         Command::Reproduce(args) => {
             let s = &args.settings;
@@ -364,7 +509,41 @@ fn dispatch(cli: Cli) -> Result<()> {
                     reference_points(&sweep.runs[0].config)?.len()
                 );
             }
-            sweep.execute(&args.out, args.jobs, &args.exec.options())?;
+            let dirs = sweep.execute(&args.out, args.jobs, &args.exec.options())?;
+            print!("{}", aurora::plot::compare(&dirs, &args.out)?);
+            println!(
+                "comparison figures and summary.csv written to {}",
+                args.out.display()
+            );
+        }
+        Command::Plot(args) => {
+            let files = aurora::plot::draw_run(&args.dir)?;
+            println!(
+                "{} figures written to {}",
+                files.len(),
+                args.dir.join("figures").display()
+            );
+        }
+        Command::Compare(args) => {
+            print!("{}", aurora::plot::compare(&args.dirs, &args.out)?);
+            println!("figures and summary.csv written to {}", args.out.display());
+        }
+        Command::Analyse(AnalyseCommand::LatentFill { dir, per_gene }) => {
+            println!("{}", aurora::plot::analyse::latent_fill(&dir, per_gene)?);
+        }
+        Command::Analyse(AnalyseCommand::Shuffle { dir, samples, seed }) => {
+            println!(
+                "{}",
+                aurora::plot::analyse::shuffle_test(&dir, samples, seed)?
+            );
+        }
+        Command::Encode(args) => {
+            let model = Model::load(&args.model)?;
+            let csv = encode_csv(&model, &args.input)?;
+            match &args.out {
+                Some(path) => atomic_write(path, csv.as_bytes())?,
+                None => print!("{csv}"),
+            }
         }
         Command::Reference(args) => {
             let config = Config::preset(args.preset, Variant::Handcoded);
@@ -381,6 +560,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             generations: args.generations,
             repeats: args.repeats.max(1),
             threads: args.threads,
+            suites: args.suite,
         })?,
     }
     Ok(())

@@ -2,41 +2,17 @@
 //! counts, exact repetition from a run's config.toml, and how bad input is refused.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds";
+mod common;
+use common::{command, read, run_ok, without_seconds};
 
-fn aurora(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_aurora"))
-        .args(args)
-        // One reference cache for the whole test run, away from the user's.
-        .env(
-            "AURORA_CACHE_DIR",
-            Path::new(env!("CARGO_TARGET_TMPDIR")).join("aurora-cache"),
-        )
-        .output()
-        .expect("the aurora binary runs")
-}
-
-fn run_ok(args: &[&str]) -> Output {
-    let out = aurora(args);
-    assert!(
-        out.status.success(),
-        "aurora {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn read(dir: &Path, name: &str) -> String {
-    std::fs::read_to_string(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
-}
+const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped";
 
 /// metrics.csv without its wall-clock `seconds` column, the one that varies between runs.
 fn metrics_without_seconds(dir: &Path) -> String {
     read(dir, "metrics.csv")
         .lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string() + "\n")
+        .map(|l| without_seconds(l) + "\n")
         .collect()
 }
 
@@ -69,7 +45,7 @@ fn a_run_writes_its_directory() {
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 40);
     for (g, row) in rows.iter().enumerate() {
-        assert_eq!(row.len(), 13);
+        assert_eq!(row.len(), 15);
         assert_eq!(row[0], g.to_string());
         let n = |i: usize| row[i].parse::<f64>().unwrap();
         // evaluated = added + replaced + rejected
@@ -248,7 +224,7 @@ fn bad_input_gets_one_line_and_exit_code_2() {
         (vec!["reference", "--preset", "nope"], "cully2019"),
     ];
     for (args, expect) in cases {
-        let out = aurora(&args);
+        let out = command(&args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert_eq!(
@@ -268,7 +244,9 @@ fn an_existing_run_is_kept_unless_forced() {
     let d = dir.to_str().unwrap();
     run_ok(&["run", "--generations", "5", "--seed", "1", "--out", d, "-q"]);
     let before = read(&dir, "archive.csv");
-    let out = aurora(&["run", "--generations", "5", "--seed", "2", "--out", d, "-q"]);
+    let out = command(&["run", "--generations", "5", "--seed", "2", "--out", d, "-q"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--force"));
     assert_eq!(read(&dir, "archive.csv"), before);
@@ -288,7 +266,7 @@ fn an_existing_run_is_kept_unless_forced() {
     let other = path(t.path(), "precious");
     std::fs::create_dir(&other).unwrap();
     std::fs::write(other.join("notes.txt"), "keep me").unwrap();
-    let out = aurora(&[
+    let out = command(&[
         "run",
         "--generations",
         "5",
@@ -296,7 +274,9 @@ fn an_existing_run_is_kept_unless_forced() {
         other.to_str().unwrap(),
         "-q",
         "--force",
-    ]);
+    ])
+    .output()
+    .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(
         std::fs::read_to_string(other.join("notes.txt")).unwrap(),

@@ -1,27 +1,11 @@
 //! Checkpoints, resume, interruption, sweeps and reproduction through the `aurora` binary.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
+
+mod common;
+use common::{command, run_ok, without_seconds};
 use std::time::{Duration, Instant};
-
-fn command(args: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_aurora"));
-    c.args(args).env(
-        "AURORA_CACHE_DIR",
-        Path::new(env!("CARGO_TARGET_TMPDIR")).join("aurora-cache"),
-    );
-    c
-}
-
-fn run_ok(args: &[&str]) -> Output {
-    let out = command(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "aurora {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
 
 fn spawn(args: &[&str]) -> Child {
     command(args)
@@ -39,7 +23,7 @@ fn fingerprint(dir: &Path) -> Vec<(String, String)> {
     };
     let metrics: String = read("metrics.csv")
         .lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string() + "\n")
+        .map(|l| without_seconds(l) + "\n")
         .collect();
     [
         "config.toml",
@@ -282,17 +266,24 @@ fn sweeps_skip_complete_runs_and_continue_stopped_ones() {
 fn reproduce_runs_every_variant_for_each_seed() {
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("repro");
-    run_ok(&[
+    // A tiny budget: 15 generations, 3-epoch trainings, a 10×10 pretraining grid.
+    let o = out.to_str().unwrap();
+    let args = [
         "reproduce",
         "--seeds",
         "2",
         "--generations",
         "15",
+        "--epochs",
+        "3",
+        "--set",
+        "pretrain_grid=10",
         "--out",
-        out.to_str().unwrap(),
+        o,
         "-q",
-    ]);
-    for variant in ["handcoded", "genotype"] {
+    ];
+    let printed = run_ok(&args);
+    for variant in ["handcoded", "genotype", "incremental", "pretrained"] {
         for seed in [1, 2] {
             let dir = out
                 .join("runs")
@@ -310,14 +301,26 @@ fn reproduce_runs_every_variant_for_each_seed() {
             );
         }
     }
-    let bad = command(&[
-        "reproduce",
-        "--variant",
-        "genotype",
-        "--out",
-        out.to_str().unwrap(),
-    ])
-    .output()
-    .unwrap();
+    // The comparison of the figures issue: one summary row per variant, each over 2 seeds.
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert_eq!(summary.lines().count(), 1 + 4, "{summary}");
+    assert!(
+        summary
+            .lines()
+            .skip(1)
+            .all(|l| l.split(',').nth(2) == Some("2")),
+        "{summary}"
+    );
+    assert!(out.join("klc_mean.png").exists() && out.join("size.svg").exists());
+    let table = String::from_utf8_lossy(&printed.stdout);
+    assert!(
+        table.contains("incremental") && table.contains("["),
+        "{table}"
+    );
+    // Run again: everything is complete, only the comparison is redone.
+    run_ok(&args);
+    let bad = command(&["reproduce", "--variant", "genotype", "--out", o])
+        .output()
+        .unwrap();
     assert_eq!(bad.status.code(), Some(2));
 }

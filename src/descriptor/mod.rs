@@ -1,6 +1,7 @@
 //! Behaviour-descriptor variants (spec section 3): how an evaluated individual gets the
-//! descriptor the archive works on. The learned variants (`incremental`, `pretrained`) add
-//! encoders that implement the same [`Describer`] trait.
+//! descriptor the archive works on. The fixed ones implement [`Describer`]; the learned
+//! variants (`incremental`, `pretrained`) describe through an encoder model
+//! ([`crate::encoder`]) that the search trains.
 
 use serde::{Deserialize, Serialize};
 
@@ -15,6 +16,25 @@ pub enum Variant {
     Handcoded,
     /// The genes themselves (or their phenotype, per the task's setting).
     Genotype,
+    /// The latent code of an encoder retrained on the archive during the run.
+    Incremental,
+    /// The latent code of an encoder trained once, on a genotype grid, before the run.
+    Pretrained,
+}
+
+impl Variant {
+    /// Whether descriptors come from a trained encoder.
+    pub fn is_learned(self) -> bool {
+        matches!(self, Variant::Incremental | Variant::Pretrained)
+    }
+}
+
+/// The encoder network of a learned variant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum EncoderKind {
+    /// The convolutional autoencoder of spec section 9 (AURORA-AE).
+    Ae,
 }
 
 /// Computes descriptors for a batch of evaluated individuals (all offspring of a generation
@@ -58,10 +78,11 @@ impl Describer for Genotype<'_> {
     }
 }
 
-/// The describer of a variant.
-pub fn describer<'a>(variant: Variant, task: &'a dyn Task) -> Box<dyn Describer + 'a> {
+/// The describer of a fixed variant; `None` for the learned ones.
+pub fn describer<'a>(variant: Variant, task: &'a dyn Task) -> Option<Box<dyn Describer + 'a>> {
     match variant {
-        Variant::Handcoded => Box::new(Handcoded),
-        Variant::Genotype => Box::new(Genotype { task }),
+        Variant::Handcoded => Some(Box::new(Handcoded)),
+        Variant::Genotype => Some(Box::new(Genotype { task })),
+        Variant::Incremental | Variant::Pretrained => None,
     }
 }

@@ -11,6 +11,20 @@ use super::config::{Config, Preset};
 use super::{reference_points, run, RunOptions};
 use crate::archive::index::{squared_distance, NeighbourIndex};
 use crate::descriptor::Variant;
+use crate::encoder::model::Model;
+use crate::encoder::train::{train, Procedure, TrainingConfig};
+use crate::task::Task;
+
+/// A group of measurements.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Suite {
+    /// Whole hand-coded and genotype runs, and the neighbour index.
+    Core,
+    /// Autoencoder training epochs and descriptor batches.
+    Encoder,
+    /// One whole incremental run at the configured budget (minutes).
+    LearnedRun,
+}
 
 /// What to measure.
 #[derive(Clone, Debug)]
@@ -18,6 +32,7 @@ pub struct BenchOptions {
     pub generations: u64,
     pub repeats: usize,
     pub threads: usize,
+    pub suites: Vec<Suite>,
 }
 
 fn median(mut xs: Vec<f64>) -> f64 {
@@ -87,6 +102,94 @@ fn index_throughput(n: usize) -> (f64, f64) {
 
 /// Runs the benchmark and prints its figures.
 pub fn bench(options: &BenchOptions) -> Result<()> {
+    for suite in &options.suites {
+        match suite {
+            Suite::Core => core(options)?,
+            Suite::Encoder => encoder(options),
+            Suite::LearnedRun => learned_run(options)?,
+        }
+    }
+    Ok(())
+}
+
+/// Epoch and inference timings of the autoencoder on ballistic trajectories.
+fn encoder(options: &BenchOptions) {
+    let task = Config::preset(Preset::Thesis, Variant::Handcoded).ballistic;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let trajectories: Vec<Vec<f64>> = std::iter::repeat_with(|| {
+        let genes = [
+            rng.random_range(0.001..0.999),
+            rng.random_range(0.001..0.999),
+        ];
+        task.evaluate(&genes)
+    })
+    .flatten()
+    .take(5000)
+    .map(|e| e.sensory)
+    .collect();
+    let data: Vec<&[f64]> = trajectories.iter().map(|t| t.as_slice()).collect();
+    println!(
+        "autoencoder (single thread), median of {}:",
+        options.repeats
+    );
+    for batch_size in [1, 256] {
+        let config = TrainingConfig {
+            epochs: 1,
+            batch_size,
+            ..TrainingConfig::preset(Procedure::Thesis)
+        };
+        let mut model = Model::initial(&mut rng, data.iter().copied());
+        let times: Vec<f64> = (0..options.repeats)
+            .map(|_| {
+                let t = Instant::now();
+                train(&mut model, &data, &config, false, &mut rng);
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        let secs = median(times);
+        println!(
+            "  one epoch over 5000 samples, batch {batch_size:>3}: {:8.1} ms ({:.1} µs per sample)",
+            secs * 1e3,
+            secs * 1e6 / 5000.0
+        );
+    }
+    let model = Model::initial(&mut rng, data.iter().copied());
+    let times: Vec<f64> = (0..options.repeats.max(20))
+        .map(|i| {
+            let batch = &data[(i * 200) % 4800..][..200];
+            let t = Instant::now();
+            let codes: Vec<_> = batch.iter().map(|d| model.encode(d)).collect();
+            std::hint::black_box(codes);
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    println!(
+        "  descriptors and reconstruction errors of 200 offspring: {:8.1} µs",
+        median(times) * 1e6
+    );
+}
+
+/// One whole incremental run at the thesis budget (or `generations`).
+fn learned_run(options: &BenchOptions) -> Result<()> {
+    let config = Config {
+        generations: options.generations,
+        ..Config::preset(Preset::Thesis, Variant::Incremental)
+    };
+    let (secs, size) = time_run(
+        &config,
+        &BenchOptions {
+            repeats: 1,
+            ..options.clone()
+        },
+    )?;
+    println!(
+        "incremental thesis run, {} generations x {} offspring, default settings: {secs:.1} s, final archive {size}",
+        config.generations, config.offspring
+    );
+    Ok(())
+}
+
+fn core(options: &BenchOptions) -> Result<()> {
     let g = options.generations;
     let config = |preset, variant, generations| Config {
         generations,

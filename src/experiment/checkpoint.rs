@@ -11,9 +11,11 @@
 //! | 4 | CRC-32 of the payload |
 //! | rest | payload: [`Checkpoint`] in `postcard` encoding |
 //!
-//! The payload holds the resolved configuration (as `config.toml` text), the metrics rows so
-//! far, and the search state (generation, id counter, RNG state, threshold, every member with
-//! its genes, sensory data, ground truth, descriptor and curiosity). The two newest
+//! The payload holds the resolved configuration (as `config.toml` text), the metrics rows and
+//! log lines so far, and the search state (generation, id counter, RNG state, threshold,
+//! every member with its genes, sensory data, ground truth, descriptor and curiosity, and
+//! the encoder's weights and scaler). Adagrad's accumulators are reset at every training,
+//! so no optimiser state outlives one and none is saved. The two newest
 //! checkpoints are kept, so a damaged newest one falls back to the one before.
 
 use std::borrow::Cow;
@@ -40,6 +42,8 @@ pub struct Checkpoint<'a> {
     pub config_toml: Cow<'a, str>,
     /// `metrics.csv` rows of the generations run so far.
     pub records: Cow<'a, [GenerationRecord]>,
+    /// Lines of `log.txt` so far.
+    pub log: Cow<'a, [String]>,
     pub search: SearchState<'a>,
 }
 
@@ -119,7 +123,7 @@ fn list(run_dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
             found.push((g, path));
         }
     }
-    found.sort_by(|a, b| b.0.cmp(&a.0));
+    found.sort_by_key(|f| std::cmp::Reverse(f.0));
     Ok(found)
 }
 
@@ -207,12 +211,14 @@ mod tests {
         Checkpoint {
             config_toml: Cow::Owned("seed = 1\n".into()),
             records: Cow::Owned(Vec::new()),
+            log: Cow::Owned(vec!["a line".into()]),
             search: SearchState {
                 generation,
                 next_id: 7,
                 rng: rand_chacha::ChaCha8Rng::seed_from_u64(3),
                 threshold: 0.01,
                 members: Cow::Owned(Vec::new()),
+                model: None,
             },
         }
     }

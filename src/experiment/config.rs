@@ -10,7 +10,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::archive::threshold::ThresholdRule;
 use crate::archive::{Batch, Rule, RuleParams};
-use crate::descriptor::Variant;
+use crate::descriptor::{EncoderKind, Variant};
+use crate::encoder::train::{Procedure, TrainingConfig};
 use crate::metrics::reference::ReferenceSpec;
 use crate::search::curiosity::Weights;
 use crate::search::mutation::{Bounding, Mutation};
@@ -97,8 +98,17 @@ pub struct Config {
     pub mutation_rate: f64,
     /// Drop children identical to their parent before evaluation (the thesis).
     pub discard_clones: bool,
-    /// Generations after which the learned variants retrain their encoder (spec section 7).
-    pub retrain_schedule: Vec<u64>,
+    /// The encoder of a learned variant (absent for the others).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub encoder: Option<EncoderKind>,
+    /// `incremental`: train the encoder on the initial population before generation 0
+    /// (the thesis; Cully's code starts with the untrained encoder).
+    pub train_initial: bool,
+    /// `incremental`: generations after which the encoder is retrained and the archive
+    /// re-inserted (spec section 7).
+    pub retrain_after: Vec<u64>,
+    /// `pretrained`: genotype-grid points per gene of its training set.
+    pub pretrain_grid: usize,
     /// Genotype-grid points per gene of the reference distribution.
     pub reference_grid: usize,
     /// Threshold l of the reference distribution's archive.
@@ -107,6 +117,8 @@ pub struct Config {
     pub reference_seed: u64,
     /// The ballistic task's gene mapping (spec section 1).
     pub ballistic: Ballistic,
+    /// How the encoder is trained (spec section 9).
+    pub training: TrainingConfig,
 }
 
 impl Config {
@@ -142,7 +154,9 @@ impl Config {
             threshold: 0.01,
             threshold_rule: match variant {
                 Variant::Handcoded => ThresholdRule::Fixed,
-                Variant::Genotype => ThresholdRule::Vat,
+                Variant::Genotype | Variant::Incremental | Variant::Pretrained => {
+                    ThresholdRule::Vat
+                }
             },
             vat_k: 60000.0,
             csc_alpha: 5e-6,
@@ -161,11 +175,14 @@ impl Config {
             mutation_eta: 10.0,
             mutation_rate: 0.1,
             discard_clones: thesis,
-            retrain_schedule: if thesis {
-                vec![0, 50, 150, 350, 750, 1550, 3150]
+            encoder: variant.is_learned().then_some(EncoderKind::Ae),
+            train_initial: thesis,
+            retrain_after: if thesis {
+                vec![50, 150, 350, 750, 1550, 3150]
             } else {
                 vec![1, 51, 151, 351, 751, 1551, 3151]
             },
+            pretrain_grid: 100,
             reference_grid: 300,
             reference_threshold: 0.01,
             reference_seed: 0,
@@ -186,6 +203,11 @@ impl Config {
                     genotype_descriptor: GenotypeDescriptor::Phenotype,
                 }
             },
+            training: TrainingConfig::preset(if thesis {
+                Procedure::Thesis
+            } else {
+                Procedure::Cully2019
+            }),
         }
     }
 
@@ -290,8 +312,46 @@ impl Config {
                 self.mutation_rate
             ));
         }
-        if self.retrain_schedule.windows(2).any(|w| w[0] >= w[1]) {
-            return fail("retrain_schedule must be strictly increasing".into());
+        if self.retrain_after.windows(2).any(|w| w[0] >= w[1]) {
+            return fail("retrain_after must be strictly increasing".into());
+        }
+        if self.variant.is_learned() != self.encoder.is_some() {
+            return fail(match self.encoder {
+                Some(_) => format!(
+                    "encoder is set but variant `{}` has no encoder; remove it or use --variant incremental|pretrained",
+                    crate::experiment::enum_name(&self.variant)
+                ),
+                None => "a learned variant needs an encoder (--encoder ae)".into(),
+            });
+        }
+        if self.pretrain_grid < 2 {
+            return fail(format!(
+                "pretrain_grid must be at least 2 (got {})",
+                self.pretrain_grid
+            ));
+        }
+        let t = &self.training;
+        if t.epochs < 1 || t.batch_size < 1 || t.splits < 1 || t.early_stop_window < 1 {
+            return fail("training.epochs, training.batch_size, training.splits and training.early_stop_window must be at least 1".into());
+        }
+        if t.max_epochs < 1 || t.check_every < 1 || t.trend_window < 2 {
+            return fail("training.max_epochs and training.check_every must be at least 1, training.trend_window at least 2".into());
+        }
+        if !(t.learning_rate > 0.0
+            && t.lr_decay > 0.0
+            && t.clip_norm > 0.0
+            && t.adagrad_initial > 0.0)
+        {
+            return fail(
+                "training.learning_rate, lr_decay, clip_norm and adagrad_initial must be > 0"
+                    .into(),
+            );
+        }
+        if !(0.0..1.0).contains(&t.validation_fraction) {
+            return fail(format!(
+                "training.validation_fraction must be in [0, 1) (got {})",
+                t.validation_fraction
+            ));
         }
         if self.reference_grid < 2 {
             return fail(format!(
@@ -456,8 +516,16 @@ mod tests {
         );
         assert_eq!((t.discard_clones, c.discard_clones), (true, false));
         assert_eq!((t.initial_batches, c.initial_batches), (1, 2));
-        assert_eq!(t.retrain_schedule[1], 50);
-        assert_eq!(c.retrain_schedule[0], 1);
+        assert_eq!((t.retrain_after[0], t.train_initial), (50, true));
+        assert_eq!((c.retrain_after[0], c.train_initial), (1, false));
+        assert_eq!(t.training.procedure, Procedure::Thesis);
+        assert_eq!(c.training.procedure, Procedure::Cully2019);
+        assert_eq!(t.encoder, None);
+        let i = Config::preset(Preset::Thesis, Variant::Incremental);
+        assert_eq!(
+            (i.encoder, i.threshold_rule),
+            (Some(EncoderKind::Ae), ThresholdRule::Vat)
+        );
         assert_eq!(
             (c.ballistic.gene_offset, c.ballistic.gene_scale),
             (0.1, 0.8)

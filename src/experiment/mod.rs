@@ -17,11 +17,11 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::metrics::{reference, GroundTruthHistogram};
-use crate::search::{GenerationStats, Search};
+use crate::search::{GenerationStats, Search, TrainingEvent};
 use crate::UsageError;
 use checkpoint::Checkpoint;
 use config::Config;
-use output::{archive_csv, atomic_write, metrics_csv, GenerationRecord};
+use output::{archive_csv, atomic_write, metrics_csv, training_csv, GenerationRecord};
 
 /// How a run is carried out (none of it changes the results).
 #[derive(Clone, Debug)]
@@ -38,6 +38,8 @@ pub struct RunOptions {
     pub checkpoint_every: u64,
     /// Keep the checkpoints of a completed run (they are removed by default).
     pub keep_checkpoints: bool,
+    /// Draw the run's figures into `DIR/figures/` when it completes.
+    pub figures: bool,
 }
 
 impl Default for RunOptions {
@@ -49,6 +51,7 @@ impl Default for RunOptions {
             threads: 0,
             checkpoint_every: 100,
             keep_checkpoints: false,
+            figures: true,
         }
     }
 }
@@ -169,6 +172,8 @@ fn record(stats: &GenerationStats, seconds: f64) -> GenerationRecord {
         replaced: stats.replaced,
         rejected: stats.rejected,
         seconds,
+        rmse: stats.rmse,
+        dropped: stats.dropped,
     }
 }
 
@@ -211,6 +216,7 @@ fn worker_pool(threads: usize) -> Result<rayon::ThreadPool> {
 
 /// Runs a configuration to the end and writes its run directory.
 pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
+    let start = Instant::now();
     let dir = options
         .out
         .clone()
@@ -220,12 +226,20 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
     let reference = reference_histogram(config, &dir)?;
     let pool = worker_pool(options.threads)?;
     let search = Search::new(config, &pool, &reference);
-    drive(&dir, config, search, Vec::new(), options)
+    drive(&dir, config, search, Progress::default(), start, options)
+}
+
+/// What a run has written so far besides its search state.
+#[derive(Clone, Debug, Default)]
+struct Progress {
+    records: Vec<GenerationRecord>,
+    log: Vec<String>,
 }
 
 /// Continues a run from its newest intact checkpoint (or, when it has none, runs it again
 /// from its `config.toml`, which gives the same results). `Ok(None)`: it was complete.
 pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
+    let start = Instant::now();
     if !dir.join("config.toml").is_file() {
         return Err(UsageError(format!(
             "{} holds no run (no config.toml); start one with `aurora run --out {}`",
@@ -237,10 +251,13 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
     if is_complete(dir) {
         return Ok(None);
     }
-    let (config, records, state) = match checkpoint::latest_good(dir)? {
+    let (config, progress, state) = match checkpoint::latest_good(dir)? {
         Some(c) => (
             Config::parse(&c.config_toml)?,
-            c.records.into_owned(),
+            Progress {
+                records: c.records.into_owned(),
+                log: c.log.into_owned(),
+            },
             Some(c.search),
         ),
         None => {
@@ -252,7 +269,7 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
             }
             (
                 Config::resolve(Some(&dir.join("config.toml")), toml::Table::new())?,
-                Vec::new(),
+                Progress::default(),
                 None,
             )
         }
@@ -263,7 +280,7 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
         Some(state) => Search::restore(&config, &pool, &reference, state),
         None => Search::new(&config, &pool, &reference),
     };
-    drive(dir, &config, search, records, options).map(Some)
+    drive(dir, &config, search, progress, start, options).map(Some)
 }
 
 /// Runs the remaining generations of a search, checkpointing as it goes, and writes the
@@ -272,12 +289,17 @@ fn drive(
     dir: &Path,
     config: &Config,
     mut search: Search,
-    mut records: Vec<GenerationRecord>,
+    progress: Progress,
+    start: Instant,
     options: &RunOptions,
 ) -> Result<RunSummary> {
+    let Progress {
+        mut records,
+        mut log,
+    } = progress;
     let config_toml = config.to_toml();
     let mut writer = checkpoint::Writer::default();
-    let mut save = |search: &Search, records: &[GenerationRecord]| -> Result<()> {
+    let mut save = |search: &Search, records: &[GenerationRecord], log: &[String]| -> Result<()> {
         if options.checkpoint_every == 0 {
             return Ok(());
         }
@@ -286,17 +308,22 @@ fn drive(
             &Checkpoint {
                 config_toml: Cow::Borrowed(&config_toml),
                 records: Cow::Borrowed(records),
+                log: Cow::Borrowed(log),
                 search: search.state(),
             },
         )
     };
+    // Seconds go on from where a resumed run stopped; the clock started with the run (or
+    // the resume), so pretraining and the initial training count.
     let offset = records.last().map_or(0.0, |r| r.seconds);
-    let start = Instant::now();
     let bar = progress_bar(config.generations, options.quiet);
     bar.set_position(search.generation);
     let mut generations = || -> Result<()> {
         if search.generation == 0 {
-            save(&search, &records)?;
+            for event in search.take_trainings() {
+                record_training(dir, &event, &mut log, &bar)?;
+            }
+            save(&search, &records, &log)?;
         }
         while search.generation < config.generations {
             let stats = search.step();
@@ -304,18 +331,22 @@ fn drive(
             bar.set_message(format!("archive {} | KLC {:.4}", rec.size, rec.klc_mean));
             bar.inc(1);
             records.push(rec);
-            if stats.generation == 0 {
-                write_snapshot(dir, &search, 0)?;
+            let trainings = search.take_trainings();
+            for event in &trainings {
+                record_training(dir, event, &mut log, &bar)?;
+            }
+            if stats.generation == 0 || !trainings.is_empty() {
+                write_snapshot(dir, &search, stats.generation)?;
             }
             let done = search.generation;
             if done.is_multiple_of(METRICS_FLUSH_EVERY) {
                 atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
             }
             let stop = STOP.load(Ordering::SeqCst);
-            if stop
-                || (options.checkpoint_every > 0 && done.is_multiple_of(options.checkpoint_every))
-            {
-                save(&search, &records)?;
+            let periodic =
+                options.checkpoint_every > 0 && done.is_multiple_of(options.checkpoint_every);
+            if stop || periodic || !trainings.is_empty() {
+                save(&search, &records, &log)?;
             }
             if stop {
                 atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
@@ -353,6 +384,11 @@ fn drive(
     if !options.keep_checkpoints {
         checkpoint::remove_all(dir)?;
     }
+    if options.figures {
+        crate::plot::draw_run(dir).context(
+            "the run is complete, but its figures failed (redraw them with `aurora plot`)",
+        )?;
+    }
     let last = records.pop().expect("at least one generation");
     if !options.quiet {
         eprintln!(
@@ -369,6 +405,36 @@ fn drive(
         dir: dir.to_path_buf(),
         last,
     })
+}
+
+/// Writes a training's `training-<generation>.csv` and `model-<generation>.json`, and adds
+/// its line to `log.txt` (and to the terminal).
+fn record_training(
+    dir: &Path,
+    event: &TrainingEvent,
+    log: &mut Vec<String>,
+    bar: &ProgressBar,
+) -> Result<()> {
+    let g = event.generation;
+    atomic_write(
+        &dir.join(format!("training-{g}.csv")),
+        training_csv(&event.report).as_bytes(),
+    )?;
+    event.model.save(&dir.join(format!("model-{g}.json")))?;
+    let what = match &event.report.abandoned {
+        Some(reason) => format!("training failed: {reason}"),
+        None => format!("trained for {} epochs", event.report.epochs.len()),
+    };
+    let dropped = event
+        .dropped
+        .map(|d| format!("; re-insertion dropped {d} members"))
+        .unwrap_or_default();
+    let line = format!("generation {g}: {what}{dropped}");
+    bar.println(&line);
+    log.push(line);
+    let mut text = log.join("\n");
+    text.push('\n');
+    atomic_write(&dir.join("log.txt"), text.as_bytes())
 }
 
 /// Saves the archive as it stands into `archives/g<generation>.csv` (for the figures).

@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use crate::archive::Individual;
 
 /// Header of `metrics.csv`.
-pub const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds";
+pub const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped";
 
 /// Shortest decimal form that parses back to the same `f64` (e.g. `0.1`, `1e-10`).
 pub fn format_f64(v: f64) -> String {
@@ -68,13 +68,17 @@ pub struct GenerationRecord {
     /// Wall-clock seconds since the run started (the one column that varies between
     /// otherwise identical runs).
     pub seconds: f64,
+    /// Mean reconstruction RMSE of the live offspring (empty without an encoder).
+    pub rmse: Option<f64>,
+    /// Members dropped by a re-insertion after retraining (empty in other generations).
+    pub dropped: Option<usize>,
 }
 
 impl GenerationRecord {
     pub fn csv_row(&self) -> String {
         let f = format_f64;
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             self.generation,
             self.size,
             f(self.threshold),
@@ -88,8 +92,33 @@ impl GenerationRecord {
             self.replaced,
             self.rejected,
             f(self.seconds),
+            self.rmse.map(f).unwrap_or_default(),
+            self.dropped.map(|d| d.to_string()).unwrap_or_default(),
         )
     }
+}
+
+/// `training-<generation>.csv` of one training: `epoch,split,train_loss,validation_loss,
+/// learning_rate,note`, the note saying on its last row why a training was abandoned.
+pub fn training_csv(report: &crate::encoder::train::TrainingReport) -> String {
+    let mut out = String::from("epoch,split,train_loss,validation_loss,learning_rate,note\n");
+    let last = report.epochs.len().saturating_sub(1);
+    for (i, e) in report.epochs.iter().enumerate() {
+        let note = match &report.abandoned {
+            Some(reason) if i == last => reason.replace(',', ";"),
+            _ => String::new(),
+        };
+        out.push_str(&format!(
+            "{},{},{},{},{},{}\n",
+            e.epoch,
+            e.split,
+            format_f64(e.train_loss),
+            format_f64(e.validation_loss),
+            format_f64(e.learning_rate),
+            note
+        ));
+    }
+    out
 }
 
 /// `metrics.csv` for the rows so far.

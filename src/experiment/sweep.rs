@@ -15,12 +15,11 @@
 //! ```
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use rayon::prelude::*;
 
 use super::config::{one_line, Config};
 use super::{is_complete, resume, run, RunOptions, RunSummary, STOP};
@@ -237,40 +236,49 @@ impl Sweep {
             bar
         };
         let failures = Mutex::new(Vec::new());
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(jobs)
-            .build()
-            .context("cannot start the sweep's worker threads")?;
-        pool.install(|| {
-            todo.par_iter().for_each(|r| {
-                if STOP.load(Ordering::SeqCst) {
-                    return;
-                }
-                let dir = runs_dir.join(&r.name);
-                let run_options = RunOptions {
-                    out: Some(dir.clone()),
-                    quiet: true,
-                    threads: 1,
-                    ..options.clone()
-                };
-                let result: Result<Option<RunSummary>> = if dir.join("config.toml").exists() {
-                    resume(&dir, &run_options)
-                } else {
-                    run(&r.config, &run_options).map(Some)
-                };
-                match result {
-                    Ok(Some(s)) => bar.println(format!(
-                        "done {}: archive {}, KLC mean {:.4}, {:.1} s",
-                        r.name, s.last.size, s.last.klc_mean, s.last.seconds
-                    )),
-                    Ok(None) => {}
-                    Err(e) => failures
-                        .lock()
-                        .expect("no panics while holding the lock")
-                        .push(format!("{}: {}", r.name, one_line(&format!("{e:#}")))),
-                }
-                bar.inc(1);
-            })
+        let jobs = if jobs == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            jobs
+        };
+        // Plain threads pulling runs off a shared counter: a rayon pool here would let a
+        // worker waiting on its run's evaluation pool steal a whole other run onto its stack.
+        let next = AtomicUsize::new(0);
+        let work = || loop {
+            let i = next.fetch_add(1, Ordering::SeqCst);
+            let Some(r) = todo.get(i) else { break };
+            if STOP.load(Ordering::SeqCst) {
+                break;
+            }
+            let dir = runs_dir.join(&r.name);
+            let run_options = RunOptions {
+                out: Some(dir.clone()),
+                quiet: true,
+                threads: 1,
+                ..options.clone()
+            };
+            let result: Result<Option<RunSummary>> = if dir.join("config.toml").exists() {
+                resume(&dir, &run_options)
+            } else {
+                run(&r.config, &run_options).map(Some)
+            };
+            match result {
+                Ok(Some(s)) => bar.println(format!(
+                    "done {}: archive {}, KLC mean {:.4}, {:.1} s",
+                    r.name, s.last.size, s.last.klc_mean, s.last.seconds
+                )),
+                Ok(None) => {}
+                Err(e) => failures
+                    .lock()
+                    .expect("no panics while holding the lock")
+                    .push(format!("{}: {}", r.name, one_line(&format!("{e:#}")))),
+            }
+            bar.inc(1);
+        };
+        std::thread::scope(|scope| {
+            for _ in 0..jobs.min(todo.len()) {
+                scope.spawn(work);
+            }
         });
         bar.finish_and_clear();
         if STOP.load(Ordering::SeqCst) {

@@ -13,7 +13,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::archive::threshold::{container_size_control, volume_adaptive, ThresholdRule};
 use crate::archive::{Archive, Batch, Individual, Outcome};
-use crate::descriptor::{describer, Describer};
+use crate::descriptor::{describer, Describer, Variant};
+use crate::encoder::model::Model;
+use crate::encoder::train::{train, TrainingReport};
 use crate::experiment::config::{Config, Initialisation};
 use crate::metrics::{Coverage, GroundTruthHistogram};
 use crate::task::Task;
@@ -31,13 +33,33 @@ pub struct GenerationStats {
     pub replaced: usize,
     /// Rejected by the archive rule, plus dead throws.
     pub rejected: usize,
+    /// Mean reconstruction RMSE of the generation's live offspring (learned variants).
+    pub rmse: Option<f64>,
+    /// Members dropped by the re-insertion after a retraining in this generation.
+    pub dropped: Option<usize>,
+}
+
+/// A training of the encoder, for the run directory to record.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainingEvent {
+    /// The generation it followed (0 also for the trainings before the first generation).
+    pub generation: u64,
+    pub report: TrainingReport,
+    /// Members dropped by the re-insertion that followed (none before generation 0).
+    pub dropped: Option<usize>,
+    /// The model as it stands after the training.
+    pub model: Model,
 }
 
 /// A running search: the state of one run between generations.
 pub struct Search<'a> {
     config: &'a Config,
     task: &'a dyn Task,
-    describer: Box<dyn Describer + 'a>,
+    /// The fixed describer, or `None` for a learned variant (which describes with `model`).
+    describer: Option<Box<dyn Describer + 'a>>,
+    model: Option<Model>,
+    /// Trainings not yet handed to the run directory.
+    trainings: Vec<TrainingEvent>,
     pool: &'a rayon::ThreadPool,
     reference: &'a GroundTruthHistogram,
     pub archive: Archive,
@@ -61,6 +83,8 @@ pub struct SearchState<'a> {
     pub threshold: f64,
     /// The archive's members in slot order, sensory data included.
     pub members: Cow<'a, [Individual]>,
+    /// The encoder's weights and scaler (learned variants).
+    pub model: Option<Cow<'a, Model>>,
 }
 
 /// A child waiting for evaluation, with the parent it came from.
@@ -94,6 +118,7 @@ impl<'a> Search<'a> {
         search.next_id = state.next_id;
         search.rng = state.rng;
         search.archive.threshold = state.threshold;
+        search.model = state.model.map(Cow::into_owned);
         for member in state.members.into_owned() {
             search.archive.push_unchecked(member);
         }
@@ -115,7 +140,18 @@ impl<'a> Search<'a> {
             rng: self.rng.clone(),
             threshold: self.archive.threshold,
             members: Cow::Borrowed(self.archive.members()),
+            model: self.model.as_ref().map(Cow::Borrowed),
         }
+    }
+
+    /// Trainings since the last call, oldest first.
+    pub fn take_trainings(&mut self) -> Vec<TrainingEvent> {
+        std::mem::take(&mut self.trainings)
+    }
+
+    /// The encoder of a learned variant.
+    pub fn model(&self) -> Option<&Model> {
+        self.model.as_ref()
     }
 
     fn empty(
@@ -125,15 +161,16 @@ impl<'a> Search<'a> {
     ) -> Self {
         let task = config.task();
         let describer = describer(config.variant, task);
-        let archive = Archive::new(
-            describer.dimension(),
-            config.rule_params(),
-            config.threshold,
-        );
+        let dimension = describer
+            .as_ref()
+            .map_or(crate::encoder::network::LATENT, |d| d.dimension());
+        let archive = Archive::new(dimension, config.rule_params(), config.threshold);
         Self {
             config,
             task,
             describer,
+            model: None,
+            trainings: Vec::new(),
             pool,
             reference,
             archive,
@@ -145,16 +182,40 @@ impl<'a> Search<'a> {
     }
 
     fn initialise(&mut self) {
-        let batches: Vec<Vec<Individual>> = (0..self.config.initial_batches)
+        let config = self.config;
+        if config.variant == Variant::Pretrained {
+            self.pretrain();
+        }
+        let mut batches: Vec<Vec<Individual>> = (0..config.initial_batches)
             .map(|_| {
-                let mut batch: Vec<Individual> = (0..self.config.initial_population)
+                (0..config.initial_population)
                     .map(|_| self.random_live_individual())
-                    .collect();
-                self.describer.describe(&mut batch);
-                batch
+                    .collect()
             })
             .collect();
-        if self.config.threshold_rule == ThresholdRule::Vat {
+        if config.variant == Variant::Incremental {
+            let data: Vec<&[f64]> = batches
+                .iter()
+                .flatten()
+                .map(|i| i.evaluation.sensory.as_slice())
+                .collect();
+            let mut model = Model::initial(&mut self.rng, data.iter().copied());
+            if config.train_initial {
+                let report = train(&mut model, &data, &config.training, true, &mut self.rng);
+                self.trainings.push(TrainingEvent {
+                    generation: 0,
+                    report,
+                    dropped: None,
+                    model: model.clone(),
+                });
+            }
+            self.model = Some(model);
+        }
+        for batch in &mut batches {
+            self.describe(batch);
+        }
+        // The incremental variant keeps l = `threshold` until its first retraining.
+        if config.threshold_rule == ThresholdRule::Vat && config.variant != Variant::Incremental {
             // Set once from the initial population; with `archive-rule` initialisation, from
             // all drawn candidates, since the rule needs l before they can enter.
             let descriptors: Vec<&[f64]> = batches
@@ -162,10 +223,10 @@ impl<'a> Search<'a> {
                 .flatten()
                 .map(|i| i.descriptor.as_slice())
                 .collect();
-            self.archive.threshold = volume_adaptive(&descriptors, self.config.vat_k);
+            self.archive.threshold = volume_adaptive(&descriptors, config.vat_k);
         }
         for batch in batches {
-            match self.config.initialisation {
+            match config.initialisation {
                 Initialisation::AsIs => batch
                     .into_iter()
                     .for_each(|i| self.archive.push_unchecked(i)),
@@ -174,12 +235,105 @@ impl<'a> Search<'a> {
                 }
             }
         }
+        self.rebuild_histogram();
+    }
+
+    fn rebuild_histogram(&mut self) {
         self.histogram = GroundTruthHistogram::from_points(
             self.archive
                 .members()
                 .iter()
                 .map(|m| &m.evaluation.ground_truth),
         );
+    }
+
+    /// `pretrained`: trains a fresh encoder for E epochs on the live throws of a uniform
+    /// genotype grid, without validation (spec section 9).
+    fn pretrain(&mut self) {
+        let grid =
+            crate::task::genotype_grid_2d(self.task.gene_bounds(), self.config.pretrain_grid);
+        let task = self.task;
+        let evaluations: Vec<_> = self
+            .pool
+            .install(|| grid.par_iter().filter_map(|g| task.evaluate(g)).collect());
+        let data: Vec<&[f64]> = evaluations.iter().map(|e| e.sensory.as_slice()).collect();
+        let mut model = Model::initial(&mut self.rng, data.iter().copied());
+        let report = train(
+            &mut model,
+            &data,
+            &self.config.training,
+            false,
+            &mut self.rng,
+        );
+        self.trainings.push(TrainingEvent {
+            generation: 0,
+            report,
+            dropped: None,
+            model: model.clone(),
+        });
+        self.model = Some(model);
+    }
+
+    /// Fills the descriptors of `batch`; for a learned variant also returns the batch's mean
+    /// reconstruction RMSE. Encoding runs in parallel (each sample on its own, so the result
+    /// does not depend on the thread count).
+    fn describe(&self, batch: &mut [Individual]) -> Option<f64> {
+        match (&self.describer, &self.model) {
+            (Some(d), _) => {
+                d.describe(batch);
+                None
+            }
+            (None, Some(model)) => {
+                let encodings: Vec<_> = self.pool.install(|| {
+                    batch
+                        .par_iter()
+                        .map(|i| model.encode(&i.evaluation.sensory))
+                        .collect()
+                });
+                for (ind, e) in batch.iter_mut().zip(&encodings) {
+                    ind.descriptor = e.latent.to_vec();
+                }
+                (!encodings.is_empty())
+                    .then(|| encodings.iter().map(|e| e.rmse).sum::<f64>() / encodings.len() as f64)
+            }
+            (None, None) => unreachable!("a learned variant has its model before describing"),
+        }
+    }
+
+    /// Retrains the encoder on the archive, re-encodes every member, resets l by VAT and
+    /// re-inserts the members one by one (spec section 8). Returns the members dropped.
+    fn retrain(&mut self) -> usize {
+        let config = self.config;
+        let mut model = self.model.take().expect("incremental variant has a model");
+        let data: Vec<&[f64]> = self
+            .archive
+            .members()
+            .iter()
+            .map(|m| m.evaluation.sensory.as_slice())
+            .collect();
+        let report = train(&mut model, &data, &config.training, true, &mut self.rng);
+        let abandoned = report.abandoned.is_some();
+        self.model = Some(model);
+        let before = self.archive.len();
+        if !abandoned {
+            let mut members = self.archive.take_members();
+            self.describe(&mut members);
+            if config.threshold_rule == ThresholdRule::Vat {
+                let descriptors: Vec<&[f64]> =
+                    members.iter().map(|m| m.descriptor.as_slice()).collect();
+                self.archive.threshold = volume_adaptive(&descriptors, config.vat_k);
+            }
+            self.archive.insert_batch(members, Batch::Sequential);
+            self.rebuild_histogram();
+        }
+        let dropped = before - self.archive.len();
+        self.trainings.push(TrainingEvent {
+            generation: self.generation,
+            report,
+            dropped: Some(dropped),
+            model: self.model.clone().expect("model put back"),
+        });
+        dropped
     }
 
     /// Uniform random genes until the task says the controller is alive.
@@ -254,7 +408,7 @@ impl<'a> Search<'a> {
                 }
             }
         }
-        self.describer.describe(&mut live);
+        let rmse = self.describe(&mut live);
         let grounds: Vec<[f64; 2]> = live.iter().map(|i| i.evaluation.ground_truth).collect();
         let outcomes = self.archive.insert_batch(live, config.batch);
 
@@ -292,6 +446,10 @@ impl<'a> Search<'a> {
             );
         }
 
+        let dropped = (config.variant == Variant::Incremental
+            && config.retrain_after.binary_search(&self.generation).is_ok())
+        .then(|| self.retrain());
+
         let stats = GenerationStats {
             generation: self.generation,
             size: self.archive.len(),
@@ -301,6 +459,8 @@ impl<'a> Search<'a> {
             added,
             replaced,
             rejected: offspring_evaluated - added - replaced,
+            rmse,
+            dropped,
         };
         self.generation += 1;
         stats

@@ -1,0 +1,492 @@
+//! Training the autoencoder (spec section 9): Adagrad with its accumulators reset at each
+//! training, learning rate `lr·decay^(epoch/E)`, global-norm clipping, warm start, and the
+//! two procedures of the presets.
+
+use rand::seq::SliceRandom;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::model::{Model, Scaler};
+use super::network::{self, Trace, INPUT, PARAMETERS};
+
+/// Which training procedure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Procedure {
+    /// 5 random 75/25 splits, per-epoch early stopping on a 50-epoch mean (the thesis).
+    Thesis,
+    /// Full batch, up to 25 000 epochs per split, trend check every 100 epochs (Cully).
+    #[value(name = "cully2019")]
+    #[serde(rename = "cully2019")]
+    Cully2019,
+}
+
+/// Hyper-parameters of a training; the `[training]` table of a run's config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingConfig {
+    pub procedure: Procedure,
+    /// Epoch cap E (per split for `thesis`; it also sets the learning-rate decay).
+    pub epochs: u64,
+    /// Samples per optimiser step (`thesis`; the thesis used 1). `cully2019` is full batch.
+    pub batch_size: usize,
+    /// Initial learning rate.
+    pub learning_rate: f64,
+    /// The learning rate is `learning_rate · lr_decay^(epoch / epochs)`.
+    pub lr_decay: f64,
+    /// Gradients are scaled down to this global norm when above it.
+    pub clip_norm: f64,
+    /// Starting value of Adagrad's accumulators.
+    pub adagrad_initial: f64,
+    /// Random train/validation splits per training.
+    pub splits: usize,
+    /// Fraction of a split held out for validation.
+    pub validation_fraction: f64,
+    /// `thesis` early stopping: the window of validation losses whose mean must not rise.
+    pub early_stop_window: usize,
+    /// `cully2019`: epoch cap of each split.
+    pub max_epochs: u64,
+    /// `cully2019`: epochs between early-stopping checks.
+    pub check_every: u64,
+    /// `cully2019`: validation losses (one per check) in the trend window.
+    pub trend_window: usize,
+    /// `cully2019`: datasets up to this size train and validate on all of it.
+    pub small_dataset: usize,
+}
+
+impl TrainingConfig {
+    pub fn preset(procedure: Procedure) -> Self {
+        Self {
+            procedure,
+            epochs: 500,
+            batch_size: 1,
+            learning_rate: 0.1,
+            lr_decay: 0.9,
+            clip_norm: 5.0,
+            adagrad_initial: 0.1,
+            splits: 5,
+            validation_fraction: 0.25,
+            early_stop_window: 50,
+            max_epochs: 25_000,
+            check_every: 100,
+            trend_window: 5,
+            small_dataset: 500,
+        }
+    }
+}
+
+/// One line of `training-<generation>.csv`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochRecord {
+    /// Epoch within this training, from 0.
+    pub epoch: u64,
+    pub split: usize,
+    /// Mean over the epoch's training samples of their summed squared error.
+    pub train_loss: f64,
+    /// Sum over validation samples of their mean squared error (NaN without validation).
+    pub validation_loss: f64,
+    pub learning_rate: f64,
+}
+
+/// What a training did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainingReport {
+    pub epochs: Vec<EpochRecord>,
+    /// Set when the loss became NaN or infinite: the training was abandoned and the weights
+    /// from before it kept.
+    pub abandoned: Option<String>,
+}
+
+/// Adagrad state for one training.
+struct Adagrad {
+    accumulators: Vec<f64>,
+}
+
+impl Adagrad {
+    fn new(initial: f64) -> Self {
+        Self {
+            accumulators: vec![initial; PARAMETERS],
+        }
+    }
+
+    /// Clips `grads` to the global norm `clip` and takes one step (TensorFlow's Adagrad: no
+    /// ε). Returns false, changing nothing, when the gradient is not finite.
+    fn step(&mut self, params: &mut [f64], grads: &[f64], lr: f64, clip: f64) -> bool {
+        let norm = network::dot(grads, grads).sqrt();
+        if !norm.is_finite() {
+            return false;
+        }
+        let scale = if norm > clip { clip / norm } else { 1.0 };
+        for i in 0..params.len() {
+            let g = grads[i] * scale;
+            let a = self.accumulators[i] + g * g;
+            self.accumulators[i] = a;
+            params[i] -= lr * g / a.sqrt();
+        }
+        true
+    }
+}
+
+/// Mean over `batch` of the summed squared error, and its gradient into `grads`.
+fn batch_gradient(
+    params: &[f64],
+    data: &[Vec<f64>],
+    batch: &[usize],
+    grads: &mut [f64],
+    tr: &mut Trace,
+) -> f64 {
+    grads.iter_mut().for_each(|g| *g = 0.0);
+    let w = 1.0 / batch.len() as f64;
+    let mut loss = 0.0;
+    for &i in batch {
+        network::forward(params, &data[i], tr);
+        loss += network::squared_error(&tr.output, &data[i]);
+        network::backward(params, tr, &data[i], w, grads);
+    }
+    loss * w
+}
+
+/// Sum over `set` of each sample's mean squared error.
+fn validation_loss(params: &[f64], data: &[Vec<f64>], set: &[usize], tr: &mut Trace) -> f64 {
+    set.iter()
+        .map(|&i| {
+            network::forward(params, &data[i], tr);
+            network::squared_error(&tr.output, &data[i]) / INPUT as f64
+        })
+        .sum()
+}
+
+/// Trains `model` on raw trajectories, warm-starting from its weights and refitting its
+/// scaler. Without `validate` (the pretrained dataset) it runs E epochs on all the data.
+pub fn train<R: Rng>(
+    model: &mut Model,
+    trajectories: &[&[f64]],
+    config: &TrainingConfig,
+    validate: bool,
+    rng: &mut R,
+) -> TrainingReport {
+    let before = model.clone();
+    model.scaler = Scaler::fit(trajectories.iter().copied());
+    let data: Vec<Vec<f64>> = trajectories.iter().map(|t| model.scaler.scale(t)).collect();
+    let mut report = TrainingReport {
+        epochs: Vec::new(),
+        abandoned: None,
+    };
+    let mut run = Run {
+        model,
+        data: &data,
+        config,
+        optimiser: Adagrad::new(config.adagrad_initial),
+        grads: vec![0.0; PARAMETERS],
+        trace: Trace::default(),
+        report: &mut report,
+    };
+    let finished = match config.procedure {
+        Procedure::Thesis => run.thesis(validate, rng),
+        Procedure::Cully2019 => run.cully(validate, rng),
+    };
+    if let Err(reason) = finished {
+        *model = before;
+        report.abandoned = Some(reason);
+    }
+    report
+}
+
+/// The state of one training in progress.
+struct Run<'a> {
+    model: &'a mut Model,
+    data: &'a [Vec<f64>],
+    config: &'a TrainingConfig,
+    optimiser: Adagrad,
+    grads: Vec<f64>,
+    trace: Trace,
+    report: &'a mut TrainingReport,
+}
+
+impl Run<'_> {
+    fn learning_rate(&self) -> f64 {
+        let epoch = self.report.epochs.len() as f64;
+        self.config.learning_rate * self.config.lr_decay.powf(epoch / self.config.epochs as f64)
+    }
+
+    /// One epoch over `train` in shuffled order, `batch` samples per step; then the
+    /// validation loss. Err when a loss is not finite.
+    fn epoch<R: Rng>(
+        &mut self,
+        split: usize,
+        train: &mut [usize],
+        validation: &[usize],
+        batch: usize,
+        rng: &mut R,
+    ) -> Result<f64, String> {
+        let lr = self.learning_rate();
+        train.shuffle(rng);
+        let mut total = 0.0;
+        for chunk in train.chunks(batch) {
+            let loss = batch_gradient(
+                &self.model.parameters,
+                self.data,
+                chunk,
+                &mut self.grads,
+                &mut self.trace,
+            );
+            if !loss.is_finite()
+                || !self.optimiser.step(
+                    &mut self.model.parameters,
+                    &self.grads,
+                    lr,
+                    self.config.clip_norm,
+                )
+            {
+                return Err(self.abandon(split, loss, lr));
+            }
+            total += loss * chunk.len() as f64;
+        }
+        let train_loss = total / train.len() as f64;
+        let validation_loss = if validation.is_empty() {
+            f64::NAN
+        } else {
+            validation_loss(
+                &self.model.parameters,
+                self.data,
+                validation,
+                &mut self.trace,
+            )
+        };
+        if !validation.is_empty() && !validation_loss.is_finite() {
+            return Err(self.abandon(split, validation_loss, lr));
+        }
+        self.report.epochs.push(EpochRecord {
+            epoch: self.report.epochs.len() as u64,
+            split,
+            train_loss,
+            validation_loss,
+            learning_rate: lr,
+        });
+        Ok(validation_loss)
+    }
+
+    fn abandon(&mut self, split: usize, loss: f64, lr: f64) -> String {
+        self.report.epochs.push(EpochRecord {
+            epoch: self.report.epochs.len() as u64,
+            split,
+            train_loss: loss,
+            validation_loss: f64::NAN,
+            learning_rate: lr,
+        });
+        format!(
+            "the loss became {loss} at epoch {}; training abandoned, previous weights kept",
+            self.report.epochs.len() - 1
+        )
+    }
+
+    /// A random split of the dataset: (training indices, validation indices).
+    fn split<R: Rng>(&self, rng: &mut R) -> (Vec<usize>, Vec<usize>) {
+        let mut all: Vec<usize> = (0..self.data.len()).collect();
+        all.shuffle(rng);
+        let n_val = (self.data.len() as f64 * self.config.validation_fraction).round() as usize;
+        let n_val = n_val.min(self.data.len().saturating_sub(1));
+        let train = all.split_off(n_val);
+        (train, all)
+    }
+
+    /// The thesis procedure (spec section 9).
+    fn thesis<R: Rng>(&mut self, validate: bool, rng: &mut R) -> Result<(), String> {
+        let e = self.config.epochs;
+        let batch = self.config.batch_size;
+        if !validate {
+            let mut all: Vec<usize> = (0..self.data.len()).collect();
+            for _ in 0..e {
+                self.epoch(0, &mut all, &[], batch, rng)?;
+            }
+            return Ok(());
+        }
+        let window = self.config.early_stop_window;
+        let mut record: Vec<f64> = Vec::new();
+        for split in 0..self.config.splits {
+            if self.report.epochs.len() as u64 > 2 * e {
+                break;
+            }
+            let (mut train, validation) = self.split(rng);
+            let mut previous = f64::INFINITY;
+            for _ in 0..e {
+                record.push(self.epoch(split, &mut train, &validation, batch, rng)?);
+                if record.len() >= window {
+                    let mean = record[record.len() - window..].iter().sum::<f64>() / window as f64;
+                    if mean > previous {
+                        break;
+                    }
+                    previous = mean;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Cully's procedure: full batch; every `check_every` epochs a validation loss joins a
+    /// window of `trend_window`; a split stops when the window's least-squares slope is
+    /// positive and the training loss is below its value at the split's first epoch.
+    fn cully<R: Rng>(&mut self, validate: bool, rng: &mut R) -> Result<(), String> {
+        let c = self.config;
+        let everything: Vec<usize> = (0..self.data.len()).collect();
+        for split in 0..c.splits {
+            let (mut train, validation) = if !validate {
+                (everything.clone(), Vec::new())
+            } else if self.data.len() <= c.small_dataset {
+                (everything.clone(), everything.clone())
+            } else {
+                self.split(rng)
+            };
+            let batch = train.len();
+            let mut window: Vec<f64> = Vec::new();
+            let mut first_train_loss = None;
+            for epoch in 0..c.max_epochs {
+                let v = self.epoch(split, &mut train, &validation, batch, rng)?;
+                let t = self
+                    .report
+                    .epochs
+                    .last()
+                    .expect("an epoch was recorded")
+                    .train_loss;
+                let start = *first_train_loss.get_or_insert(t);
+                if !validate || (epoch + 1) % c.check_every != 0 {
+                    continue;
+                }
+                window.push(v);
+                if window.len() > c.trend_window {
+                    window.remove(0);
+                }
+                if window.len() == c.trend_window && slope(&window) > 0.0 && t < start {
+                    break;
+                }
+            }
+            if !validate {
+                break;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Least-squares slope of equally spaced values.
+fn slope(ys: &[f64]) -> f64 {
+    let n = ys.len() as f64;
+    let mx = (n - 1.0) / 2.0;
+    let my = ys.iter().sum::<f64>() / n;
+    let (num, den) = ys.iter().enumerate().fold((0.0, 0.0), |(a, b), (i, y)| {
+        let dx = i as f64 - mx;
+        (a + dx * (y - my), b + dx * dx)
+    });
+    num / den
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn dataset(n: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
+        // Smooth trajectories of two parameters, like throws.
+        (0..n)
+            .map(|_| {
+                let (a, b) = (rng.random_range(0.5..2.0), rng.random_range(0.5..2.0));
+                (0..100)
+                    .map(|i| {
+                        if i < 50 {
+                            a * i as f64
+                        } else {
+                            b * (i - 50) as f64 * (50.0 - (i - 50) as f64)
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn adagrad_step_and_clipping_by_hand() {
+        let mut opt = Adagrad {
+            accumulators: vec![0.1, 0.1],
+        };
+        let mut p = vec![1.0, 1.0];
+        // g = (3, 4): norm 5, clip at 2.5 halves it to (1.5, 2); accumulators 2.35, 4.1.
+        let g = vec![3.0, 4.0];
+        assert!(opt.step(&mut p, &g, 0.1, 2.5));
+        assert!((p[0] - (1.0 - 0.1 * 1.5 / 2.35f64.sqrt())).abs() < 1e-15);
+        assert!((p[1] - (1.0 - 0.1 * 2.0 / 4.1f64.sqrt())).abs() < 1e-15);
+        // A non-finite gradient changes nothing.
+        let before = (p.clone(), opt.accumulators.clone());
+        assert!(!opt.step(&mut p, &[f64::NAN, 1.0], 0.1, 2.5));
+        assert_eq!((p, opt.accumulators), before);
+    }
+
+    #[test]
+    fn training_lowers_the_loss_and_is_deterministic() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let data = dataset(60, &mut rng);
+        let refs: Vec<&[f64]> = data.iter().map(|d| d.as_slice()).collect();
+        let config = TrainingConfig {
+            epochs: 40,
+            early_stop_window: 10,
+            ..TrainingConfig::preset(Procedure::Thesis)
+        };
+        let initial = Model::initial(&mut rng, refs.iter().copied());
+        let mut a = initial.clone();
+        let ra = train(
+            &mut a,
+            &refs,
+            &config,
+            true,
+            &mut ChaCha8Rng::seed_from_u64(2),
+        );
+        let mut b = initial.clone();
+        let rb = train(
+            &mut b,
+            &refs,
+            &config,
+            true,
+            &mut ChaCha8Rng::seed_from_u64(2),
+        );
+        assert_eq!(ra, rb);
+        assert_eq!(a, b);
+        assert!(ra.abandoned.is_none());
+        let first = ra.epochs.first().unwrap().train_loss;
+        let last = ra.epochs.last().unwrap().train_loss;
+        assert!(last < 0.5 * first, "{first} → {last}");
+        // Learning rate decays as 0.1·0.9^(epoch/E).
+        let r = &ra.epochs[20];
+        assert!((r.learning_rate - 0.1 * 0.9f64.powf(20.0 / 40.0)).abs() < 1e-15);
+        // Never more than 2E epochs before a split starts, E per split.
+        assert!(ra.epochs.len() as u64 <= 3 * 40);
+    }
+
+    #[test]
+    fn a_diverging_training_is_abandoned_and_the_weights_kept() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let data = dataset(20, &mut rng);
+        let refs: Vec<&[f64]> = data.iter().map(|d| d.as_slice()).collect();
+        let config = TrainingConfig {
+            learning_rate: 1e300,
+            clip_norm: f64::INFINITY,
+            adagrad_initial: 1e-300,
+            epochs: 5,
+            ..TrainingConfig::preset(Procedure::Thesis)
+        };
+        let mut model = Model::initial(&mut rng, refs.iter().copied());
+        let before = model.clone();
+        let report = train(&mut model, &refs, &config, true, &mut rng);
+        assert!(
+            report.abandoned.as_deref().unwrap().contains("abandoned"),
+            "{report:?}"
+        );
+        assert!(!report.epochs.last().unwrap().train_loss.is_finite());
+        assert_eq!(model, before);
+    }
+
+    #[test]
+    fn slope_of_a_line() {
+        assert!((slope(&[1.0, 3.0, 5.0, 7.0]) - 2.0).abs() < 1e-15);
+        assert!(slope(&[5.0, 4.0, 3.0]) < 0.0);
+    }
+}

@@ -1,0 +1,283 @@
+//! Several runs on one plot, grouped by (variant, encoder) — the thesis's comparison
+//! figures 4.5–4.7 and 4.16–4.19 — and the summary table of their final values.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+use super::figure::{decimal, line_colour, save, Curves, Line};
+use super::run::xy;
+use super::run_dir::{Metric, Metrics, RunIdentity};
+use super::stats::{trailing_mean, Quartiles, MOVING_AVERAGE_GENERATIONS};
+use crate::experiment::output::{atomic_write, format_f64};
+
+/// Header of `summary.csv`.
+pub(crate) const SUMMARY_HEADER: &str = "variant,encoder,seeds,final_size_median,final_size_q1,final_size_q3,klc_mean_median,klc_mean_q1,klc_mean_q3,coverage_median,coverage_q1,coverage_q3,rmse_median,rmse_q1,rmse_q3,wall_seconds_median";
+
+/// The runs of one (variant, encoder).
+struct Group {
+    variant: String,
+    encoder: Option<String>,
+    label: String,
+    runs: Vec<Metrics>,
+}
+
+impl Group {
+    /// The curve of `metric` after `transform` (identity or a moving average) is applied to
+    /// each run: one run's own curve, or for several runs the median at each generation with
+    /// the inter-quartile band. At each generation the statistics are over the runs that
+    /// recorded a value there, so runs of different lengths and empty cells are allowed.
+    fn line(
+        &self,
+        metric: Metric,
+        transform: impl Fn(&[(u64, f64)]) -> Vec<(u64, f64)>,
+        colour_index: usize,
+    ) -> Option<Line> {
+        let curves: Vec<Vec<(u64, f64)>> = self
+            .runs
+            .iter()
+            .map(|run| transform(&run.series(metric)))
+            .filter(|curve| !curve.is_empty())
+            .collect();
+        let colour = line_colour(colour_index);
+        match curves.as_slice() {
+            [] => None,
+            [curve] if self.runs.len() == 1 => Some(Line {
+                label: self.label.clone(),
+                colour,
+                points: xy(curve),
+                band: Vec::new(),
+            }),
+            _ => {
+                let mut by_generation: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+                for &(g, v) in curves.iter().flatten() {
+                    by_generation.entry(g).or_default().push(v);
+                }
+                let stats: Vec<(f64, Quartiles)> = by_generation
+                    .iter()
+                    .filter_map(|(&g, values)| Some((g as f64, Quartiles::of(values)?)))
+                    .collect();
+                Some(Line {
+                    label: format!("{} (median, IQR of {} runs)", self.label, self.runs.len()),
+                    colour,
+                    points: stats.iter().map(|(g, q)| (*g, q.median)).collect(),
+                    band: stats.iter().map(|(g, q)| (*g, q.q1, q.q3)).collect(),
+                })
+            }
+        }
+    }
+
+    /// Quartiles over the runs of their final-row value of `metric` (runs without one there
+    /// are left out).
+    fn final_values(&self, metric: Metric) -> Option<Quartiles> {
+        let values: Vec<f64> = self.runs.iter().filter_map(|r| r.last(metric)).collect();
+        Quartiles::of(&values)
+    }
+
+    fn wall_seconds(&self) -> Option<Quartiles> {
+        let values: Vec<f64> = self.runs.iter().map(Metrics::wall_seconds).collect();
+        Quartiles::of(&values)
+    }
+}
+
+/// Reads the runs and groups them by (variant, encoder), groups in order of first appearance.
+fn groups(dirs: &[PathBuf]) -> Result<Vec<Group>> {
+    let mut groups: Vec<Group> = Vec::new();
+    for dir in dirs {
+        let id = RunIdentity::read(dir)?;
+        let metrics = Metrics::read(dir)?;
+        match groups
+            .iter_mut()
+            .find(|g| g.variant == id.variant && g.encoder == id.encoder)
+        {
+            Some(group) => group.runs.push(metrics),
+            None => groups.push(Group {
+                label: id.group_label(),
+                variant: id.variant,
+                encoder: id.encoder,
+                runs: vec![metrics],
+            }),
+        }
+    }
+    Ok(groups)
+}
+
+pub(crate) fn compare(dirs: &[PathBuf], out: &Path) -> Result<String> {
+    anyhow::ensure!(!dirs.is_empty(), "no run directories to compare");
+    let groups = groups(dirs)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let identity = |series: &[(u64, f64)]| series.to_vec();
+    let average = |series: &[(u64, f64)]| trailing_mean(series, MOVING_AVERAGE_GENERATIONS);
+    for metric in Metric::ALL {
+        comparison_figure(&groups, metric, identity, "", out)?;
+    }
+    // The moving averages the thesis reads the noisy curves with (Figures 4.16, 4.19).
+    for metric in [Metric::KlcMean, Metric::Rmse] {
+        let what = format!(", mean of the last {MOVING_AVERAGE_GENERATIONS} generations");
+        comparison_figure(&groups, metric, average, &what, out)?;
+    }
+    let rows: Vec<SummaryRow> = groups.iter().map(SummaryRow::of).collect();
+    let mut csv = String::from(SUMMARY_HEADER);
+    csv.push('\n');
+    for row in &rows {
+        csv.push_str(&row.csv());
+        csv.push('\n');
+    }
+    atomic_write(&out.join("summary.csv"), csv.as_bytes())?;
+    Ok(table_text(&rows))
+}
+
+/// `<metric>.png/svg` (or `<metric>-ma50` for the moving average), one line per group; no
+/// figure when no run recorded the metric (RMSE of variants without an encoder).
+fn comparison_figure(
+    groups: &[Group],
+    metric: Metric,
+    transform: impl Fn(&[(u64, f64)]) -> Vec<(u64, f64)> + Copy,
+    what: &str,
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    let lines: Vec<Line> = groups
+        .iter()
+        .enumerate()
+        .filter_map(|(i, g)| g.line(metric, transform, i))
+        .collect();
+    if lines.is_empty() {
+        return Ok(Vec::new());
+    }
+    let stem = if what.is_empty() {
+        metric.column().to_string()
+    } else {
+        format!("{}-ma{MOVING_AVERAGE_GENERATIONS}", metric.column())
+    };
+    let figure = Curves {
+        title: format!("{}{what}", metric.label()),
+        x_label: "Generation".into(),
+        y_label: metric.label().into(),
+        log_y: false,
+        lines,
+    };
+    save(&figure, out, &stem)
+}
+
+/// One group's line of the summary.
+struct SummaryRow {
+    variant: String,
+    encoder: Option<String>,
+    seeds: usize,
+    size: Option<Quartiles>,
+    klc_mean: Option<Quartiles>,
+    coverage: Option<Quartiles>,
+    rmse: Option<Quartiles>,
+    wall_seconds: Option<Quartiles>,
+}
+
+impl SummaryRow {
+    fn of(group: &Group) -> Self {
+        Self {
+            variant: group.variant.clone(),
+            encoder: group.encoder.clone(),
+            seeds: group.runs.len(),
+            size: group.final_values(Metric::Size),
+            klc_mean: group.final_values(Metric::KlcMean),
+            coverage: group.final_values(Metric::Coverage),
+            rmse: group.final_values(Metric::Rmse),
+            wall_seconds: group.wall_seconds(),
+        }
+    }
+
+    fn csv(&self) -> String {
+        let quartiles = |q: Option<Quartiles>| match q {
+            Some(q) => [q.median, q.q1, q.q3].map(format_f64).join(","),
+            None => ",,".into(),
+        };
+        [
+            self.variant.clone(),
+            self.encoder.clone().unwrap_or_default(),
+            self.seeds.to_string(),
+            quartiles(self.size),
+            quartiles(self.klc_mean),
+            quartiles(self.coverage),
+            quartiles(self.rmse),
+            self.wall_seconds
+                .map(|q| format_f64(q.median))
+                .unwrap_or_default(),
+        ]
+        .join(",")
+    }
+}
+
+/// `median [q1, q3]` with `decimals` digits, trailing zeros dropped; `-` for none.
+fn spread(q: Option<Quartiles>, decimals: usize) -> String {
+    let f = |v: f64| decimal(v, decimals);
+    match q {
+        Some(q) => format!("{} [{}, {}]", f(q.median), f(q.q1), f(q.q3)),
+        None => "-".into(),
+    }
+}
+
+/// The summary as an aligned text table for the terminal.
+fn table_text(rows: &[SummaryRow]) -> String {
+    let header = [
+        "variant",
+        "encoder",
+        "seeds",
+        "final size",
+        "KLC mean",
+        "coverage",
+        "RMSE",
+        "wall time",
+    ]
+    .map(String::from);
+    let mut cells = vec![header.to_vec()];
+    for row in rows {
+        cells.push(vec![
+            row.variant.clone(),
+            row.encoder.clone().unwrap_or_else(|| "-".into()),
+            row.seeds.to_string(),
+            spread(row.size, 1),
+            spread(row.klc_mean, 4),
+            spread(row.coverage, 3),
+            spread(row.rmse, 4),
+            row.wall_seconds
+                .map_or("-".into(), |q| format!("{:.1} s", q.median)),
+        ]);
+    }
+    let widths: Vec<usize> = (0..header.len())
+        .map(|c| {
+            cells
+                .iter()
+                .map(|r| r[c].chars().count())
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let mut text = String::new();
+    for row in &cells {
+        let line: Vec<String> = row
+            .iter()
+            .zip(&widths)
+            .map(|(cell, &w)| format!("{cell:<w$}"))
+            .collect();
+        text.push_str(line.join("  ").trim_end());
+        text.push('\n');
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spreads_drop_trailing_zeros() {
+        let q = Quartiles {
+            q1: 15.0,
+            median: 20.0,
+            q3: 30.26,
+        };
+        assert_eq!(spread(Some(q), 1), "20 [15, 30.3]");
+        assert_eq!(spread(Some(q), 4), "20 [15, 30.26]");
+        assert_eq!(spread(None, 4), "-");
+    }
+}

@@ -1,0 +1,183 @@
+//! The figures of one run (spec section 13): archive scatters at every snapshot and at the
+//! end, curves per generation, and the loss curves of each training.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+use super::figure::{line_colour, rank_colours, save, Curves, Line, Scatter};
+use super::run_dir::{numbered_files, Archive, Metric, Metrics, RunIdentity, TrainingLog};
+use super::stats::{trailing_mean, MOVING_AVERAGE_GENERATIONS};
+use crate::metrics::reference;
+
+pub(crate) fn draw_run(dir: &Path) -> Result<Vec<PathBuf>> {
+    let id = RunIdentity::read(dir)?;
+    let metrics = Metrics::read(dir)?;
+    let out = dir.join("figures");
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut written = Vec::new();
+
+    let reference_path = dir.join("reference.csv");
+    let text = std::fs::read_to_string(&reference_path)
+        .with_context(|| format!("cannot read {}", reference_path.display()))?;
+    let points =
+        reference::from_csv(&text).with_context(|| format!("{}", reference_path.display()))?;
+    let title = format!("Reference distribution ({} points)", points.len());
+    let scatter = Scatter::ground_truth(title, &points, rank_colours(&points));
+    written.extend(save(&scatter, &out, "reference")?);
+
+    for (generation, path) in numbered_files(&dir.join("archives"), "g")? {
+        let when = format!("generation {generation}");
+        written.extend(archive_figures(
+            &id,
+            &path,
+            &when,
+            &format!("g{generation}"),
+            &out,
+        )?);
+    }
+    let when = format!("generation {} (final)", metrics.last_generation());
+    written.extend(archive_figures(
+        &id,
+        &dir.join("archive.csv"),
+        &when,
+        "final",
+        &out,
+    )?);
+
+    written.extend(generation_curves(&id, &metrics, &out)?);
+    for (generation, path) in numbered_files(dir, "training-")? {
+        let log = TrainingLog::read(&path)?;
+        let title = format!("{}: training at generation {generation}", run_name(&id));
+        let stem = format!("loss-g{generation}");
+        written.extend(save(&loss_curves(title, &log), &out, &stem)?);
+    }
+    Ok(written)
+}
+
+/// The run as titles name it.
+pub(crate) fn run_name(id: &RunIdentity) -> String {
+    format!("{}, seed {}", id.group_label(), id.seed)
+}
+
+/// `ground-truth-<suffix>` and, where the descriptor is not the ground truth, `latent-<suffix>`
+/// of the archive at `path`.
+fn archive_figures(
+    id: &RunIdentity,
+    path: &Path,
+    when: &str,
+    suffix: &str,
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    let latent = !id.searches_ground_truth();
+    let archive = Archive::read(path, latent)?;
+    let colours = rank_colours(&archive.ground_truth);
+    let name = run_name(id);
+    let title = format!("Ground truth: {name}, {when}");
+    let scatter = Scatter::ground_truth(title, &archive.ground_truth, colours.clone());
+    let mut written = save(&scatter, out, &format!("ground-truth-{suffix}"))?;
+    if latent {
+        let shown = if archive.descriptor_dim > 2 {
+            format!(" (dimensions 1-2 of {})", archive.descriptor_dim)
+        } else {
+            String::new()
+        };
+        let title = format!("Latent space{shown}: {name}, {when}");
+        let scatter = Scatter::latent(title, &archive.descriptor, colours);
+        written.extend(save(&scatter, out, &format!("latent-{suffix}"))?);
+    }
+    Ok(written)
+}
+
+/// Series as plot coordinates.
+pub(crate) fn xy(series: &[(u64, f64)]) -> Vec<(f64, f64)> {
+    series.iter().map(|&(g, v)| (g as f64, v)).collect()
+}
+
+/// Repertoire size, KLC (x, y, mean), coverage and, when recorded, RMSE with its moving
+/// average.
+fn generation_curves(id: &RunIdentity, metrics: &Metrics, out: &Path) -> Result<Vec<PathBuf>> {
+    let name = run_name(id);
+    let line = |i: usize, label: &str, series: &[(u64, f64)]| Line {
+        label: label.into(),
+        colour: line_colour(i),
+        points: xy(series),
+        band: Vec::new(),
+    };
+    let curves = |what: &str, y_label: &str, lines: Vec<Line>| Curves {
+        title: format!("{name}: {what}"),
+        x_label: "Generation".into(),
+        y_label: y_label.into(),
+        log_y: false,
+        lines,
+    };
+    let single = |metric: Metric| {
+        let label = metric.label();
+        curves(
+            &label.to_lowercase(),
+            label,
+            vec![line(0, "", &metrics.series(metric))],
+        )
+    };
+    let mut written = save(&single(Metric::Size), out, "size")?;
+    let klc = [
+        (Metric::KlcX, "KLC x"),
+        (Metric::KlcY, "KLC y"),
+        (Metric::KlcMean, "KLC mean"),
+    ];
+    let lines = klc
+        .iter()
+        .enumerate()
+        .map(|(i, &(m, label))| line(i, label, &metrics.series(m)))
+        .collect();
+    let figure = curves("KLC to the reference distribution", "KLC", lines);
+    written.extend(save(&figure, out, "klc")?);
+    written.extend(save(&single(Metric::Coverage), out, "coverage")?);
+    let rmse = metrics.series(Metric::Rmse);
+    if !rmse.is_empty() {
+        let average = trailing_mean(&rmse, MOVING_AVERAGE_GENERATIONS);
+        let lines = vec![
+            line(0, "RMSE", &rmse),
+            line(
+                1,
+                &format!("mean of the last {MOVING_AVERAGE_GENERATIONS} generations"),
+                &average,
+            ),
+        ];
+        let figure = curves("reconstruction error", Metric::Rmse.label(), lines);
+        written.extend(save(&figure, out, "rmse")?);
+    }
+    Ok(written)
+}
+
+/// Training and validation loss per epoch, on a log axis.
+fn loss_curves(title: String, log: &TrainingLog) -> Curves {
+    let points = |losses: &[Option<f64>]| -> Vec<(f64, f64)> {
+        log.epoch
+            .iter()
+            .zip(losses)
+            .filter_map(|(&e, l)| l.map(|l| (e as f64, l)))
+            .collect()
+    };
+    let lines = [
+        ("train", &log.train_loss),
+        ("validation", &log.validation_loss),
+    ]
+    .into_iter()
+    .enumerate()
+    .map(|(i, (label, losses))| Line {
+        label: label.into(),
+        colour: line_colour(i),
+        points: points(losses),
+        band: Vec::new(),
+    })
+    .filter(|line| !line.points.is_empty())
+    .collect();
+    Curves {
+        title,
+        x_label: "Epoch".into(),
+        y_label: "Loss".into(),
+        log_y: true,
+        lines,
+    }
+}

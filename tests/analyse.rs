@@ -1,0 +1,266 @@
+//! The two encoder analyses (`aurora::plot::analyse`) on a small learned run made with the
+//! binary, checked against what the run directory says independently: the grid's live
+//! throws, the final model's codes, the archive's descriptors and its nearest-neighbour
+//! spacing worked out by brute force.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+mod common;
+use common::run_ok;
+use std::sync::OnceLock;
+
+use aurora::encoder::model::Model;
+use aurora::experiment::config::Config;
+use aurora::plot::analyse::{latent_fill, shuffle_test, BoundingBox};
+use aurora::task::genotype_grid_2d;
+use aurora::UsageError;
+
+fn aurora_run(dir: &Path, args: &[&str]) {
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+    let mut all = vec!["run"];
+    all.extend(args);
+    all.extend(["--out", dir.to_str().unwrap(), "-q"]);
+    run_ok(&all);
+}
+
+/// An incremental run of 12 generations, retrained after generation 6, made once for all
+/// tests of this file.
+fn learned_run() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("analyse-incremental");
+        aurora_run(
+            &dir,
+            &[
+                "--variant",
+                "incremental",
+                "--generations",
+                "12",
+                "--epochs",
+                "5",
+                "--set",
+                "retrain_after=[6]",
+            ],
+        );
+        dir
+    })
+}
+
+fn config(dir: &Path) -> Config {
+    Config::parse(&std::fs::read_to_string(dir.join("config.toml")).unwrap()).unwrap()
+}
+
+/// `archive.csv` as (genes, descriptor) per member.
+fn archive(dir: &Path) -> Vec<([f64; 2], [f64; 2])> {
+    let text = std::fs::read_to_string(dir.join("archive.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "g0,g1,gt0,gt1,bd0,bd1,curiosity",
+        "the archive.csv layout this test reads"
+    );
+    lines
+        .map(|line| {
+            let v: Vec<f64> = line.split(',').map(|c| c.parse().unwrap()).collect();
+            ([v[0], v[1]], [v[4], v[5]])
+        })
+        .collect()
+}
+
+/// Decodes a PNG; returns its size and the set of its colours.
+fn png_colours(path: &Path) -> ((u32, u32), HashSet<[u8; 3]>) {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .unwrap_or_else(|e| panic!("{} is not a PNG: {e}", path.display()));
+    let mut pixels = vec![0; reader.output_buffer_size()];
+    let frame = reader.next_frame(&mut pixels).unwrap();
+    assert_eq!(frame.color_type, png::ColorType::Rgb, "{}", path.display());
+    let colours = pixels[..frame.buffer_size()]
+        .chunks(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    ((frame.width, frame.height), colours)
+}
+
+/// `figures` is exactly `dir/figures/<stem>.{png,svg}`, a 900 × 800 PNG holding each of
+/// `colours` and an SVG document.
+fn check_figure(dir: &Path, figures: &[PathBuf], stem: &str, colours: &[[u8; 3]]) {
+    let png = dir.join("figures").join(format!("{stem}.png"));
+    let svg = dir.join("figures").join(format!("{stem}.svg"));
+    assert_eq!(figures, [png.clone(), svg.clone()]);
+    let (size, found) = png_colours(&png);
+    assert_eq!(size, (900, 800));
+    assert!(found.len() > 20, "{stem}.png has {} colours", found.len());
+    for c in colours {
+        assert!(found.contains(c), "{stem}.png has no pixel of colour {c:?}");
+    }
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.starts_with("<svg") && text.trim_end().ends_with("</svg>"));
+}
+
+#[test]
+fn latent_fill_covers_part_of_the_grid_codes_box() {
+    let dir = learned_run();
+    let fill = latent_fill(dir, 30).unwrap();
+
+    // The live throws of the 30 × 30 grid, counted here from the task.
+    let config = config(dir);
+    let task = config.task();
+    let grid = genotype_grid_2d(task.gene_bounds(), 30);
+    let live: Vec<Vec<f64>> = grid
+        .iter()
+        .filter_map(|g| task.evaluate(g))
+        .map(|e| e.sensory)
+        .collect();
+    assert_eq!(fill.genotypes, 900);
+    assert_eq!(
+        (fill.grid_points, fill.dead),
+        (live.len(), 900 - live.len())
+    );
+    assert!(live.len() > 100, "only {} live throws", live.len());
+
+    // The final encoder is the one retrained after generation 6, and the box is that of its
+    // codes of the grid.
+    assert!(dir.join("model-0.json").is_file() && dir.join("model-6.json").is_file());
+    assert_eq!(fill.model_generation, 6);
+    let model = Model::load(&dir.join("model-6.json")).unwrap();
+    let codes: Vec<[f64; 2]> = live.iter().map(|t| model.describe(t)).collect();
+    let min = |k: usize| codes.iter().map(|c| c[k]).fold(f64::INFINITY, f64::min);
+    let max = |k: usize| codes.iter().map(|c| c[k]).fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(
+        fill.grid_cover.bounding_box,
+        BoundingBox {
+            min: [min(0), min(1)],
+            max: [max(0), max(1)]
+        }
+    );
+    assert!(max(0) > min(0) && max(1) > min(1), "the codes span a box");
+
+    let cover = fill.grid_cover;
+    assert_eq!(cover.cells_per_axis, 30);
+    // At least the cells of the box's extreme points, at most one per live throw.
+    assert!((2..=live.len().min(900)).contains(&cover.covered), "{fill}");
+    assert_eq!(cover.fraction(), cover.covered as f64 / 900.0);
+    assert!(cover.fraction() > 0.0 && cover.fraction() <= 1.0);
+    let members = archive(dir);
+    assert_eq!(fill.archive_size, members.len());
+    assert!(fill.archive_cover.covered <= members.len().min(900));
+    assert_eq!(fill.archive_cover.bounding_box, cover.bounding_box);
+
+    assert_eq!(
+        fill.to_string(),
+        format!(
+            "latent fill: {} grid points cover {:.3} of the latent bounding box ({} of 900 cells)",
+            live.len(),
+            cover.fraction(),
+            cover.covered
+        )
+    );
+    // Grid codes in cyan, archive members in near-black.
+    check_figure(
+        dir,
+        &fill.figures,
+        "latent-fill",
+        &[[23, 190, 207], [40, 40, 40]],
+    );
+}
+
+#[test]
+fn shuffle_test_compares_with_the_archive_spacing() {
+    let dir = learned_run();
+    let members = archive(dir);
+    assert!(members.len() > 20, "archive of {} members", members.len());
+    let test = shuffle_test(dir, 20, 7).unwrap();
+    assert_eq!((test.pairs.len(), test.archive_size), (20, members.len()));
+    assert_eq!(test.model_generation, 6);
+    let drawn: HashSet<usize> = test.pairs.iter().map(|p| p.member).collect();
+    assert_eq!(drawn.len(), 20, "members drawn without replacement");
+
+    // The true trajectory's descriptor is the member's archive descriptor: the final
+    // encoder described the archive.
+    for pair in &test.pairs {
+        let (_, bd) = members[pair.member];
+        for (d, b) in pair.true_descriptor.into_iter().zip(bd) {
+            assert!(
+                (d - b).abs() <= 1e-12 * b.abs().max(1.0),
+                "member {}: {d} vs {b}",
+                pair.member
+            );
+        }
+        assert!(pair.distance().is_finite());
+    }
+
+    // Nearest-neighbour spacing of the archive by brute force, median as numpy's.
+    let bd: Vec<[f64; 2]> = members.iter().map(|m| m.1).collect();
+    let mut nearest: Vec<f64> = (0..bd.len())
+        .map(|i| {
+            (0..bd.len())
+                .filter(|&j| j != i)
+                .map(|j| (bd[i][0] - bd[j][0]).hypot(bd[i][1] - bd[j][1]))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    nearest.sort_by(f64::total_cmp);
+    let n = nearest.len();
+    let median = if n % 2 == 1 {
+        nearest[n / 2]
+    } else {
+        (nearest[n / 2 - 1] + nearest[n / 2]) / 2.0
+    };
+    assert!((test.neighbour_distance - median).abs() <= 1e-12 * median);
+    assert!(test.neighbour_distance > 0.0);
+
+    let mut distances: Vec<f64> = test.pairs.iter().map(|p| p.distance()).collect();
+    distances.sort_by(f64::total_cmp);
+    assert_eq!(test.median_distance, (distances[9] + distances[10]) / 2.0);
+    assert!(test.median_distance > 0.0, "{test}");
+    assert_eq!(test.ratio, test.median_distance / test.neighbour_distance);
+    assert!(test.ratio.is_finite() && test.ratio > 0.0);
+    let line = test.to_string();
+    assert!(
+        line.starts_with("shuffle test: median distance between true and shuffled descriptors ")
+            && line.ends_with(" (20 controllers)"),
+        "{line}"
+    );
+
+    check_figure(dir, &test.figures, "shuffle", &[[200, 200, 200]]);
+
+    // The seed decides the controllers and the shuffles.
+    let other = shuffle_test(dir, 20, 8).unwrap();
+    assert_ne!(other.pairs, test.pairs);
+    // More samples than members: every member once.
+    let all = shuffle_test(dir, members.len() + 5, 1).unwrap();
+    let every: HashSet<usize> = all.pairs.iter().map(|p| p.member).collect();
+    assert_eq!(every, (0..members.len()).collect());
+    // Last, so the figure left behind is the one checked above.
+    let again = shuffle_test(dir, 20, 7).unwrap();
+    assert_eq!(again.pairs, test.pairs);
+}
+
+#[test]
+fn runs_without_an_encoder_are_refused() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("analyse-handcoded");
+    aurora_run(&dir, &["--variant", "handcoded", "--generations", "2"]);
+    let e = latent_fill(&dir, 30).unwrap_err();
+    assert!(e.downcast_ref::<UsageError>().is_some(), "{e:#}");
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "latent-fill needs a learned variant (incremental or pretrained); {} is handcoded",
+            dir.display()
+        )
+    );
+    let e = shuffle_test(&dir, 20, 0).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "shuffle needs a learned variant (incremental or pretrained); {} is handcoded",
+            dir.display()
+        )
+    );
+    assert!(!dir.join("figures").join("latent-fill.png").exists());
+}

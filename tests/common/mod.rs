@@ -1,0 +1,42 @@
+//! Helpers shared by the integration tests: the `aurora` binary with one reference cache
+//! for the whole test run, away from the user's.
+
+// Each test file uses its own subset of these.
+#![allow(dead_code)]
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// The binary with `args`, not yet started.
+pub fn command(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_aurora"));
+    c.args(args).env(
+        "AURORA_CACHE_DIR",
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join("aurora-cache"),
+    );
+    c
+}
+
+/// Runs the binary and insists that it succeeds.
+pub fn run_ok(args: &[&str]) -> Output {
+    let out = command(args).output().expect("the aurora binary runs");
+    assert!(
+        out.status.success(),
+        "aurora {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// A file of a run directory.
+pub fn read(dir: &Path, name: &str) -> String {
+    std::fs::read_to_string(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// A metrics.csv line without column 12, the wall-clock `seconds` (the one column that
+/// differs between two runs of one configuration).
+pub fn without_seconds(line: &str) -> String {
+    let mut cols: Vec<&str> = line.split(',').collect();
+    cols.remove(12);
+    cols.join(",")
+}
