@@ -261,3 +261,40 @@ fn a_killed_learned_run_resumes_to_identical_files() {
         assert_eq!(read(&dir, name), read(&whole, name), "{name}");
     }
 }
+
+#[test]
+fn cully2019_starts_untrained_and_trains_full_batch_after_generation_1() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("cully");
+    run_ok(&[
+        "run",
+        "--preset",
+        "cully2019",
+        "--variant",
+        "incremental",
+        "--generations",
+        "4",
+        "--set",
+        "training.max_epochs=150",
+        "--set",
+        "training.splits=2",
+        "--out",
+        dir.to_str().unwrap(),
+        "-q",
+    ]);
+    // No training before generation 0; the first one follows generation 1.
+    assert!(!dir.join("training-0.csv").exists());
+    let rows = csv_rows(&read(&dir, "training-1.csv"));
+    // Full batch over ≤ 500 samples: each split runs until its trend check stops it or
+    // max_epochs; the 2 splits together never exceed 2 × 150 epochs.
+    assert!(
+        !rows.is_empty() && rows.len() <= 300,
+        "{} epochs",
+        rows.len()
+    );
+    assert!(rows.iter().all(|r| r[1] == "0" || r[1] == "1"));
+    // The initial archive was built with l = 0.01 (no VAT before the first retraining).
+    let metrics = csv_rows(&read(&dir, "metrics.csv"));
+    assert_eq!(metrics[0][2], "0.01");
+    assert_ne!(metrics[1][2], "0.01");
+}
