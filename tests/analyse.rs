@@ -7,7 +7,7 @@ use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::run_ok;
+use common::{png_colours, run_ok};
 use std::sync::OnceLock;
 
 use aurora::encoder::model::Model;
@@ -68,22 +68,6 @@ fn archive(dir: &Path) -> Vec<([f64; 2], [f64; 2])> {
             ([v[0], v[1]], [v[4], v[5]])
         })
         .collect()
-}
-
-/// Decodes a PNG; returns its size and the set of its colours.
-fn png_colours(path: &Path) -> ((u32, u32), HashSet<[u8; 3]>) {
-    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
-        .read_info()
-        .unwrap_or_else(|e| panic!("{} is not a PNG: {e}", path.display()));
-    let mut pixels = vec![0; reader.output_buffer_size()];
-    let frame = reader.next_frame(&mut pixels).unwrap();
-    assert_eq!(frame.color_type, png::ColorType::Rgb, "{}", path.display());
-    let colours = pixels[..frame.buffer_size()]
-        .chunks(3)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect();
-    ((frame.width, frame.height), colours)
 }
 
 /// `figures` is exactly `dir/figures/<stem>.{png,svg}`, a 900 × 800 PNG holding each of

@@ -2,11 +2,11 @@
 //! synthetic directory with RMSE and a training log), the comparison summary against values
 //! worked out by hand, and errors on bad input.
 
-use std::collections::{BTreeSet, HashSet};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::run_ok;
+use common::{png_colours, run_ok};
 
 use aurora::plot::{compare, draw_run};
 
@@ -31,17 +31,10 @@ fn aurora_run(dir: &Path, variant: &str) {
     ]);
 }
 
-/// Decodes a PNG and returns its size and the number of distinct colours in it.
+/// A PNG's size and the number of distinct colours in it.
 fn png_info(path: &Path) -> ((u32, u32), usize) {
-    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
-        .read_info()
-        .unwrap_or_else(|e| panic!("{} is not a PNG: {e}", path.display()));
-    let mut pixels = vec![0; reader.output_buffer_size()];
-    let frame = reader.next_frame(&mut pixels).unwrap();
-    assert_eq!(frame.color_type, png::ColorType::Rgb, "{}", path.display());
-    let colours: HashSet<&[u8]> = pixels[..frame.buffer_size()].chunks(3).collect();
-    ((frame.width, frame.height), colours.len())
+    let (size, colours) = png_colours(path);
+    (size, colours.len())
 }
 
 /// Checks that `written` is exactly `dir/figures/<stem>.{png,svg}` for `stems` (nothing else

@@ -200,16 +200,13 @@ impl<'a> Search<'a> {
                 .map(|i| i.evaluation.sensory.as_slice())
                 .collect();
             let mut model = Model::initial(&mut self.rng, data.iter().copied());
-            if config.train_initial {
-                let report = train(&mut model, &data, &config.training, true, &mut self.rng);
-                self.trainings.push(TrainingEvent {
-                    generation: 0,
-                    report,
-                    dropped: None,
-                    model: model.clone(),
-                });
-            }
+            let report = config
+                .train_initial
+                .then(|| train(&mut model, &data, &config.training, true, &mut self.rng));
             self.model = Some(model);
+            if let Some(report) = report {
+                self.record_training(report, None);
+            }
         }
         for batch in &mut batches {
             self.describe(batch);
@@ -265,13 +262,18 @@ impl<'a> Search<'a> {
             false,
             &mut self.rng,
         );
-        self.trainings.push(TrainingEvent {
-            generation: 0,
-            report,
-            dropped: None,
-            model: model.clone(),
-        });
         self.model = Some(model);
+        self.record_training(report, None);
+    }
+
+    /// Queues a training (just finished, its model in place) for the run directory.
+    fn record_training(&mut self, report: TrainingReport, dropped: Option<usize>) {
+        self.trainings.push(TrainingEvent {
+            generation: self.generation,
+            report,
+            dropped,
+            model: self.model.clone().expect("a learned variant has its model"),
+        });
     }
 
     /// Fills the descriptors of `batch`; for a learned variant also returns the batch's mean
@@ -327,12 +329,7 @@ impl<'a> Search<'a> {
             self.rebuild_histogram();
         }
         let dropped = before - self.archive.len();
-        self.trainings.push(TrainingEvent {
-            generation: self.generation,
-            report,
-            dropped: Some(dropped),
-            model: self.model.clone().expect("model put back"),
-        });
+        self.record_training(report, Some(dropped));
         dropped
     }
 

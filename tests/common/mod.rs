@@ -4,6 +4,7 @@
 // Each test file uses its own subset of these.
 #![allow(dead_code)]
 
+use std::collections::HashSet;
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -39,4 +40,20 @@ pub fn without_seconds(line: &str) -> String {
     let mut cols: Vec<&str> = line.split(',').collect();
     cols.remove(12);
     cols.join(",")
+}
+
+/// Decodes an RGB PNG; returns its size and the set of its colours.
+pub fn png_colours(path: &Path) -> ((u32, u32), HashSet<[u8; 3]>) {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .unwrap_or_else(|e| panic!("{} is not a PNG: {e}", path.display()));
+    let mut pixels = vec![0; reader.output_buffer_size()];
+    let frame = reader.next_frame(&mut pixels).unwrap();
+    assert_eq!(frame.color_type, png::ColorType::Rgb, "{}", path.display());
+    let colours = pixels[..frame.buffer_size()]
+        .chunks(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    ((frame.width, frame.height), colours)
 }
