@@ -12,7 +12,7 @@ use aurora::descriptor::{EncoderKind, Variant};
 use aurora::encoder::model::Model;
 use aurora::experiment::bench::{bench, BenchOptions, Suite};
 use aurora::experiment::config::{merge, one_line, read_table, Config, Preset, TaskName};
-use aurora::experiment::output::{atomic_write, format_f64};
+use aurora::experiment::output::atomic_write;
 use aurora::experiment::sweep::Sweep;
 use aurora::experiment::{
     enum_name, install_interrupt_handler, reference_points, resume, run, Interrupted, RunOptions,
@@ -385,46 +385,6 @@ fn main() -> ExitCode {
     }
 }
 
-/// The descriptors of the trajectories in a CSV file, as CSV.
-fn encode_csv(model: &Model, input: &std::path::Path) -> Result<String> {
-    let text = std::fs::read_to_string(input)
-        .map_err(|e| UsageError(format!("cannot read {}: {e}", input.display())))?;
-    let mut out = String::from("bd0,bd1\n");
-    for (i, line) in text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-    {
-        let values: Result<Vec<f64>, _> =
-            line.split(',').map(|v| v.trim().parse::<f64>()).collect();
-        let values = match values {
-            Ok(v) => v,
-            Err(_) if i == 0 => continue, // a header
-            Err(_) => {
-                return Err(UsageError(format!(
-                    "{} line {}: not a row of numbers",
-                    input.display(),
-                    i + 1
-                ))
-                .into())
-            }
-        };
-        if values.len() != aurora::encoder::network::INPUT {
-            return Err(UsageError(format!(
-                "{} line {}: {} values, a trajectory has {}",
-                input.display(),
-                i + 1,
-                values.len(),
-                aurora::encoder::network::INPUT
-            ))
-            .into());
-        }
-        let [a, b] = model.describe(&values);
-        out.push_str(&format!("{},{}\n", format_f64(a), format_f64(b)));
-    }
-    Ok(out)
-}
-
 /// Clap's error without the usage block and the pointer to --help, on one line.
 fn clap_one_line(rendered: &str) -> String {
     let kept: Vec<&str> = rendered
@@ -539,7 +499,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         }
         Command::Encode(args) => {
             let model = Model::load(&args.model)?;
-            let csv = encode_csv(&model, &args.input)?;
+            let csv = model.encode_csv(&args.input)?;
             match &args.out {
                 Some(path) => atomic_write(path, csv.as_bytes())?,
                 None => print!("{csv}"),

@@ -8,7 +8,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::network::{self, Trace, INPUT, LATENT, PARAMETERS};
-use crate::experiment::output::atomic_write;
+use crate::experiment::output::{atomic_write, format_f64};
 use crate::UsageError;
 
 /// Min-max scaling to [-1, 1] with one range for the x block (first 50 values) and one for
@@ -96,6 +96,47 @@ impl Model {
             latent: [tr.latent[0], tr.latent[1]],
             rmse: mse.sqrt(),
         }
+    }
+
+    /// `aurora encode`: the descriptors (`bd0,bd1`) of the trajectories in a CSV file, one
+    /// per row of 100 values; a header row is skipped.
+    pub fn encode_csv(&self, input: &Path) -> Result<String> {
+        let text = std::fs::read_to_string(input)
+            .map_err(|e| UsageError(format!("cannot read {}: {e}", input.display())))?;
+        let mut out = String::from("bd0,bd1\n");
+        for (i, line) in text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+        {
+            let values: Result<Vec<f64>, _> =
+                line.split(',').map(|v| v.trim().parse::<f64>()).collect();
+            let values = match values {
+                Ok(v) => v,
+                Err(_) if i == 0 => continue, // a header
+                Err(_) => {
+                    return Err(UsageError(format!(
+                        "{} line {}: not a row of numbers",
+                        input.display(),
+                        i + 1
+                    ))
+                    .into())
+                }
+            };
+            if values.len() != INPUT {
+                return Err(UsageError(format!(
+                    "{} line {}: {} values, a trajectory has {}",
+                    input.display(),
+                    i + 1,
+                    values.len(),
+                    INPUT
+                ))
+                .into());
+            }
+            let [a, b] = self.describe(&values);
+            out.push_str(&format!("{},{}\n", format_f64(a), format_f64(b)));
+        }
+        Ok(out)
     }
 
     /// Writes the model as JSON (numbers round-trip exactly).
