@@ -68,10 +68,12 @@ pub static STOP: AtomicBool = AtomicBool::new(false);
 
 /// Routes SIGINT and SIGTERM to [`STOP`]; a second signal ends the process at once.
 pub fn install_interrupt_handler() -> Result<()> {
+    // ctrlc runs this on a thread of its own, so printing here is safe.
     ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::SeqCst) {
             std::process::exit(130);
         }
+        eprintln!("\nstopping after the current generation (a training may take a while); press Ctrl-C again to quit at once");
     })
     .context("cannot install the Ctrl-C handler")
 }
