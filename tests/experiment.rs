@@ -324,3 +324,45 @@ fn reproduce_runs_every_variant_for_each_seed() {
         .unwrap();
     assert_eq!(bad.status.code(), Some(2));
 }
+
+#[test]
+fn a_write_failure_stops_the_run_resumably() {
+    let t = tempfile::tempdir().unwrap();
+    let expected = fingerprint(&reference_run(t.path()));
+    let dir = t.path().join("blocked");
+    let args = [
+        "run",
+        "--generations",
+        "3000",
+        "-q",
+        "--checkpoint-every",
+        "1000",
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    let mut child = spawn(&args);
+    wait_for_checkpoints(&mut child, &dir, 1);
+    // Put a file where the checkpoints folder was: the next checkpoint cannot be written,
+    // as on a full or read-only disk.
+    let folder = dir.join("checkpoints");
+    let aside = dir.join("checkpoints-aside");
+    std::fs::rename(&folder, &aside).unwrap();
+    std::fs::write(&folder, "in the way").unwrap();
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    if out.status.success() {
+        return; // it checkpointed before the swap and finished: nothing was blocked
+    }
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("run stopped at generation") && err.contains("aurora resume"),
+        "{err}"
+    );
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(!dir.join("archive.csv").exists());
+    // Once the obstacle is gone, the run resumes from its last checkpoint to the same end.
+    std::fs::remove_file(&folder).unwrap();
+    std::fs::rename(&aside, &folder).unwrap();
+    run_ok(&["resume", dir.to_str().unwrap(), "-q"]);
+    assert_eq!(fingerprint(&dir), expected);
+}
