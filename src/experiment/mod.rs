@@ -338,7 +338,7 @@ fn drive(
                 record_training(dir, event, &mut log, &bar)?;
             }
             if stats.generation == 0 || !trainings.is_empty() {
-                write_snapshot(dir, &search, stats.generation)?;
+                write_snapshot(dir, config, &search, stats.generation)?;
             }
             let done = search.generation;
             if done.is_multiple_of(METRICS_FLUSH_EVERY) {
@@ -377,12 +377,10 @@ fn drive(
         }
     })?;
     atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
-    let archive = archive_csv(
-        search.archive.members(),
-        config.task().genotype_len(),
-        search.archive.descriptor_dim(),
-    );
-    atomic_write(&dir.join("archive.csv"), archive.as_bytes())?;
+    atomic_write(
+        &dir.join("archive.csv"),
+        archive_text(config, &search).as_bytes(),
+    )?;
     if !options.keep_checkpoints {
         checkpoint::remove_all(dir)?;
     }
@@ -439,19 +437,20 @@ fn record_training(
     atomic_write(&dir.join("log.txt"), text.as_bytes())
 }
 
+/// The archive as it stands, as `archive.csv`.
+fn archive_text(config: &Config, search: &Search) -> String {
+    archive_csv(
+        search.archive.members(),
+        config.task().genotype_len(),
+        search.archive.descriptor_dim(),
+    )
+}
+
 /// Saves the archive as it stands into `archives/g<generation>.csv` (for the figures).
-fn write_snapshot(dir: &Path, search: &Search, generation: u64) -> Result<()> {
+fn write_snapshot(dir: &Path, config: &Config, search: &Search, generation: u64) -> Result<()> {
     let folder = dir.join("archives");
     std::fs::create_dir_all(&folder)
         .with_context(|| format!("cannot create {}", folder.display()))?;
-    let csv = archive_csv(
-        search.archive.members(),
-        search
-            .archive
-            .members()
-            .first()
-            .map_or(0, |m| m.genes.len()),
-        search.archive.descriptor_dim(),
-    );
+    let csv = archive_text(config, search);
     atomic_write(&folder.join(format!("g{generation}.csv")), csv.as_bytes())
 }
