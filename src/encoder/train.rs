@@ -26,7 +26,9 @@ pub enum Procedure {
 #[serde(deny_unknown_fields)]
 pub struct TrainingConfig {
     pub procedure: Procedure,
-    /// Epoch cap E (per split for `thesis`; it also sets the learning-rate decay).
+    /// Epoch cap E: per split for `thesis`, and the length of a training without
+    /// validation (the pretrained dataset) for both procedures. The learning rate decays
+    /// over E (over `max_epochs`, the cap per split, for `cully2019` with validation).
     pub epochs: u64,
     /// Samples per optimiser step (`thesis`; the thesis used 1). `cully2019` is full batch.
     pub batch_size: usize,
@@ -172,18 +174,28 @@ pub fn train<R: Rng>(
         epochs: Vec::new(),
         abandoned: None,
     };
+    let cully_with_validation = config.procedure == Procedure::Cully2019 && validate;
     let mut run = Run {
         model,
         data: &data,
         config,
+        cap: if cully_with_validation {
+            config.max_epochs
+        } else {
+            config.epochs
+        },
         optimiser: Adagrad::new(config.adagrad_initial),
         grads: vec![0.0; PARAMETERS],
         trace: Trace::default(),
         report: &mut report,
     };
-    let finished = match config.procedure {
-        Procedure::Thesis => run.thesis(validate, rng),
-        Procedure::Cully2019 => run.cully(validate, rng),
+    // Without validation (the pretrained dataset) both procedures train E epochs on all the
+    // data, `cully2019` in one full batch.
+    let finished = match (config.procedure, validate) {
+        (Procedure::Thesis, true) => run.thesis(rng),
+        (Procedure::Cully2019, true) => run.cully(rng),
+        (Procedure::Thesis, false) => run.all_data(config.batch_size, rng),
+        (Procedure::Cully2019, false) => run.all_data(data.len(), rng),
     };
     if let Err(reason) = finished {
         *model = before;
@@ -197,6 +209,9 @@ struct Run<'a> {
     model: &'a mut Model,
     data: &'a [Vec<f64>],
     config: &'a TrainingConfig,
+    /// The epoch cap E of the learning-rate decay: `epochs`, or `max_epochs` for the
+    /// `cully2019` procedure with validation (its cap per split).
+    cap: u64,
     optimiser: Adagrad,
     grads: Vec<f64>,
     trace: Trace,
@@ -206,7 +221,7 @@ struct Run<'a> {
 impl Run<'_> {
     fn learning_rate(&self) -> f64 {
         let epoch = self.report.epochs.len() as f64;
-        self.config.learning_rate * self.config.lr_decay.powf(epoch / self.config.epochs as f64)
+        self.config.learning_rate * self.config.lr_decay.powf(epoch / self.cap as f64)
     }
 
     /// One epoch over `train` in shuffled order, `batch` samples per step; then the
@@ -290,17 +305,19 @@ impl Run<'_> {
         (train, all)
     }
 
+    /// E epochs over all the data, `batch` samples per step, no validation.
+    fn all_data<R: Rng>(&mut self, batch: usize, rng: &mut R) -> Result<(), String> {
+        let mut all: Vec<usize> = (0..self.data.len()).collect();
+        for _ in 0..self.config.epochs {
+            self.epoch(0, &mut all, &[], batch, rng)?;
+        }
+        Ok(())
+    }
+
     /// The thesis procedure (spec section 9).
-    fn thesis<R: Rng>(&mut self, validate: bool, rng: &mut R) -> Result<(), String> {
+    fn thesis<R: Rng>(&mut self, rng: &mut R) -> Result<(), String> {
         let e = self.config.epochs;
         let batch = self.config.batch_size;
-        if !validate {
-            let mut all: Vec<usize> = (0..self.data.len()).collect();
-            for _ in 0..e {
-                self.epoch(0, &mut all, &[], batch, rng)?;
-            }
-            return Ok(());
-        }
         let window = self.config.early_stop_window;
         let mut record: Vec<f64> = Vec::new();
         for split in 0..self.config.splits {
@@ -326,13 +343,11 @@ impl Run<'_> {
     /// Cully's procedure: full batch; every `check_every` epochs a validation loss joins a
     /// window of `trend_window`; a split stops when the window's least-squares slope is
     /// positive and the training loss is below its value at the split's first epoch.
-    fn cully<R: Rng>(&mut self, validate: bool, rng: &mut R) -> Result<(), String> {
+    fn cully<R: Rng>(&mut self, rng: &mut R) -> Result<(), String> {
         let c = self.config;
         let everything: Vec<usize> = (0..self.data.len()).collect();
         for split in 0..c.splits {
-            let (mut train, validation) = if !validate {
-                (everything.clone(), Vec::new())
-            } else if self.data.len() <= c.small_dataset {
+            let (mut train, validation) = if self.data.len() <= c.small_dataset {
                 (everything.clone(), everything.clone())
             } else {
                 self.split(rng)
@@ -349,7 +364,7 @@ impl Run<'_> {
                     .expect("an epoch was recorded")
                     .train_loss;
                 let start = *first_train_loss.get_or_insert(t);
-                if !validate || (epoch + 1) % c.check_every != 0 {
+                if (epoch + 1) % c.check_every != 0 {
                     continue;
                 }
                 window.push(v);
@@ -359,9 +374,6 @@ impl Run<'_> {
                 if window.len() == c.trend_window && slope(&window) > 0.0 && t < start {
                     break;
                 }
-            }
-            if !validate {
-                break;
             }
         }
         Ok(())
@@ -482,6 +494,35 @@ mod tests {
         );
         assert!(!report.epochs.last().unwrap().train_loss.is_finite());
         assert_eq!(model, before);
+    }
+
+    #[test]
+    fn cully_trains_e_full_batch_epochs_without_validation_and_decays_over_its_cap() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let data = dataset(30, &mut rng);
+        let refs: Vec<&[f64]> = data.iter().map(|d| d.as_slice()).collect();
+        let config = TrainingConfig {
+            epochs: 7,
+            max_epochs: 40,
+            check_every: 10,
+            splits: 2,
+            ..TrainingConfig::preset(Procedure::Cully2019)
+        };
+        let mut model = Model::initial(&mut rng, refs.iter().copied());
+        let pretrain = train(&mut model, &refs, &config, false, &mut rng);
+        assert_eq!(pretrain.epochs.len(), 7);
+        assert!(pretrain.epochs.iter().all(|e| e.validation_loss.is_nan()));
+        let last = pretrain.epochs.last().unwrap().learning_rate;
+        assert!((last - 0.1 * 0.9f64.powf(6.0 / 7.0)).abs() < 1e-15);
+        // With validation: 2 splits of at most 40 epochs, the rate decaying over 40.
+        let retrain = train(&mut model, &refs, &config, true, &mut rng);
+        assert!(
+            retrain.epochs.len() <= 80 && retrain.epochs.len() > 40,
+            "{}",
+            retrain.epochs.len()
+        );
+        let r = &retrain.epochs[20];
+        assert!((r.learning_rate - 0.1 * 0.9f64.powf(20.0 / 40.0)).abs() < 1e-15);
     }
 
     #[test]
