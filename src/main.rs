@@ -27,8 +27,9 @@ use aurora::UsageError;
     version,
     about = "AURORA quality-diversity search with hand-coded, genotype and learned behaviour descriptors",
     long_about = "AURORA (Cully 2019) and the MSc thesis that extends it with recurrent encoders.\n\
-                  `aurora run` searches the ballistic task and writes a run directory with \
-                  config.toml, metrics.csv, archive.csv and reference.csv."
+                  `aurora run` searches the ballistic task and writes a run directory: \
+                  config.toml, metrics.csv, archive.csv, reference.csv, figures/ and, for the \
+                  learned variants, each training's log and model."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -56,7 +57,7 @@ enum Command {
     Encode(EncodeArgs),
     /// Write the reference distribution the metrics compare against, and print its size.
     Reference(ReferenceArgs),
-    /// Time whole runs and the neighbour index, and print the figures.
+    /// Time whole runs, the neighbour index and the autoencoder, and print the figures.
     Bench(BenchArgs),
 }
 

@@ -100,65 +100,35 @@ pub fn initial_parameters<R: Rng>(rng: &mut R) -> Vec<f64> {
     p
 }
 
-/// A stride-1 "same" convolution layer over an h×w image with `ci` input and `co` output
-/// channels: a correlation with a [KH, KW, ci, co] kernel, or (`transposed`) its adjoint
-/// with a [KH, KW, co, ci] kernel, as TensorFlow's `conv2d_transpose` defines it.
+/// A stride-1 "same" convolution layer over an h×w image with `CI` input and `CO` output
+/// channels: a correlation with a [KH, KW, CI, CO] kernel, or (`TRANSPOSED`) its adjoint
+/// with a [KH, KW, CO, CI] kernel, as TensorFlow's `conv2d_transpose` defines it.
+/// The channel counts and the direction are type parameters, so the per-tap loops unroll.
 #[derive(Clone, Copy, Debug)]
-struct Conv {
+struct Conv<const CI: usize, const CO: usize, const TRANSPOSED: bool> {
     h: usize,
     w: usize,
-    ci: usize,
-    co: usize,
-    transposed: bool,
 }
 
-const ENCODER_CONV: Conv = Conv {
-    h: EH,
-    w: EW,
-    ci: 1,
-    co: CHANNELS,
-    transposed: false,
-};
-const DECONV1: Conv = Conv {
-    h: DH,
-    w: DW,
-    ci: 1,
-    co: CHANNELS,
-    transposed: true,
-};
-const DECONV2: Conv = Conv {
-    h: DH,
-    w: DW,
-    ci: CHANNELS,
-    co: 1,
-    transposed: true,
-};
+const ENCODER_CONV: Conv<1, CHANNELS, false> = Conv { h: EH, w: EW };
+const DECONV1: Conv<1, CHANNELS, true> = Conv { h: DH, w: DW };
+const DECONV2: Conv<CHANNELS, 1, true> = Conv { h: DH, w: DW };
 
-impl Conv {
+impl<const CI: usize, const CO: usize, const TRANSPOSED: bool> Conv<CI, CO, TRANSPOSED> {
     /// Calls `f(output pixel, input pixel, kernel tap)` for every tap that lands inside the
     /// image: output (i, j) reads input (i + di − pt, j + dj − pl), or for the transpose
-    /// (i − di + pt, j − dj + pl), with pt = (KH − 1)/2 and pl = (KW − 1)/2.
+    /// (i − di + pt, j − dj + pl), with pt = (KH − 1)/2 and pl = (KW − 1)/2. The valid taps
+    /// of a row or column form one range, so the loops carry no bounds tests.
+    #[inline(always)]
     fn for_each_tap(&self, mut f: impl FnMut(usize, usize, usize)) {
         let (pt, pl) = ((KH - 1) / 2, (KW - 1) / 2);
         let (h, w) = (self.h, self.w);
-        let source = |at: usize, d: usize, pad: usize, n: usize| {
-            if self.transposed {
-                (at + pad).checked_sub(d)
-            } else {
-                (at + d).checked_sub(pad)
-            }
-            .filter(|&s| s < n)
-        };
         for i in 0..h {
-            for j in 0..w {
-                for di in 0..KH {
-                    let Some(si) = source(i, di, pt, h) else {
-                        continue;
-                    };
-                    for dj in 0..KW {
-                        let Some(sj) = source(j, dj, pl, w) else {
-                            continue;
-                        };
+            for di in self.taps(i, KH, pt, h) {
+                let si = self.source(i, di, pt);
+                for j in 0..w {
+                    for dj in self.taps(j, KW, pl, w) {
+                        let sj = self.source(j, dj, pl);
                         f(i * w + j, si * w + sj, di * KW + dj);
                     }
                 }
@@ -166,29 +136,54 @@ impl Conv {
         }
     }
 
-    /// Index into the kernel of a tap, input channel `m` and output channel `c`.
-    fn kernel_index(&self, tap: usize, m: usize, c: usize) -> usize {
-        if self.transposed {
-            (tap * self.co + c) * self.ci + m
+    /// The kernel offsets along one axis whose source index lies in `0..n`.
+    #[inline(always)]
+    fn taps(&self, at: usize, k: usize, pad: usize, n: usize) -> std::ops::Range<usize> {
+        if TRANSPOSED {
+            // source = at + pad − d ∈ [0, n)
+            (at + pad + 1).saturating_sub(n)..(at + pad + 1).min(k)
         } else {
-            (tap * self.ci + m) * self.co + c
+            // source = at + d − pad ∈ [0, n)
+            pad.saturating_sub(at)..(n + pad - at).min(k)
+        }
+    }
+
+    #[inline(always)]
+    fn source(&self, at: usize, d: usize, pad: usize) -> usize {
+        if TRANSPOSED {
+            at + pad - d
+        } else {
+            at + d - pad
+        }
+    }
+
+    /// Kernel strides of an input channel and of an output channel within one tap: the
+    /// kernel is [KH, KW, ci, co], or [KH, KW, co, ci] when transposed.
+    #[inline(always)]
+    fn strides(&self) -> (usize, usize) {
+        if TRANSPOSED {
+            (1, CI)
+        } else {
+            (CO, 1)
         }
     }
 
     /// The layer's output (h×w×co) for an input `x` (h×w×ci).
     fn forward(&self, x: &[f64], k: &[f64], b: &[f64]) -> Vec<f64> {
-        let (ci, co) = (self.ci, self.co);
+        let (ci, co) = (CI, CO);
         let mut out: Vec<f64> = b
             .iter()
             .copied()
             .cycle()
             .take(self.h * self.w * co)
             .collect();
+        let (sm, sc) = self.strides();
         self.for_each_tap(|o, s, tap| {
+            let kb = tap * ci * co;
             for m in 0..ci {
                 let xv = x[s * ci + m];
                 for c in 0..co {
-                    out[o * co + c] += xv * k[self.kernel_index(tap, m, c)];
+                    out[o * co + c] += xv * k[kb + m * sm + c * sc];
                 }
             }
         });
@@ -205,18 +200,20 @@ impl Conv {
         dk: &mut [f64],
         db: &mut [f64],
     ) {
-        let (ci, co) = (self.ci, self.co);
+        let (ci, co) = (CI, CO);
         for d in dout.chunks_exact(co) {
             for (dbv, dv) in db.iter_mut().zip(d) {
                 *dbv += dv;
             }
         }
+        let (sm, sc) = self.strides();
         self.for_each_tap(|o, s, tap| {
+            let kb = tap * ci * co;
             for m in 0..ci {
                 let xi = s * ci + m;
                 let mut acc = 0.0;
                 for c in 0..co {
-                    let ki = self.kernel_index(tap, m, c);
+                    let ki = kb + m * sm + c * sc;
                     let d = dout[o * co + c];
                     dk[ki] += x[xi] * d;
                     acc += k[ki] * d;
@@ -541,13 +538,7 @@ mod tests {
         let x: Vec<f64> = (0..EH * EW).map(|v| v as f64).collect();
         let mut k = vec![0.0; KH * KW];
         k[KW + 5] = 1.0; // di = 1, dj = 5
-        let single = Conv {
-            h: EH,
-            w: EW,
-            ci: 1,
-            co: 1,
-            transposed: false,
-        };
+        let single: Conv<1, 1, false> = Conv { h: EH, w: EW };
         let y = single.forward(&x, &k, &[0.0]);
         assert_eq!(y[3], x[EW + 6]); // (0, 3) reads (1, 6)
         assert_eq!(y[EW + 3], 0.0); // row 2 is the bottom padding
@@ -565,13 +556,7 @@ mod tests {
             .map(|_| rng.random_range(-1.0..1.0))
             .collect();
         let z: Vec<f64> = (0..DH * DW).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let conv = Conv {
-            h: DH,
-            w: DW,
-            ci: 2,
-            co: 1,
-            transposed: false,
-        };
+        let conv: Conv<2, 1, false> = Conv { h: DH, w: DW };
         let cx = conv.forward(&x, &k, &[0.0]);
         let dz = DECONV1.forward(&z, &k, &[0.0, 0.0]);
         let lhs: f64 = cx.iter().zip(&z).map(|(a, b)| a * b).sum();
