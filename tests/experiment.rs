@@ -117,25 +117,31 @@ fn killed_runs_resume_to_identical_files() {
     }
 }
 
-#[test]
-fn sigint_saves_and_says_how_to_resume() {
-    let t = tempfile::tempdir().unwrap();
-    let expected = fingerprint(&reference_run(t.path()));
-    let dir = t.path().join("interrupted");
-    // Only the generation-0 checkpoint, then the one the signal writes.
+/// Starts the 3000-generation run of RUN with another checkpoint interval and returns once
+/// its generation-0 checkpoint shows that the search has started.
+fn start_run(dir: &Path, checkpoint_every: &str) -> Child {
     let args = [
         "run",
         "--generations",
         "3000",
         "-q",
         "--checkpoint-every",
-        "100000",
+        checkpoint_every,
         "--out",
         dir.to_str().unwrap(),
     ];
     let mut child = spawn(&args);
-    // The generation-0 checkpoint shows the search has started.
-    wait_for_checkpoints(&mut child, &dir, 1);
+    wait_for_checkpoints(&mut child, dir, 1);
+    child
+}
+
+#[test]
+fn sigint_saves_and_says_how_to_resume() {
+    let t = tempfile::tempdir().unwrap();
+    let expected = fingerprint(&reference_run(t.path()));
+    let dir = t.path().join("interrupted");
+    // Only the generation-0 checkpoint, then the one the signal writes.
+    let mut child = start_run(&dir, "100000");
     std::thread::sleep(Duration::from_millis(200));
     if child.try_wait().unwrap().is_none() {
         let status = Command::new("kill")
@@ -330,18 +336,7 @@ fn a_write_failure_stops_the_run_resumably() {
     let t = tempfile::tempdir().unwrap();
     let expected = fingerprint(&reference_run(t.path()));
     let dir = t.path().join("blocked");
-    let args = [
-        "run",
-        "--generations",
-        "3000",
-        "-q",
-        "--checkpoint-every",
-        "1000",
-        "--out",
-        dir.to_str().unwrap(),
-    ];
-    let mut child = spawn(&args);
-    wait_for_checkpoints(&mut child, &dir, 1);
+    let child = start_run(&dir, "1000");
     // Put a file where the checkpoints folder was: the next checkpoint cannot be written,
     // as on a full or read-only disk.
     let folder = dir.join("checkpoints");
