@@ -446,15 +446,21 @@ const COUNT_KEYS: &[&str] = &[
 
 /// Reads a TOML settings file, naming the file and the line of a syntax error.
 pub fn read_table(path: &Path) -> Result<toml::Table, UsageError> {
+    read_toml_file(path, "config file")
+}
+
+/// Reads a TOML file; errors call it `what` (e.g. "sweep file") and give the line of a
+/// syntax error.
+pub fn read_toml_file(path: &Path, what: &str) -> Result<toml::Table, UsageError> {
     let text = std::fs::read_to_string(path)
-        .map_err(|e| UsageError(format!("cannot read config file {}: {e}", path.display())))?;
+        .map_err(|e| UsageError(format!("cannot read {what} {}: {e}", path.display())))?;
     text.parse::<toml::Table>().map_err(|e| {
         let line = e
             .span()
             .map(|s| format!(" at line {}", text[..s.start].lines().count().max(1)))
             .unwrap_or_default();
         UsageError(format!(
-            "config file {} is not valid TOML{line}: {}",
+            "{what} {} is not valid TOML{line}: {}",
             path.display(),
             one_line(e.message())
         ))

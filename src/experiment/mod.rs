@@ -341,17 +341,16 @@ fn drive(
                 write_snapshot(dir, config, &search, stats.generation)?;
             }
             let done = search.generation;
-            if done.is_multiple_of(METRICS_FLUSH_EVERY) {
+            let stop = STOP.load(Ordering::SeqCst);
+            if stop || done.is_multiple_of(METRICS_FLUSH_EVERY) {
                 atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
             }
-            let stop = STOP.load(Ordering::SeqCst);
             let periodic =
                 options.checkpoint_every > 0 && done.is_multiple_of(options.checkpoint_every);
             if stop || periodic || !trainings.is_empty() {
                 save(&search, &records, &log)?;
             }
             if stop {
-                atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
                 return Err(Interrupted {
                     dir: dir.display().to_string(),
                     generation: done,

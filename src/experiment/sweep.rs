@@ -21,7 +21,7 @@ use std::sync::Mutex;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::config::{one_line, Config};
+use super::config::{one_line, read_toml_file, Config};
 use super::{is_complete, resume, run, RunOptions, RunSummary, STOP};
 use crate::UsageError;
 
@@ -173,16 +173,7 @@ impl Sweep {
 
     /// Reads a sweep file.
     pub fn read(path: &Path) -> Result<Self, UsageError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| UsageError(format!("cannot read sweep file {}: {e}", path.display())))?;
-        let table = text.parse::<toml::Table>().map_err(|e| {
-            UsageError(format!(
-                "sweep file {} is not valid TOML: {}",
-                path.display(),
-                one_line(e.message())
-            ))
-        })?;
-        Self::from_table(table)
+        Self::from_table(read_toml_file(path, "sweep file")?)
     }
 
     /// Runs every run not yet complete, `jobs` at a time (0: one per core), each into
