@@ -270,6 +270,9 @@ struct ReferenceArgs {
     /// The preset whose gene mapping the reference uses.
     #[arg(long, default_value = "thesis")]
     preset: Preset,
+    /// The task.
+    #[arg(long, default_value = "ballistic")]
+    task: TaskName,
     /// Output CSV (columns gt0,gt1).
     #[arg(long, value_name = "FILE", default_value = "reference.csv")]
     out: PathBuf,
@@ -507,7 +510,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             }
         }
         Command::Reference(args) => {
-            let config = Config::preset(args.preset, Variant::Handcoded);
+            let config = Config::defaults(args.preset, args.task, Variant::Handcoded, None);
             let points = reference_points(&config)?;
             atomic_write(&args.out, reference::to_csv(&points).as_bytes())?;
             println!(

@@ -112,7 +112,13 @@ fn latent_fill_covers_part_of_the_grid_codes_box() {
     assert!(dir.join("model-0.json").is_file() && dir.join("model-6.json").is_file());
     assert_eq!(fill.model_generation, 6);
     let model = Model::load(&dir.join("model-6.json")).unwrap();
-    let codes: Vec<[f64; 2]> = live.iter().map(|t| model.describe(t)).collect();
+    let codes: Vec<[f64; 2]> = live
+        .iter()
+        .map(|t| {
+            let c = model.describe(t);
+            [c[0], c[1]]
+        })
+        .collect();
     let min = |k: usize| codes.iter().map(|c| c[k]).fold(f64::INFINITY, f64::min);
     let max = |k: usize| codes.iter().map(|c| c[k]).fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(

@@ -6,6 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::archive::Individual;
+pub use crate::encoder::EncoderKind;
 use crate::task::Task;
 
 /// How descriptors are obtained.
@@ -27,14 +28,6 @@ impl Variant {
     pub fn is_learned(self) -> bool {
         matches!(self, Variant::Incremental | Variant::Pretrained)
     }
-}
-
-/// The encoder network of a learned variant.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum EncoderKind {
-    /// The convolutional autoencoder of spec section 9 (AURORA-AE).
-    Ae,
 }
 
 /// Computes descriptors for a batch of evaluated individuals (all offspring of a generation

@@ -1,5 +1,165 @@
-//! Learned behaviour descriptors: the autoencoder, its input scaling and its training.
+//! Learned behaviour descriptors: the encoder networks, their input scaling and their
+//! training.
+//!
+//! Every network implements [`Network`] over a flat `f64` parameter vector; a model file
+//! names the network ([`EncoderKind`]) and its [`Shape`], so it can be rebuilt. The
+//! networks see a scaled trajectory in block layout (the 50 x's, then the 50 y's) whatever
+//! the task's own layout: the [`model::Scaler`] reorders.
 
+pub mod mlp;
 pub mod model;
 pub mod network;
+pub mod recurrent;
+pub mod sequence;
 pub mod train;
+
+use network::dot;
+use rand::RngCore;
+use recurrent::{Cell, Frontend, Seq2seq};
+use serde::{Deserialize, Serialize};
+
+/// Values in a trajectory (the networks' input and output).
+pub const INPUT: usize = network::INPUT;
+
+/// The encoder network of a learned variant (spec section 3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum EncoderKind {
+    /// The convolutional autoencoder of spec section 9 (AURORA-AE).
+    Ae,
+    /// The MLP autoencoder 100-32-8-d / d-8-32-100 of spec section 10 (air-hockey).
+    Mlp,
+    /// Tokens → LSTM(H) → Dense(H→2) per step → the section-9 autoencoder, trained end to
+    /// end (spec section 11; the thesis text's design, made differentiable).
+    Lstm,
+    /// As `lstm` with a GRU cell.
+    Gru,
+    /// An LSTM encoder whose final cell state is projected to the latent, and an LSTM
+    /// decoder (as in AURORA-CSC and QDax).
+    Seq2seq,
+}
+
+impl EncoderKind {
+    /// The default epoch cap E of this encoder's training (spec section 3).
+    pub fn default_epochs(self) -> u64 {
+        match self {
+            EncoderKind::Ae | EncoderKind::Mlp => 500,
+            EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::Seq2seq => 100,
+        }
+    }
+
+    /// Whether the network is recurrent (spec section 11).
+    pub fn is_recurrent(self) -> bool {
+        matches!(
+            self,
+            EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::Seq2seq
+        )
+    }
+}
+
+/// The sizes of an encoder that are options (the `[network]` table of a run's config).
+/// A network reads the ones it has.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Shape {
+    /// Latent (descriptor) dimension d. The `ae` network of section 9, and the `lstm` and
+    /// `gru` encoders built on it, have d = 2.
+    pub latent: usize,
+    /// Hidden units H of the recurrent layers.
+    pub hidden: usize,
+    /// Token grid step q of the `lstm` and `gru` inputs, in scaled units (0.0075: 267
+    /// tokens per coordinate).
+    pub quantisation: f64,
+}
+
+impl Default for Shape {
+    fn default() -> Self {
+        Self {
+            latent: 2,
+            hidden: recurrent::HIDDEN,
+            quantisation: recurrent::QUANTISATION,
+        }
+    }
+}
+
+impl Shape {
+    /// Checks the shape for `kind`, naming what to change.
+    pub fn validate(&self, kind: EncoderKind) -> Result<(), String> {
+        if self.latent < 1 {
+            return Err("network.latent must be at least 1".into());
+        }
+        let on_ae = matches!(kind, EncoderKind::Ae | EncoderKind::Lstm | EncoderKind::Gru);
+        if on_ae && self.latent != network::LATENT {
+            return Err(format!(
+                "the `ae` network of spec section 9 (under `ae`, `lstm` and `gru`) has a 2-D latent (network.latent = {}); use --encoder mlp or seq2seq for other dimensions",
+                self.latent
+            ));
+        }
+        match kind {
+            EncoderKind::Lstm | EncoderKind::Gru => self
+                .frontend(kind)
+                .validate()
+                .map_err(|e| format!("network: {e} (network.hidden, network.quantisation)")),
+            EncoderKind::Seq2seq => self
+                .seq2seq()
+                .validate()
+                .map_err(|e| format!("network: {e} (network.hidden, network.latent)")),
+            EncoderKind::Ae | EncoderKind::Mlp => Ok(()),
+        }
+    }
+
+    fn frontend(&self, kind: EncoderKind) -> Frontend {
+        Frontend {
+            cell: if kind == EncoderKind::Gru {
+                Cell::Gru
+            } else {
+                Cell::Lstm
+            },
+            hidden: self.hidden,
+            quantisation: self.quantisation,
+        }
+    }
+
+    fn seq2seq(&self) -> Seq2seq {
+        Seq2seq {
+            hidden: self.hidden,
+            latent: self.latent,
+        }
+    }
+
+    /// The network of `kind` with this shape.
+    pub fn build(&self, kind: EncoderKind) -> Box<dyn Network> {
+        match kind {
+            EncoderKind::Ae => Box::new(network::Autoencoder),
+            EncoderKind::Mlp => Box::new(mlp::Mlp {
+                latent: self.latent,
+            }),
+            EncoderKind::Lstm | EncoderKind::Gru => Box::new(sequence::RecurrentAe {
+                frontend: self.frontend(kind),
+            }),
+            EncoderKind::Seq2seq => Box::new(sequence::Seq2seqAe {
+                net: self.seq2seq(),
+            }),
+        }
+    }
+}
+
+/// An autoencoder over a flat parameter vector. Inputs and reconstructions are scaled
+/// trajectories of [`INPUT`] values in block layout.
+pub trait Network: Send + Sync {
+    /// Length of the parameter vector.
+    fn parameter_count(&self) -> usize;
+    /// Latent dimension.
+    fn latent_dim(&self) -> usize;
+    /// Freshly initialised parameters.
+    fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64>;
+    /// The latent code and the reconstruction of a scaled trajectory.
+    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>);
+    /// The latent code alone.
+    fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+        self.forward(p, input).0
+    }
+    /// The squared reconstruction error of `input` summed over its values; adds
+    /// `weight ·` its gradient with respect to the parameters to `grads`.
+    fn gradient(&self, p: &[f64], input: &[f64], weight: f64, grads: &mut [f64]) -> f64;
+}

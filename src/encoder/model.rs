@@ -4,96 +4,136 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use rand::Rng;
+use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
-use super::network::{self, Trace, INPUT, LATENT, PARAMETERS};
+use super::{EncoderKind, Network, Shape, INPUT};
 use crate::experiment::output::{atomic_write, format_f64};
+use crate::task::{Layout, STEPS};
 use crate::UsageError;
 
-/// Min-max scaling to [-1, 1] with one range for the x block (first 50 values) and one for
-/// the y block (last 50), fitted once per training and kept until the next.
+/// Min-max scaling to [-1, 1] with one range for all the x's and one for all the y's,
+/// fitted once per training and kept until the next (spec section 2). It also reorders a
+/// trajectory from the task's layout into the block layout the networks read.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scaler {
     pub min: [f64; 2],
     pub max: [f64; 2],
+    /// The layout of the raw trajectories (absent in files of earlier versions: blocks).
+    #[serde(default)]
+    pub layout: Layout,
 }
 
 impl Scaler {
-    /// Fits the two block ranges on a dataset of trajectories.
-    pub fn fit<'a>(data: impl IntoIterator<Item = &'a [f64]>) -> Self {
+    /// Fits the two ranges on a dataset of trajectories laid out as `layout`.
+    pub fn fit<'a>(layout: Layout, data: impl IntoIterator<Item = &'a [f64]>) -> Self {
         let mut s = Self {
             min: [f64::INFINITY; 2],
             max: [f64::NEG_INFINITY; 2],
+            layout,
         };
         for t in data {
-            for (i, &v) in t.iter().enumerate() {
-                let b = i / (INPUT / 2);
-                s.min[b] = s.min[b].min(v);
-                s.max[b] = s.max[b].max(v);
+            for c in 0..2 {
+                for step in 0..STEPS {
+                    let v = t[layout.index(step, c)];
+                    s.min[c] = s.min[c].min(v);
+                    s.max[c] = s.max[c].max(v);
+                }
             }
         }
         s
     }
 
-    /// `2·(d − min)/(max − min) − 1`; a block with max = min scales to 0.
+    /// `2·(d − min)/(max − min) − 1` in block layout; a coordinate whose range is empty
+    /// scales to 0.
     pub fn scale(&self, trajectory: &[f64]) -> Vec<f64> {
-        trajectory
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| {
-                let b = i / (INPUT / 2);
-                let span = self.max[b] - self.min[b];
-                if span > 0.0 {
-                    2.0 * (v - self.min[b]) / span - 1.0
-                } else {
-                    0.0
-                }
+        (0..2)
+            .flat_map(|c| {
+                let span = self.max[c] - self.min[c];
+                (0..STEPS).map(move |step| {
+                    let v = trajectory[self.layout.index(step, c)];
+                    if span > 0.0 {
+                        2.0 * (v - self.min[c]) / span - 1.0
+                    } else {
+                        0.0
+                    }
+                })
             })
             .collect()
     }
 }
 
-/// The autoencoder's parameters and its scaler.
+/// An encoder's parameters and its scaler: what a model file holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Model {
-    /// Which network this is (only `ae` so far); checked when a model file is read.
-    pub network: String,
+    /// Which network this is; checked when a model file is read.
+    pub network: EncoderKind,
+    /// Its sizes (absent in files of earlier versions: the defaults).
+    #[serde(default)]
+    pub shape: Shape,
     pub parameters: Vec<f64>,
     pub scaler: Scaler,
 }
 
 /// The descriptor of a trajectory and how well it was reconstructed.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Encoding {
-    pub latent: [f64; LATENT],
+    pub latent: Vec<f64>,
     /// √(mean over the 100 values of (scaled input − reconstruction)²).
     pub rmse: f64,
 }
 
 impl Model {
-    /// Freshly initialised weights and a scaler fitted on `data`.
-    pub fn initial<'a, R: Rng>(rng: &mut R, data: impl IntoIterator<Item = &'a [f64]>) -> Self {
+    /// A freshly initialised `kind` network and a scaler fitted on `data` (laid out as
+    /// `layout`).
+    pub fn initial<'a>(
+        kind: EncoderKind,
+        shape: &Shape,
+        layout: Layout,
+        rng: &mut dyn RngCore,
+        data: impl IntoIterator<Item = &'a [f64]>,
+    ) -> Self {
         Self {
-            network: "ae".into(),
-            parameters: network::initial_parameters(rng),
-            scaler: Scaler::fit(data),
+            network: kind,
+            shape: shape.clone(),
+            parameters: shape.build(kind).initial_parameters(rng),
+            scaler: Scaler::fit(layout, data),
         }
     }
 
+    /// The network these parameters belong to.
+    pub fn network(&self) -> Box<dyn Network> {
+        self.shape.build(self.network)
+    }
+
     /// The latent code of a raw trajectory.
-    pub fn describe(&self, trajectory: &[f64]) -> [f64; LATENT] {
-        network::encode(&self.parameters, &self.scaler.scale(trajectory))
+    pub fn describe(&self, trajectory: &[f64]) -> Vec<f64> {
+        self.network()
+            .encode(&self.parameters, &self.scaler.scale(trajectory))
     }
 
     /// Latent code and reconstruction error of a raw trajectory, in one forward pass.
     pub fn encode(&self, trajectory: &[f64]) -> Encoding {
-        let input = self.scaler.scale(trajectory);
-        let mut tr = Trace::default();
-        network::forward(&self.parameters, &input, &mut tr);
-        let mse = network::squared_error(&tr.output, &input) / INPUT as f64;
+        Self::encode_with(
+            self.network().as_ref(),
+            &self.parameters,
+            &self.scaler,
+            trajectory,
+        )
+    }
+
+    /// [`Model::encode`] with the network already built (for many trajectories).
+    pub fn encode_with(
+        network: &dyn Network,
+        parameters: &[f64],
+        scaler: &Scaler,
+        trajectory: &[f64],
+    ) -> Encoding {
+        let input = scaler.scale(trajectory);
+        let (latent, output) = network.forward(parameters, &input);
+        let mse = super::network::squared_error(&output, &input) / INPUT as f64;
         Encoding {
-            latent: [tr.latent[0], tr.latent[1]],
+            latent,
             rmse: mse.sqrt(),
         }
     }
@@ -103,7 +143,11 @@ impl Model {
     pub fn encode_csv(&self, input: &Path) -> Result<String> {
         let text = std::fs::read_to_string(input)
             .map_err(|e| UsageError(format!("cannot read {}: {e}", input.display())))?;
-        let mut out = String::from("bd0,bd1\n");
+        let network = self.network();
+        let header: Vec<String> = (0..network.latent_dim())
+            .map(|i| format!("bd{i}"))
+            .collect();
+        let mut out = header.join(",") + "\n";
         for (i, line) in text
             .lines()
             .enumerate()
@@ -133,8 +177,10 @@ impl Model {
                 ))
                 .into());
             }
-            let [a, b] = self.describe(&values);
-            out.push_str(&format!("{},{}\n", format_f64(a), format_f64(b)));
+            let latent = network.encode(&self.parameters, &self.scaler.scale(&values));
+            let row: Vec<String> = latent.into_iter().map(format_f64).collect();
+            out.push_str(&row.join(","));
+            out.push('\n');
         }
         Ok(out)
     }
@@ -155,12 +201,13 @@ impl Model {
                 path.display()
             ))
         })?;
-        if model.network != "ae" || model.parameters.len() != PARAMETERS {
+        let expected = model.network().parameter_count();
+        if model.parameters.len() != expected {
             return Err(UsageError(format!(
-                "{} holds a `{}` network with {} parameters; this aurora reads `ae` models with {PARAMETERS}",
+                "{} holds {} parameters, but a `{}` network of this shape has {expected}; the file is damaged",
                 path.display(),
-                model.network,
-                model.parameters.len()
+                model.parameters.len(),
+                crate::experiment::enum_name(&model.network),
             ))
             .into());
         }
@@ -171,7 +218,7 @@ impl Model {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
+    use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
     #[test]
@@ -182,7 +229,7 @@ mod tests {
         let b: Vec<f64> = (0..100)
             .map(|i| if i < 50 { 2.0 * i as f64 } else { 7.0 })
             .collect();
-        let s = Scaler::fit([a.as_slice(), b.as_slice()]);
+        let s = Scaler::fit(Layout::Blocks, [a.as_slice(), b.as_slice()]);
         assert_eq!((s.min, s.max), ([0.0, 7.0], [98.0, 7.0]));
         let scaled = s.scale(&b);
         assert_eq!(scaled[0], -1.0);
@@ -193,12 +240,32 @@ mod tests {
     }
 
     #[test]
+    fn an_interleaved_trajectory_is_scaled_into_block_layout() {
+        // x_t = t, y_t = 10 + 2t, interleaved x0, y0, x1, y1, …
+        let t: Vec<f64> = (0..50)
+            .flat_map(|i| [i as f64, 10.0 + 2.0 * i as f64])
+            .collect();
+        let s = Scaler::fit(Layout::Interleaved, [t.as_slice()]);
+        assert_eq!((s.min, s.max), ([0.0, 10.0], [49.0, 108.0]));
+        let v = s.scale(&t);
+        assert_eq!((v[0], v[49], v[50], v[99]), (-1.0, 1.0, -1.0, 1.0));
+        assert_eq!(v[1], 2.0 / 49.0 - 1.0);
+        assert_eq!(v[51], 2.0 * 2.0 / 98.0 - 1.0);
+    }
+
+    #[test]
     fn save_and_load_give_bit_identical_descriptors() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let data: Vec<Vec<f64>> = (0..20)
             .map(|_| (0..100).map(|_| rng.random_range(0.0..300.0)).collect())
             .collect();
-        let model = Model::initial(&mut rng, data.iter().map(|d| d.as_slice()));
+        let model = Model::initial(
+            EncoderKind::Ae,
+            &Shape::default(),
+            Layout::Blocks,
+            &mut rng,
+            data.iter().map(|d| d.as_slice()),
+        );
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("model.json");
         model.save(&path).unwrap();
@@ -206,7 +273,8 @@ mod tests {
         assert_eq!(back, model);
         for d in &data {
             let (a, b) = (model.describe(d), back.describe(d));
-            assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+            let bits = |v: Vec<f64>| v.into_iter().map(f64::to_bits).collect::<Vec<_>>();
+            assert_eq!(bits(a), bits(b));
         }
         std::fs::write(&path, b"{}").unwrap();
         assert!(

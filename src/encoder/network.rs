@@ -246,7 +246,7 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// `x · W + b` for a kernel [n_in, n_out].
-fn dense(x: &[f64], k: &[f64], b: &[f64]) -> Vec<f64> {
+pub(crate) fn dense(x: &[f64], k: &[f64], b: &[f64]) -> Vec<f64> {
     let mut out = b.to_vec();
     for (i, &xv) in x.iter().enumerate() {
         let row = &k[i * b.len()..(i + 1) * b.len()];
@@ -258,7 +258,7 @@ fn dense(x: &[f64], k: &[f64], b: &[f64]) -> Vec<f64> {
 }
 
 /// Backward of [`dense`]: accumulates `dk`, `db` and (if given) `dx`.
-fn dense_backward(
+pub(crate) fn dense_backward(
     x: &[f64],
     k: &[f64],
     dout: &[f64],
@@ -359,6 +359,41 @@ pub fn forward(p: &[f64], input: &[f64], tr: &mut Trace) {
     tr.output = dense(&tr.deconv2, tensor(p, 14), tensor(p, 15));
 }
 
+/// The section-9 autoencoder as a [`super::Network`].
+#[derive(Clone, Copy, Debug)]
+pub struct Autoencoder;
+
+impl super::Network for Autoencoder {
+    fn parameter_count(&self) -> usize {
+        PARAMETERS
+    }
+
+    fn latent_dim(&self) -> usize {
+        LATENT
+    }
+
+    fn initial_parameters(&self, mut rng: &mut dyn rand::RngCore) -> Vec<f64> {
+        initial_parameters(&mut rng)
+    }
+
+    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let mut tr = Trace::default();
+        forward(p, input, &mut tr);
+        (tr.latent, tr.output)
+    }
+
+    fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+        encode(p, input).to_vec()
+    }
+
+    fn gradient(&self, p: &[f64], input: &[f64], weight: f64, grads: &mut [f64]) -> f64 {
+        let mut tr = Trace::default();
+        forward(p, input, &mut tr);
+        backward(p, &tr, input, weight, grads);
+        squared_error(&tr.output, input)
+    }
+}
+
 /// The latent code of one scaled trajectory.
 pub fn encode(p: &[f64], input: &[f64]) -> [f64; LATENT] {
     let mut tr = Trace::default();
@@ -387,18 +422,35 @@ fn tanh_backward(dy: &[f64], y: &[f64]) -> Vec<f64> {
 
 /// Adds `weight · ∂(squared error)/∂parameters` of the traced sample to `grads`.
 pub fn backward(p: &[f64], tr: &Trace, target: &[f64], weight: f64, grads: &mut [f64]) {
-    let d_out: Vec<f64> = tr
-        .output
+    let d_out = squared_error_gradient(&tr.output, target, weight);
+    backward_output(p, tr, &d_out, grads, None);
+}
+
+/// `weight · ∂/∂output` of the squared error summed over the outputs.
+pub fn squared_error_gradient(output: &[f64], target: &[f64], weight: f64) -> Vec<f64> {
+    output
         .iter()
         .zip(target)
         .map(|(o, t)| 2.0 * weight * (o - t))
-        .collect();
+        .collect()
+}
+
+/// Back-propagates `d_out` (∂loss/∂output) of the traced sample: adds the parameters'
+/// gradient to `grads` and, if given, the input's to `d_input` (for a network that feeds
+/// this autoencoder).
+pub fn backward_output(
+    p: &[f64],
+    tr: &Trace,
+    d_out: &[f64],
+    grads: &mut [f64],
+    d_input: Option<&mut [f64]>,
+) {
     let mut d_deconv2 = vec![0.0; INPUT];
     let (dk, db) = layer_grads(grads, 14);
     dense_backward(
         &tr.deconv2,
         tensor(p, 14),
-        &d_out,
+        d_out,
         Some(&mut d_deconv2),
         dk,
         db,
@@ -474,7 +526,7 @@ pub fn backward(p: &[f64], tr: &Trace, target: &[f64], weight: f64, grads: &mut 
         }
     }
     let (dk, db) = layer_grads(grads, 0);
-    ENCODER_CONV.backward(&tr.input, tensor(p, 0), &d_conv, None, dk, db);
+    ENCODER_CONV.backward(&tr.input, tensor(p, 0), &d_conv, d_input, dk, db);
 }
 
 #[cfg(test)]

@@ -7,7 +7,8 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::model::{Model, Scaler};
-use super::network::{self, Trace, INPUT, PARAMETERS};
+use super::network::dot;
+use super::{Network, INPUT};
 
 /// Which training procedure.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -105,16 +106,16 @@ struct Adagrad {
 }
 
 impl Adagrad {
-    fn new(initial: f64) -> Self {
+    fn new(initial: f64, parameters: usize) -> Self {
         Self {
-            accumulators: vec![initial; PARAMETERS],
+            accumulators: vec![initial; parameters],
         }
     }
 
     /// Clips `grads` to the global norm `clip` and takes one step (TensorFlow's Adagrad: no
     /// ε). Returns false, changing nothing, when the gradient is not finite.
     fn step(&mut self, params: &mut [f64], grads: &[f64], lr: f64, clip: f64) -> bool {
-        let norm = network::dot(grads, grads).sqrt();
+        let norm = dot(grads, grads).sqrt();
         if !norm.is_finite() {
             return false;
         }
@@ -131,29 +132,27 @@ impl Adagrad {
 
 /// Mean over `batch` of the summed squared error, and its gradient into `grads`.
 fn batch_gradient(
+    network: &dyn Network,
     params: &[f64],
     data: &[Vec<f64>],
     batch: &[usize],
     grads: &mut [f64],
-    tr: &mut Trace,
 ) -> f64 {
     grads.iter_mut().for_each(|g| *g = 0.0);
     let w = 1.0 / batch.len() as f64;
     let mut loss = 0.0;
     for &i in batch {
-        network::forward(params, &data[i], tr);
-        loss += network::squared_error(&tr.output, &data[i]);
-        network::backward(params, tr, &data[i], w, grads);
+        loss += network.gradient(params, &data[i], w, grads);
     }
     loss * w
 }
 
 /// Sum over `set` of each sample's mean squared error.
-fn validation_loss(params: &[f64], data: &[Vec<f64>], set: &[usize], tr: &mut Trace) -> f64 {
+fn validation_loss(network: &dyn Network, params: &[f64], data: &[Vec<f64>], set: &[usize]) -> f64 {
     set.iter()
         .map(|&i| {
-            network::forward(params, &data[i], tr);
-            network::squared_error(&tr.output, &data[i]) / INPUT as f64
+            let (_, output) = network.forward(params, &data[i]);
+            super::network::squared_error(&output, &data[i]) / INPUT as f64
         })
         .sum()
 }
@@ -168,14 +167,17 @@ pub fn train<R: Rng>(
     rng: &mut R,
 ) -> TrainingReport {
     let before = model.clone();
-    model.scaler = Scaler::fit(trajectories.iter().copied());
+    let network = model.network();
+    model.scaler = Scaler::fit(model.scaler.layout, trajectories.iter().copied());
     let data: Vec<Vec<f64>> = trajectories.iter().map(|t| model.scaler.scale(t)).collect();
     let mut report = TrainingReport {
         epochs: Vec::new(),
         abandoned: None,
     };
     let cully_with_validation = config.procedure == Procedure::Cully2019 && validate;
+    let parameters = model.parameters.len();
     let mut run = Run {
+        network: network.as_ref(),
         model,
         data: &data,
         config,
@@ -184,9 +186,8 @@ pub fn train<R: Rng>(
         } else {
             config.epochs
         },
-        optimiser: Adagrad::new(config.adagrad_initial),
-        grads: vec![0.0; PARAMETERS],
-        trace: Trace::default(),
+        optimiser: Adagrad::new(config.adagrad_initial, parameters),
+        grads: vec![0.0; parameters],
         report: &mut report,
     };
     // Without validation (the pretrained dataset) both procedures train E epochs on all the
@@ -206,6 +207,7 @@ pub fn train<R: Rng>(
 
 /// The state of one training in progress.
 struct Run<'a> {
+    network: &'a dyn Network,
     model: &'a mut Model,
     data: &'a [Vec<f64>],
     config: &'a TrainingConfig,
@@ -214,7 +216,6 @@ struct Run<'a> {
     cap: u64,
     optimiser: Adagrad,
     grads: Vec<f64>,
-    trace: Trace,
     report: &'a mut TrainingReport,
 }
 
@@ -239,11 +240,11 @@ impl Run<'_> {
         let mut total = 0.0;
         for chunk in train.chunks(batch) {
             let loss = batch_gradient(
+                self.network,
                 &self.model.parameters,
                 self.data,
                 chunk,
                 &mut self.grads,
-                &mut self.trace,
             );
             if !loss.is_finite()
                 || !self.optimiser.step(
@@ -261,12 +262,7 @@ impl Run<'_> {
         let validation_loss = if validation.is_empty() {
             f64::NAN
         } else {
-            validation_loss(
-                &self.model.parameters,
-                self.data,
-                validation,
-                &mut self.trace,
-            )
+            validation_loss(self.network, &self.model.parameters, self.data, validation)
         };
         if !validation.is_empty() && !validation_loss.is_finite() {
             return Err(self.abandon(split, validation_loss, lr));
@@ -416,6 +412,18 @@ mod tests {
             .collect()
     }
 
+    fn initial_model(rng: &mut ChaCha8Rng, data: &[&[f64]]) -> Model {
+        use crate::encoder::{EncoderKind, Shape};
+        let layout = crate::task::Layout::Blocks;
+        Model::initial(
+            EncoderKind::Ae,
+            &Shape::default(),
+            layout,
+            rng,
+            data.iter().copied(),
+        )
+    }
+
     #[test]
     fn adagrad_step_and_clipping_by_hand() {
         let mut opt = Adagrad {
@@ -443,7 +451,7 @@ mod tests {
             early_stop_window: 10,
             ..TrainingConfig::preset(Procedure::Thesis)
         };
-        let initial = Model::initial(&mut rng, refs.iter().copied());
+        let initial = initial_model(&mut rng, &refs);
         let mut a = initial.clone();
         let ra = train(
             &mut a,
@@ -485,7 +493,7 @@ mod tests {
             epochs: 5,
             ..TrainingConfig::preset(Procedure::Thesis)
         };
-        let mut model = Model::initial(&mut rng, refs.iter().copied());
+        let mut model = initial_model(&mut rng, &refs);
         let before = model.clone();
         let report = train(&mut model, &refs, &config, true, &mut rng);
         assert!(
@@ -508,7 +516,7 @@ mod tests {
             splits: 2,
             ..TrainingConfig::preset(Procedure::Cully2019)
         };
-        let mut model = Model::initial(&mut rng, refs.iter().copied());
+        let mut model = initial_model(&mut rng, &refs);
         let pretrain = train(&mut model, &refs, &config, false, &mut rng);
         assert_eq!(pretrain.epochs.len(), 7);
         assert!(pretrain.epochs.iter().all(|e| e.validation_loss.is_nan()));

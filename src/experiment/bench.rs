@@ -24,6 +24,9 @@ pub enum Suite {
     Encoder,
     /// One whole incremental run at the configured budget (minutes).
     LearnedRun,
+    /// Air-hockey episodes per second, and a whole hand-coded air-hockey run at the
+    /// original's budget (1000 generations × 128).
+    AirHockey,
 }
 
 /// What to measure.
@@ -107,6 +110,7 @@ pub fn bench(options: &BenchOptions) -> Result<()> {
             Suite::Core => core(options)?,
             Suite::Encoder => encoder(options),
             Suite::LearnedRun => learned_run(options)?,
+            Suite::AirHockey => air_hockey(options)?,
         }
     }
     Ok(())
@@ -138,7 +142,7 @@ fn encoder(options: &BenchOptions) {
             batch_size,
             ..TrainingConfig::preset(Procedure::Thesis)
         };
-        let mut model = Model::initial(&mut rng, data.iter().copied());
+        let mut model = ae_model(&mut rng, &data);
         let times: Vec<f64> = (0..options.repeats)
             .map(|_| {
                 let t = Instant::now();
@@ -153,7 +157,7 @@ fn encoder(options: &BenchOptions) {
             secs * 1e6 / 5000.0
         );
     }
-    let model = Model::initial(&mut rng, data.iter().copied());
+    let model = ae_model(&mut rng, &data);
     let times: Vec<f64> = (0..options.repeats.max(20))
         .map(|i| {
             let batch = &data[(i * 200) % 4800..][..200];
@@ -167,6 +171,72 @@ fn encoder(options: &BenchOptions) {
         "  descriptors and reconstruction errors of 200 offspring: {:8.1} µs",
         median(times) * 1e6
     );
+}
+
+/// A fresh section-9 autoencoder scaled on `data` (ballistic trajectories).
+fn ae_model(rng: &mut ChaCha8Rng, data: &[&[f64]]) -> Model {
+    let (kind, shape) = (crate::encoder::EncoderKind::Ae, Default::default());
+    let layout = crate::task::Layout::Blocks;
+    Model::initial(kind, &shape, layout, rng, data.iter().copied())
+}
+
+/// Simulated air-hockey episodes per second, single-threaded and on the run's pool, and one
+/// whole hand-coded run at the task's default budget.
+fn air_hockey(options: &BenchOptions) -> Result<()> {
+    use super::config::TaskName;
+    use rayon::prelude::*;
+    let config = Config::defaults(
+        Preset::Thesis,
+        TaskName::AirHockey,
+        Variant::Handcoded,
+        None,
+    );
+    let task = config.task();
+    let genotypes = task.design(400, 7);
+    let single = median(
+        (0..options.repeats)
+            .map(|_| {
+                let t = Instant::now();
+                genotypes.iter().for_each(|g| {
+                    std::hint::black_box(task.evaluate(g));
+                });
+                genotypes.len() as f64 / t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    );
+    let pool = super::worker_pool(options.threads)?;
+    let parallel = median(
+        (0..options.repeats)
+            .map(|_| {
+                let t = Instant::now();
+                pool.install(|| {
+                    genotypes.par_iter().for_each(|g| {
+                        std::hint::black_box(task.evaluate(g));
+                    })
+                });
+                genotypes.len() as f64 / t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    );
+    println!(
+        "air-hockey episodes per second (10 s simulated, {} physics steps each): {single:.0} on one thread, {parallel:.0} on {} threads ({:.2}x)",
+        config.air_hockey.phase1_steps().unwrap_or(0) + 50 * config.air_hockey.steps_per_record().unwrap_or(0),
+        pool.current_num_threads(),
+        parallel / single
+    );
+    reference_points(&config)?;
+    let (secs, size) = time_run(
+        &config,
+        &BenchOptions {
+            repeats: 1,
+            ..options.clone()
+        },
+    )?;
+    println!(
+        "hand-coded air-hockey run, {} generations x {} offspring: {secs:.1} s, final archive {size}",
+        config.generations, config.offspring
+    );
+    Ok(())
 }
 
 /// One whole incremental run at the thesis budget (or `generations`).

@@ -12,9 +12,11 @@ use crate::archive::threshold::ThresholdRule;
 use crate::archive::{Batch, Rule, RuleParams};
 use crate::descriptor::{EncoderKind, Variant};
 use crate::encoder::train::{Procedure, TrainingConfig};
+use crate::encoder::Shape;
 use crate::metrics::reference::ReferenceSpec;
 use crate::search::curiosity::Weights;
 use crate::search::mutation::{Bounding, Mutation};
+use crate::task::air_hockey::AirHockey;
 use crate::task::ballistic::{Ballistic, GenotypeDescriptor};
 use crate::task::Task;
 use crate::UsageError;
@@ -34,7 +36,20 @@ pub enum Preset {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum TaskName {
+    /// The ballistic task of spec section 1 (the thesis's).
     Ballistic,
+    /// The air-hockey task of spec section 10 (the original AURORA's second).
+    AirHockey,
+}
+
+impl TaskName {
+    /// The task's default encoder.
+    pub fn default_encoder(self) -> EncoderKind {
+        match self {
+            TaskName::Ballistic => EncoderKind::Ae,
+            TaskName::AirHockey => EncoderKind::Mlp,
+        }
+    }
 }
 
 /// How the initial population enters the archive (spec section 7).
@@ -52,7 +67,7 @@ pub enum Initialisation {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
-    /// The task (only `ballistic` so far).
+    /// The task.
     pub task: TaskName,
     /// How behaviour descriptors are obtained (spec section 3).
     pub variant: Variant,
@@ -107,9 +122,10 @@ pub struct Config {
     /// `incremental`: generations after which the encoder is retrained and the archive
     /// re-inserted (spec section 7).
     pub retrain_after: Vec<u64>,
-    /// `pretrained`: genotype-grid points per gene of its training set.
+    /// `pretrained`: size of its training set's genotype design: grid points per gene
+    /// (ballistic), or uniform random genotypes (air-hockey, whose 8 genes allow no grid).
     pub pretrain_grid: usize,
-    /// Genotype-grid points per gene of the reference distribution.
+    /// Size of the reference distribution's genotype design, as for `pretrain_grid`.
     pub reference_grid: usize,
     /// Threshold l of the reference distribution's archive.
     pub reference_threshold: f64,
@@ -117,21 +133,52 @@ pub struct Config {
     pub reference_seed: u64,
     /// The ballistic task's gene mapping (spec section 1).
     pub ballistic: Ballistic,
+    /// The air-hockey task's simulation settings (spec section 10).
+    #[serde(default)]
+    pub air_hockey: AirHockey,
+    /// The encoder's sizes that are options.
+    #[serde(default)]
+    pub network: Shape,
     /// How the encoder is trained (spec section 9).
     pub training: TrainingConfig,
 }
 
 impl Config {
-    /// The defaults of a preset for a variant.
+    /// The defaults of a preset for a variant on the ballistic task with its default
+    /// encoder.
     pub fn preset(preset: Preset, variant: Variant) -> Self {
+        Self::defaults(preset, TaskName::Ballistic, variant, None)
+    }
+
+    /// The defaults of a preset for a task, a variant and (for a learned variant) an
+    /// encoder, the task's default when `None`.
+    pub fn defaults(
+        preset: Preset,
+        task: TaskName,
+        variant: Variant,
+        encoder: Option<EncoderKind>,
+    ) -> Self {
         let thesis = preset == Preset::Thesis;
+        let hockey = task == TaskName::AirHockey;
+        let encoder = variant
+            .is_learned()
+            .then(|| encoder.unwrap_or(task.default_encoder()));
+        let mut training = TrainingConfig::preset(if thesis {
+            Procedure::Thesis
+        } else {
+            Procedure::Cully2019
+        });
+        if let Some(kind) = encoder {
+            training.epochs = kind.default_epochs();
+        }
         Self {
-            task: TaskName::Ballistic,
+            task,
             variant,
             preset,
             seed: 1,
-            generations: 5000,
-            offspring: 200,
+            // The original AURORA's budget for air-hockey: 1000 generations of 128.
+            generations: if hockey { 1000 } else { 5000 },
+            offspring: if hockey { 128 } else { 200 },
             initial_population: 200,
             initial_batches: if thesis { 1 } else { 2 },
             initialisation: if thesis {
@@ -175,15 +222,17 @@ impl Config {
             mutation_eta: 10.0,
             mutation_rate: 0.1,
             discard_clones: thesis,
-            encoder: variant.is_learned().then_some(EncoderKind::Ae),
+            encoder,
             train_initial: thesis,
             retrain_after: if thesis {
                 vec![50, 150, 350, 750, 1550, 3150]
             } else {
                 vec![1, 51, 151, 351, 751, 1551, 3151]
             },
-            pretrain_grid: 100,
-            reference_grid: 300,
+            // Air-hockey: 10 000 random genotypes (as many as the ballistic 100×100 grid) to
+            // pretrain on, 50 000 for the reference.
+            pretrain_grid: if hockey { 10_000 } else { 100 },
+            reference_grid: if hockey { 50_000 } else { 300 },
             reference_threshold: 0.01,
             reference_seed: 0,
             ballistic: if thesis {
@@ -203,11 +252,9 @@ impl Config {
                     genotype_descriptor: GenotypeDescriptor::Phenotype,
                 }
             },
-            training: TrainingConfig::preset(if thesis {
-                Procedure::Thesis
-            } else {
-                Procedure::Cully2019
-            }),
+            air_hockey: AirHockey::default(),
+            network: Shape::default(),
+            training,
         }
     }
 
@@ -243,7 +290,15 @@ impl Config {
             Some(v) => parse_value("variant", v)?,
             None => Variant::Handcoded,
         };
-        let mut table = toml::Table::try_from(Self::preset(preset, variant))
+        let task: TaskName = match pick("task") {
+            Some(v) => parse_value("task", v)?,
+            None => TaskName::Ballistic,
+        };
+        let encoder: Option<EncoderKind> = match pick("encoder") {
+            Some(v) => Some(parse_value("encoder", v)?),
+            None => None,
+        };
+        let mut table = toml::Table::try_from(Self::defaults(preset, task, variant, encoder))
             .expect("a config serialises to a table");
         merge(&mut table, file_table);
         merge(&mut table, flags);
@@ -324,6 +379,10 @@ impl Config {
                 None => "a learned variant needs an encoder (--encoder ae)".into(),
             });
         }
+        if let Some(kind) = self.encoder {
+            self.network.validate(kind).map_err(UsageError)?;
+        }
+        self.air_hockey.validate().map_err(UsageError)?;
         if self.pretrain_grid < 2 {
             return fail(format!(
                 "pretrain_grid must be at least 2 (got {})",
@@ -380,6 +439,7 @@ impl Config {
     pub fn task(&self) -> &dyn Task {
         match self.task {
             TaskName::Ballistic => &self.ballistic,
+            TaskName::AirHockey => &self.air_hockey,
         }
     }
 
@@ -412,6 +472,20 @@ impl Config {
     pub fn reference_key(&self) -> String {
         let b = &self.ballistic;
         let s = self.reference_spec();
+        if self.task == TaskName::AirHockey {
+            let h = &self.air_hockey;
+            return format!(
+                "air-hockey-dt{}_{}-k{}-c{}-n{}-l{}-e{}-s{}",
+                h.time_step,
+                h.phase1_time_step,
+                h.motor_stiffness,
+                h.motor_damping,
+                s.grid,
+                s.threshold,
+                s.epsilon,
+                s.seed
+            );
+        }
         format!(
             "ballistic-g{}_{}-p{}_{}-n{}-l{}-e{}-s{}",
             b.gene_min,

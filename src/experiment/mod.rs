@@ -209,7 +209,7 @@ fn reference_histogram(config: &Config, dir: &Path) -> Result<GroundTruthHistogr
     Ok(GroundTruthHistogram::from_points(&points))
 }
 
-fn worker_pool(threads: usize) -> Result<rayon::ThreadPool> {
+pub(crate) fn worker_pool(threads: usize) -> Result<rayon::ThreadPool> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()

@@ -10,11 +10,12 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::archive::{Archive, Individual, Rule, RuleParams};
 use crate::experiment::output::{atomic_write, format_f64};
-use crate::task::{genotype_grid_2d, Task};
+use crate::task::Task;
 
-/// How the reference is built: a `grid`×`grid` genotype grid (dead throws excluded),
-/// shuffled with `seed`, inserted sequentially in ground-truth space with rule `thesis` at
-/// l = `threshold`.
+/// How the reference is built: the task's genotype design of size `grid` (a `grid`×`grid`
+/// grid for the ballistic task, `grid` uniform random genotypes from `seed` for
+/// air-hockey; dead throws excluded), shuffled with `seed`, inserted sequentially in
+/// ground-truth space with rule `thesis` at l = `threshold`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReferenceSpec {
     pub grid: usize,
@@ -23,10 +24,13 @@ pub struct ReferenceSpec {
     pub epsilon: f64,
 }
 
-/// Builds the reference distribution from scratch.
+/// Builds the reference distribution from scratch, evaluating the design in parallel (the
+/// result does not depend on the thread count).
 pub fn build(task: &dyn Task, spec: &ReferenceSpec) -> Vec<[f64; 2]> {
-    let mut grounds: Vec<[f64; 2]> = genotype_grid_2d(task.gene_bounds(), spec.grid)
-        .iter()
+    use rayon::prelude::*;
+    let mut grounds: Vec<[f64; 2]> = task
+        .design(spec.grid, spec.seed)
+        .par_iter()
         .filter_map(|g| task.evaluate(g))
         .map(|e| e.ground_truth)
         .collect();
@@ -132,6 +136,7 @@ pub fn cached(task: &dyn Task, key: &str, spec: &ReferenceSpec) -> Result<Vec<[f
 mod tests {
     use super::*;
     use crate::task::ballistic::{Ballistic, GenotypeDescriptor};
+    use crate::task::genotype_grid_2d;
 
     #[test]
     fn reference_is_thinned_deterministic_and_round_trips() {

@@ -28,7 +28,6 @@ use super::stats::Quartiles;
 use crate::archive::index::NeighbourIndex;
 use crate::encoder::model::Model;
 use crate::experiment::config::Config;
-use crate::task::genotype_grid_2d;
 use crate::UsageError;
 
 /// Genotype-grid points per gene of the latent-fill analysis (the thesis's 150).
@@ -170,7 +169,8 @@ impl fmt::Display for LatentFill {
 /// `DIR/figures/latent-fill.{png,svg}`: the grid's latent codes with the archive's
 /// descriptors (`bd0`, `bd1`) over them. The covered fraction is measured in the bounding
 /// box of the grid's own codes, divided into 30 × 30 cells: the share of cells that hold at
-/// least one grid code. Needs a learned variant and a two-gene task.
+/// least one grid code. Needs a learned variant; a task with more than two genes gets
+/// `per_gene²` uniform random genotypes instead of the grid.
 pub fn latent_fill(dir: &Path, per_gene: usize) -> Result<LatentFill> {
     if per_gene < 2 {
         return Err(UsageError(format!(
@@ -180,20 +180,19 @@ pub fn latent_fill(dir: &Path, per_gene: usize) -> Result<LatentFill> {
     }
     let run = LearnedRun::open(dir, "latent-fill")?;
     let task = run.config.task();
-    if task.genotype_len() != 2 {
-        return Err(UsageError(format!(
-            "latent-fill's genotype grid needs a two-gene task; {} has {} genes",
-            dir.display(),
-            task.genotype_len()
-        ))
-        .into());
-    }
-    let grid = genotype_grid_2d(task.gene_bounds(), per_gene);
+    // A task with more genes than two has no full grid: as many uniform random genotypes
+    // as the two-gene grid would have.
+    let size = if task.genotype_len() == 2 {
+        per_gene
+    } else {
+        per_gene * per_gene
+    };
+    let grid = task.design(size, run.config.seed);
     let model = &run.model;
     let codes: Vec<[f64; 2]> = grid
         .par_iter()
         .filter_map(|genes| task.evaluate(genes))
-        .map(|evaluation| model.describe(&evaluation.sensory))
+        .map(|evaluation| plane(&model.describe(&evaluation.sensory)))
         .collect();
     let bounding_box = BoundingBox::of(&codes).with_context(|| {
         format!(
@@ -333,6 +332,12 @@ fn significant(v: f64) -> String {
     }
 }
 
+/// The first two latent dimensions, the plane the figures show (a 1-D latent on the x
+/// axis).
+fn plane(latent: &[f64]) -> [f64; 2] {
+    [latent[0], latent.get(1).copied().unwrap_or(0.0)]
+}
+
 /// The shuffled-trajectory test (thesis Figures 4.12, 4.15): draws `samples`
 /// ([`DEFAULT_SHUFFLE_SAMPLES`] by default) distinct archive members with a ChaCha8 random
 /// number generator seeded by `seed` (all of them when the archive is smaller),
@@ -371,7 +376,7 @@ pub fn shuffle_test(dir: &Path, samples: usize, seed: u64) -> Result<ShuffleTest
     let mut test = shuffle_with(
         &trajectories,
         &archive.descriptor,
-        |t| model.describe(t),
+        |t| plane(&model.describe(t)),
         &mut rng,
     )
     .with_context(|| format!("shuffle test of {}", dir.display()))?;

@@ -182,13 +182,49 @@ pub(crate) struct Scatter {
     pub legend: Vec<(String, Swatch)>,
 }
 
-/// Axis limits of a ground-truth scatter (spec section 13), widened to any point outside.
+/// Axis limits of a ballistic ground-truth scatter (spec section 13), widened to any point
+/// outside.
 pub(crate) const GROUND_TRUTH_X: Range<f64> = -1.25..1.15;
 pub(crate) const GROUND_TRUTH_Y: Range<f64> = -1.15..1.0;
 
+/// Labels and limits of a task's ground-truth scatter.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct GroundTruthAxes {
+    pub x_label: &'static str,
+    pub y_label: &'static str,
+    pub x_range: Range<f64>,
+    pub y_range: Range<f64>,
+}
+
+impl GroundTruthAxes {
+    /// The axes for a task named as in `config.toml`: the thesis's for the ballistic task
+    /// (and for an unknown one), the room for air-hockey's final puck position.
+    pub(crate) fn of(task: &str) -> Self {
+        match task {
+            "air-hockey" => Self {
+                x_label: "Puck final x",
+                y_label: "Puck final y",
+                x_range: -1.05..1.05,
+                y_range: -1.05..1.05,
+            },
+            _ => Self {
+                x_label: "X position at max height",
+                y_label: "Max height achieved",
+                x_range: GROUND_TRUTH_X,
+                y_range: GROUND_TRUTH_Y,
+            },
+        }
+    }
+}
+
 impl Scatter {
-    /// A ground-truth scatter with the thesis's axes.
-    pub(crate) fn ground_truth(title: String, points: &[[f64; 2]], colours: Vec<RGBColor>) -> Self {
+    /// A ground-truth scatter with the task's axes.
+    pub(crate) fn ground_truth(
+        title: String,
+        axes: &GroundTruthAxes,
+        points: &[[f64; 2]],
+        colours: Vec<RGBColor>,
+    ) -> Self {
         let (x, y) = data_ranges(points);
         let widen = |fixed: Range<f64>, data: Option<Range<f64>>| match data {
             Some(d) => fixed.start.min(d.start)..fixed.end.max(d.end),
@@ -196,10 +232,10 @@ impl Scatter {
         };
         Self {
             title,
-            x_label: "X position at max height".into(),
-            y_label: "Max height achieved".into(),
-            x_range: widen(GROUND_TRUTH_X, x),
-            y_range: widen(GROUND_TRUTH_Y, y),
+            x_label: axes.x_label.into(),
+            y_label: axes.y_label.into(),
+            x_range: widen(axes.x_range.clone(), x),
+            y_range: widen(axes.y_range.clone(), y),
             layers: vec![Layer::dots(points, colours)],
             segments: Vec::new(),
             legend: Vec::new(),
@@ -632,7 +668,14 @@ mod tests {
         let s = Scatter::latent("t".into(), &[[0.0, 5.0], [10.0, 5.0]], vec![BLACK; 2]);
         assert_eq!(s.x_range, -0.5..10.5);
         assert_eq!(s.y_range, 4.5..5.5);
-        let g = Scatter::ground_truth("t".into(), &[[0.0, 1.5]], vec![BLACK]);
+        let axes = GroundTruthAxes::of("ballistic");
+        let g = Scatter::ground_truth("t".into(), &axes, &[[0.0, 1.5]], vec![BLACK]);
         assert_eq!((g.x_range, g.y_range), (GROUND_TRUTH_X, -1.15..1.5));
+        let hockey = GroundTruthAxes::of("air-hockey");
+        let h = Scatter::ground_truth("t".into(), &hockey, &[[0.2, 0.3]], vec![BLACK]);
+        assert_eq!(
+            (h.x_label.as_str(), h.x_range),
+            ("Puck final x", -1.05..1.05)
+        );
     }
 }

@@ -23,7 +23,8 @@ pub(crate) fn draw_run(dir: &Path) -> Result<Vec<PathBuf>> {
     let points =
         reference::from_csv(&text).with_context(|| format!("{}", reference_path.display()))?;
     let title = format!("Reference distribution ({} points)", points.len());
-    let scatter = Scatter::ground_truth(title, &points, rank_colours(&points));
+    let axes = id.ground_truth_axes();
+    let scatter = Scatter::ground_truth(title, &axes, &points, rank_colours(&points));
     written.extend(save(&scatter, &out, "reference")?);
 
     for (generation, path) in numbered_files(&dir.join("archives"), "g")? {
@@ -74,7 +75,8 @@ fn archive_figures(
     let colours = rank_colours(&archive.ground_truth);
     let name = run_name(id);
     let title = format!("Ground truth: {name}, {when}");
-    let scatter = Scatter::ground_truth(title, &archive.ground_truth, colours.clone());
+    let axes = id.ground_truth_axes();
+    let scatter = Scatter::ground_truth(title, &axes, &archive.ground_truth, colours.clone());
     let mut written = save(&scatter, out, &format!("ground-truth-{suffix}"))?;
     if latent {
         let shown = if archive.descriptor_dim > 2 {

@@ -12,6 +12,8 @@ use super::table::Table;
 /// another version of aurora (other keys, other variants) still plots.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub(crate) struct RunIdentity {
+    /// The task (`ballistic` when the file names none).
+    pub task: String,
     pub variant: String,
     /// The learned encoder, for the variants that have one.
     pub encoder: Option<String>,
@@ -41,10 +43,16 @@ impl RunIdentity {
             None => anyhow::bail!("{}: missing key seed", path.display()),
         };
         Ok(Self {
+            task: string("task")?.unwrap_or_else(|| "ballistic".into()),
             variant,
             encoder: string("encoder")?,
             seed,
         })
+    }
+
+    /// The axes of the task's ground-truth scatters.
+    pub(crate) fn ground_truth_axes(&self) -> super::figure::GroundTruthAxes {
+        super::figure::GroundTruthAxes::of(&self.task)
     }
 
     /// Whether the descriptor the archive searched is the ground truth itself, which makes a
@@ -337,6 +345,7 @@ mod tests {
         let id = RunIdentity::read(dir.path()).unwrap();
         assert_eq!(id.group_label(), "incremental (lstm)");
         assert_eq!(id.seed, 4);
+        assert_eq!(id.task, "ballistic");
         assert!(!id.searches_ground_truth());
         std::fs::write(&config, "variant = \"handcoded\"\n").unwrap();
         let e = RunIdentity::read(dir.path()).err().unwrap().to_string();

@@ -163,7 +163,7 @@ impl<'a> Search<'a> {
         let describer = describer(config.variant, task);
         let dimension = describer
             .as_ref()
-            .map_or(crate::encoder::network::LATENT, |d| d.dimension());
+            .map_or(config.network.latent, |d| d.dimension());
         let archive = Archive::new(dimension, config.rule_params(), config.threshold);
         Self {
             config,
@@ -199,7 +199,7 @@ impl<'a> Search<'a> {
                 .flatten()
                 .map(|i| i.evaluation.sensory.as_slice())
                 .collect();
-            let mut model = Model::initial(&mut self.rng, data.iter().copied());
+            let mut model = self.initial_model(&data);
             let report = config
                 .train_initial
                 .then(|| train(&mut model, &data, &config.training, true, &mut self.rng));
@@ -247,14 +247,15 @@ impl<'a> Search<'a> {
     /// `pretrained`: trains a fresh encoder for E epochs on the live throws of a uniform
     /// genotype grid, without validation (spec section 9).
     fn pretrain(&mut self) {
-        let grid =
-            crate::task::genotype_grid_2d(self.task.gene_bounds(), self.config.pretrain_grid);
+        let grid = self
+            .task
+            .design(self.config.pretrain_grid, self.config.seed);
         let task = self.task;
         let evaluations: Vec<_> = self
             .pool
             .install(|| grid.par_iter().filter_map(|g| task.evaluate(g)).collect());
         let data: Vec<&[f64]> = evaluations.iter().map(|e| e.sensory.as_slice()).collect();
-        let mut model = Model::initial(&mut self.rng, data.iter().copied());
+        let mut model = self.initial_model(&data);
         let report = train(
             &mut model,
             &data,
@@ -264,6 +265,17 @@ impl<'a> Search<'a> {
         );
         self.model = Some(model);
         self.record_training(report, None);
+    }
+
+    /// A freshly initialised encoder with its scaler fitted on `data`.
+    fn initial_model(&mut self, data: &[&[f64]]) -> Model {
+        let kind = self
+            .config
+            .encoder
+            .expect("a learned variant has an encoder");
+        let layout = self.task.sensory_layout();
+        let shape = &self.config.network;
+        Model::initial(kind, shape, layout, &mut self.rng, data.iter().copied())
     }
 
     /// Queues a training (just finished, its model in place) for the run directory.
@@ -286,14 +298,19 @@ impl<'a> Search<'a> {
                 None
             }
             (None, Some(model)) => {
+                let network = model.network();
+                let network = network.as_ref();
                 let encodings: Vec<_> = self.pool.install(|| {
                     batch
                         .par_iter()
-                        .map(|i| model.encode(&i.evaluation.sensory))
+                        .map(|i| {
+                            let (p, s) = (&model.parameters, &model.scaler);
+                            Model::encode_with(network, p, s, &i.evaluation.sensory)
+                        })
                         .collect()
                 });
-                for (ind, e) in batch.iter_mut().zip(&encodings) {
-                    ind.descriptor = e.latent.to_vec();
+                for (ind, e) in batch.iter_mut().zip(encodings.iter()) {
+                    ind.descriptor = e.latent.clone();
                 }
                 (!encodings.is_empty())
                     .then(|| encodings.iter().map(|e| e.rmse).sum::<f64>() / encodings.len() as f64)

@@ -12,7 +12,7 @@ pub const MAX_FORCE: f64 = 200.0;
 /// Coefficient of restitution of a bounce.
 pub const RESTITUTION: f64 = 0.6;
 /// Number of recorded positions, the launch point included.
-pub const STEPS: usize = 50;
+pub const STEPS: usize = super::STEPS;
 
 /// Which descriptor the `genotype` variant reads off a ballistic genotype.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -135,6 +135,11 @@ impl Task for Ballistic {
                 .map(|g| 2.0 * (self.gene_offset + self.gene_scale * g) - 1.0)
                 .collect(),
         }
+    }
+
+    /// The full 2-D grid of `size` × `size` genotypes (the seed is not needed).
+    fn design(&self, size: usize, _seed: u64) -> Vec<Vec<f64>> {
+        super::genotype_grid_2d(self.gene_bounds(), size)
     }
 }
 

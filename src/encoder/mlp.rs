@@ -1,0 +1,170 @@
+//! The MLP autoencoder of the air-hockey task (spec section 10): 100-32-8-d encoder and
+//! d-8-32-100 decoder, ReLU on the hidden layers, the latent code and the reconstruction
+//! linear. Dense kernels are `[in, out]`, initialised uniform in ±√(1/(in + out)), biases 0
+//! (the rule of section 9).
+
+use rand::{Rng, RngCore};
+
+use super::network::{dense, dense_backward, squared_error, squared_error_gradient, INPUT};
+use super::Network;
+
+/// Widths of the encoder's layers before the latent; the decoder mirrors them.
+const HIDDEN: [usize; 2] = [32, 8];
+
+/// The MLP autoencoder with latent dimension `latent`.
+#[derive(Clone, Copy, Debug)]
+pub struct Mlp {
+    pub latent: usize,
+}
+
+impl Mlp {
+    /// (inputs, outputs, ReLU?) of the six dense layers.
+    fn layers(&self) -> [(usize, usize, bool); 6] {
+        let [a, b] = HIDDEN;
+        let d = self.latent;
+        [
+            (INPUT, a, true),
+            (a, b, true),
+            (b, d, false),
+            (d, b, true),
+            (b, a, true),
+            (a, INPUT, false),
+        ]
+    }
+
+    /// Every layer's activations, the input first.
+    fn activations(&self, p: &[f64], input: &[f64]) -> Vec<Vec<f64>> {
+        let mut acts = vec![input.to_vec()];
+        let mut at = 0;
+        for (n_in, n_out, relu) in self.layers() {
+            let (k, rest) = p[at..].split_at(n_in * n_out);
+            let mut y = dense(acts.last().expect("the input"), k, &rest[..n_out]);
+            if relu {
+                y.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+            acts.push(y);
+            at += n_in * n_out + n_out;
+        }
+        acts
+    }
+}
+
+impl Network for Mlp {
+    fn parameter_count(&self) -> usize {
+        self.layers().iter().map(|(i, o, _)| i * o + o).sum()
+    }
+
+    fn latent_dim(&self) -> usize {
+        self.latent
+    }
+
+    fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64> {
+        let mut p = Vec::with_capacity(self.parameter_count());
+        for (n_in, n_out, _) in self.layers() {
+            let bound = (1.0 / (n_in + n_out) as f64).sqrt();
+            p.extend((0..n_in * n_out).map(|_| rng.random_range(-bound..bound)));
+            p.extend(std::iter::repeat_n(0.0, n_out));
+        }
+        p
+    }
+
+    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let mut acts = self.activations(p, input);
+        let output = acts.pop().expect("the output");
+        (acts.swap_remove(3), output)
+    }
+
+    fn gradient(&self, p: &[f64], input: &[f64], weight: f64, grads: &mut [f64]) -> f64 {
+        let acts = self.activations(p, input);
+        let output = &acts[6];
+        let mut d = squared_error_gradient(output, input, weight);
+        let layers = self.layers();
+        let mut end = p.len();
+        for (l, &(n_in, n_out, relu)) in layers.iter().enumerate().rev() {
+            if relu {
+                // ReLU passes the gradient where its output was positive.
+                for (dv, &y) in d.iter_mut().zip(&acts[l + 1]) {
+                    if y <= 0.0 {
+                        *dv = 0.0;
+                    }
+                }
+            }
+            let start = end - n_in * n_out - n_out;
+            let (dk, db) = grads[start..end].split_at_mut(n_in * n_out);
+            let mut dx = vec![0.0; n_in];
+            let wants_dx = l > 0;
+            dense_backward(
+                &acts[l],
+                &p[start..start + n_in * n_out],
+                &d,
+                wants_dx.then_some(dx.as_mut_slice()),
+                dk,
+                db,
+            );
+            d = dx;
+            end = start;
+        }
+        squared_error(output, input)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn parameter_count_by_hand() {
+        // 100·32+32, 32·8+8, 8·3+3, 3·8+8, 8·32+32, 32·100+100.
+        let by_hand = 3232 + 264 + 27 + 32 + 288 + 3300;
+        assert_eq!(Mlp { latent: 3 }.parameter_count(), by_hand);
+    }
+
+    #[test]
+    fn a_hand_set_network_computes_relu_layers() {
+        // Every kernel 0 except identity-like paths: then the output is the output bias
+        // and the latent is the latent bias.
+        let net = Mlp { latent: 2 };
+        let mut p = vec![0.0; net.parameter_count()];
+        let latent_bias = 3232 + 264 + 16;
+        p[latent_bias] = 0.7;
+        p[latent_bias + 1] = -0.4;
+        let out_bias = net.parameter_count() - INPUT;
+        p[out_bias + 5] = 2.0;
+        let (z, y) = net.forward(&p, &[1.0; INPUT]);
+        assert_eq!(z, vec![0.7, -0.4]);
+        assert_eq!(y[5], 2.0);
+        assert_eq!(y.iter().filter(|v| **v != 0.0).count(), 1);
+    }
+
+    #[test]
+    fn gradients_match_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let net = Mlp { latent: 3 };
+        let mut p = net.initial_parameters(&mut rng);
+        for v in p.iter_mut() {
+            *v += rng.random_range(-0.05..0.05); // biases non-zero too
+        }
+        let input: Vec<f64> = (0..INPUT).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut grads = vec![0.0; p.len()];
+        net.gradient(&p, &input, 1.0, &mut grads);
+        let loss = |p: &[f64]| squared_error(&net.forward(p, &input).1, &input);
+        let mut checked = 0;
+        for i in (0..p.len()).step_by(37) {
+            let h = 1e-6;
+            let (mut up, mut down) = (p.clone(), p.clone());
+            up[i] += h;
+            down[i] -= h;
+            let numeric = (loss(&up) - loss(&down)) / (2.0 * h);
+            let tolerance = 1e-7 + 1e-5 * numeric.abs();
+            assert!(
+                (numeric - grads[i]).abs() < tolerance,
+                "parameter {i}: analytic {} numeric {numeric}",
+                grads[i]
+            );
+            checked += usize::from(grads[i] != 0.0);
+        }
+        assert!(checked > 50, "only {checked} non-zero gradients checked");
+    }
+}

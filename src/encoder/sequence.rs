@@ -1,0 +1,206 @@
+//! The recurrent encoders of spec section 11 as [`Network`]s:
+//!
+//! - `lstm` / `gru` ([`RecurrentAe`]): the thesis text's design made differentiable. Each
+//!   step's (x, y) is tokenised on a grid of step q (one-hot per coordinate, read as an
+//!   embedding), run through an LSTM or GRU of H units and a Dense(H→2) per step; the 100
+//!   values it gives are the input of the section-9 autoencoder, whose reconstruction is
+//!   compared with the true scaled trajectory. The whole stack trains end to end.
+//! - `seq2seq` ([`Seq2seqAe`]): an LSTM encoder whose final cell state is projected to the
+//!   latent, and an LSTM decoder fed the latent at every step.
+//!
+//! Parameters are the front end's (see [`super::recurrent::Frontend::tensors`]) followed by
+//! the autoencoder's for `lstm` / `gru`, and [`super::recurrent::Seq2seq`]'s for `seq2seq`.
+
+use rand::RngCore;
+
+use super::network::{self, squared_error, squared_error_gradient, Trace, INPUT, LATENT};
+use super::recurrent::{Frontend, Seq2seq};
+use super::Network;
+
+/// A recurrent front end under the section-9 autoencoder (`lstm`, `gru`).
+#[derive(Clone, Debug)]
+pub struct RecurrentAe {
+    pub frontend: Frontend,
+}
+
+impl RecurrentAe {
+    /// The front end's and the autoencoder's parameters.
+    fn split<'p>(&self, p: &'p [f64]) -> (&'p [f64], &'p [f64]) {
+        p.split_at(self.frontend.parameter_count())
+    }
+
+    /// The front end's output and the autoencoder's trace over it.
+    fn run(&self, p: &[f64], input: &[f64]) -> (super::recurrent::FrontendTrace, Trace) {
+        let (pf, pa) = self.split(p);
+        let front = self.frontend.forward(pf, input);
+        let mut tr = Trace::default();
+        network::forward(pa, &front.output, &mut tr);
+        (front, tr)
+    }
+}
+
+impl Network for RecurrentAe {
+    fn parameter_count(&self) -> usize {
+        self.frontend.parameter_count() + network::PARAMETERS
+    }
+
+    fn latent_dim(&self) -> usize {
+        LATENT
+    }
+
+    fn initial_parameters(&self, mut rng: &mut dyn RngCore) -> Vec<f64> {
+        let mut p = self.frontend.initial_parameters(rng);
+        p.extend(network::initial_parameters(&mut rng));
+        p
+    }
+
+    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let (_, tr) = self.run(p, input);
+        (tr.latent.clone(), tr.output.clone())
+    }
+
+    fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+        let (pf, pa) = self.split(p);
+        let front = self.frontend.forward(pf, input);
+        network::encode(pa, &front.output).to_vec()
+    }
+
+    fn gradient(&self, p: &[f64], input: &[f64], weight: f64, grads: &mut [f64]) -> f64 {
+        let (front, tr) = self.run(p, input);
+        let (pf, pa) = self.split(p);
+        let (gf, ga) = grads.split_at_mut(pf.len());
+        // The autoencoder reconstructs the true trajectory from the front end's values.
+        let d_out = squared_error_gradient(&tr.output, input, weight);
+        let mut d_front = vec![0.0; INPUT];
+        network::backward_output(pa, &tr, &d_out, ga, Some(&mut d_front));
+        self.frontend.backward(pf, &front, &d_front, gf);
+        squared_error(&tr.output, input)
+    }
+}
+
+/// The LSTM sequence-to-sequence autoencoder (`seq2seq`).
+#[derive(Clone, Copy, Debug)]
+pub struct Seq2seqAe {
+    pub net: Seq2seq,
+}
+
+impl Network for Seq2seqAe {
+    fn parameter_count(&self) -> usize {
+        self.net.parameter_count()
+    }
+
+    fn latent_dim(&self) -> usize {
+        self.net.latent
+    }
+
+    fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64> {
+        self.net.initial_parameters(rng)
+    }
+
+    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let tr = self.net.forward(p, input);
+        (tr.latent.clone(), tr.output.clone())
+    }
+
+    fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+        self.net.encode(p, input)
+    }
+
+    fn gradient(&self, p: &[f64], input: &[f64], weight: f64, grads: &mut [f64]) -> f64 {
+        let tr = self.net.forward(p, input);
+        let d_out = squared_error_gradient(&tr.output, input, weight);
+        self.net.backward(p, &tr, &d_out, grads);
+        squared_error(&tr.output, input)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::encoder::recurrent::Cell;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A smooth scaled trajectory in block layout.
+    fn trajectory(a: f64, b: f64) -> Vec<f64> {
+        let t = |i: usize| i as f64 / 49.0;
+        (0..50)
+            .map(|i| 2.0 * a * t(i) - 1.0)
+            .chain((0..50).map(|i| (4.0 * b * t(i) * (1.0 - t(i))) * 2.0 - 1.0))
+            .collect()
+    }
+
+    /// Central differences of the whole encoder's loss against its analytic gradient, for
+    /// a spread of parameters in the front end and in the autoencoder.
+    fn check_gradient(net: &dyn Network, p: &[f64], input: &[f64], sample: usize) {
+        let mut grads = vec![0.0; p.len()];
+        net.gradient(p, input, 1.0, &mut grads);
+        let loss = |p: &[f64]| squared_error(&net.forward(p, input).1, input);
+        let step = (p.len() / sample).max(1);
+        let mut non_zero = 0;
+        for i in (0..p.len()).step_by(step) {
+            let h = 1e-6;
+            let (mut up, mut down) = (p.to_vec(), p.to_vec());
+            up[i] += h;
+            down[i] -= h;
+            let numeric = (loss(&up) - loss(&down)) / (2.0 * h);
+            let tolerance = 1e-7 + 1e-5 * numeric.abs();
+            assert!(
+                (numeric - grads[i]).abs() < tolerance,
+                "parameter {i}: analytic {} numeric {numeric}",
+                grads[i]
+            );
+            non_zero += usize::from(grads[i] != 0.0);
+        }
+        assert!(non_zero > sample / 4, "only {non_zero} non-zero gradients");
+    }
+
+    fn perturbed(net: &dyn Network, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        let mut p = net.initial_parameters(rng);
+        for v in p.iter_mut() {
+            if *v == 0.0 {
+                *v = rng.random_range(-0.1..0.1); // biases too
+            }
+        }
+        p
+    }
+
+    #[test]
+    fn the_whole_lstm_and_gru_encoders_match_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for cell in [Cell::Lstm, Cell::Gru] {
+            let net = RecurrentAe {
+                frontend: Frontend {
+                    cell,
+                    hidden: 6,
+                    quantisation: 0.05,
+                },
+            };
+            let p = perturbed(&net, &mut rng);
+            check_gradient(&net, &p, &trajectory(0.7, 0.9), 400);
+            // The front end's own tensors get gradient through the autoencoder.
+            let mut grads = vec![0.0; p.len()];
+            net.gradient(&p, &trajectory(0.7, 0.9), 1.0, &mut grads);
+            let front = net.frontend.parameter_count();
+            assert!(grads[..front].iter().any(|g| *g != 0.0));
+        }
+    }
+
+    #[test]
+    fn the_seq2seq_encoder_matches_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let net = Seq2seqAe {
+            net: Seq2seq {
+                hidden: 5,
+                latent: 3,
+            },
+        };
+        let p = perturbed(&net, &mut rng);
+        check_gradient(&net, &p, &trajectory(0.4, 0.6), 300);
+        assert_eq!(net.encode(&p, &trajectory(0.4, 0.6)).len(), 3);
+        assert_eq!(
+            net.forward(&p, &trajectory(0.4, 0.6)).0,
+            net.encode(&p, &trajectory(0.4, 0.6))
+        );
+    }
+}

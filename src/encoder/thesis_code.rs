@@ -1,0 +1,722 @@
+//! The frozen front end of the `lstm-thesis-code` encoder: the thesis code's LSTM pipeline,
+//! re-created on purpose with its defect (spec sections 11 and 14).
+//!
+//! For each step t of a scaled trajectory of T steps (block layout: x_t = `v[t]`,
+//! y_t = `v[T + t]`, values in [−1, 1]):
+//! 1. tokenise on the coarse grid q = 0.075: index(x) = round((x + 1)/q) clamped to
+//!    0..L, L = ⌊2/q⌋ + 1 = 27 levels per axis, token = index(x)·L + index(y) (0..=728);
+//! 2. feed the token id itself, as one unnormalised scalar, to an LSTM(1 → H = 128)
+//!    (Keras conventions, zero initial state);
+//! 3. Dense(H → 71 288) on h_t, and the argmax of the logits (the lowest index on ties);
+//! 4. decode the argmax on the fine grid q' = 0.0075: a = id / L', b = id % L', L' = 267,
+//!    x = −1 + q'·a, y = −1 + q'·b.
+//!
+//! The 100 decoded values are what the autoencoder of section 9 reads. The argmax is
+//! outside the graph, so no gradient reaches the LSTM or the Dense layer: they keep their
+//! random initialisation for ever. They are therefore regenerated from a seed
+//! ([`Frozen::new`]) instead of being stored: the Dense kernel alone is 9.1 million numbers.
+//!
+//! # Exactness and speed
+//! The logits cost 50 × 128 × 71 288 ≈ 456 M multiply-adds per trajectory. They are computed
+//! in `f32` as a blocked GEMM (`matrixmultiply::sgemm`) over all the steps of a batch, and
+//! every logit within a rigorous bound of the `f32` maximum is recomputed in `f64` in a fixed
+//! order ([`dot`]): the result is the exact argmax of the `f64` logits, the same on every
+//! machine and whatever the batch, whichever SIMD kernel `matrixmultiply` picks.
+//!
+//! h_t depends only on the first t + 1 tokens, so so does step t's output: a trie of token
+//! prefixes remembers each step's argmax, shared by every trajectory with that prefix
+//! (all of them start at the launch point). Being a cache of a pure function, it never
+//! changes a result; only the logits of prefixes not yet seen are computed.
+
+use std::collections::HashMap;
+use std::fmt;
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Hidden units of the thesis code's LSTM.
+pub const HIDDEN: usize = 128;
+/// Grid step of the tokens fed to the LSTM (the thesis code's 0.075, spec section 11).
+pub const TOKEN_GRID: f64 = 0.075;
+/// Grid step on which the argmax is decoded (the thesis code's 0.0075).
+pub const DECODE_GRID: f64 = 0.0075;
+/// Logits of the thesis code's Dense layer. The 0.0075 grid has 267 levels per axis and
+/// 267² = 71 289 (a, b) pairs; the thesis code's 71 288 logits cover all of them but the
+/// last, (266, 266), i.e. the point (0.995, 0.995) can never be decoded.
+pub const LOGITS: usize = 71_288;
+/// Default capacity of the prefix cache, in trie nodes (one per distinct token prefix,
+/// about 30 bytes each). When full, the cache is emptied and starts again.
+pub const CACHE_NODES: usize = 1 << 21;
+
+/// Trajectories decoded together (bounds the working memory of a batch: at most 50 rows of
+/// H `f64` and H `f32` per trajectory).
+const TRAJECTORIES_PER_PASS: usize = 256;
+/// Rows (hidden states) per GEMM call.
+const ROW_BLOCK: usize = 256;
+/// Logit columns per GEMM call: the `f32` output block stays in cache while it is scanned.
+const COLUMN_BLOCK: usize = 2048;
+/// The grid with the most levels [`ThesisCode::validate`] accepts per axis.
+const MAX_LEVELS: usize = 1 << 15;
+/// The largest Dense kernel [`ThesisCode::validate`] accepts (it is held in `f64` and `f32`).
+const MAX_DENSE_WEIGHTS: usize = 1 << 26;
+
+/// The sizes of the thesis code's front end (the `lstm-thesis-code` encoder).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ThesisCode {
+    /// Hidden units H of the LSTM (128).
+    pub hidden: usize,
+    /// Grid step of the input tokens (0.075: 27 levels per axis, token ids 0..=728).
+    pub token_grid: f64,
+    /// Grid step on which the argmax is decoded (0.0075: 267 levels per axis).
+    pub decode_grid: f64,
+    /// Logits of the Dense layer, ids 0..logits decoded on the decode grid (71 288).
+    pub logits: usize,
+}
+
+impl Default for ThesisCode {
+    fn default() -> Self {
+        Self {
+            hidden: HIDDEN,
+            token_grid: TOKEN_GRID,
+            decode_grid: DECODE_GRID,
+            logits: LOGITS,
+        }
+    }
+}
+
+/// Levels per axis of a grid of step `q` over [−1, 1]: the indices 0..=⌊2/q⌋. The 1e-9
+/// absorbs the rounding of 2/q where q divides 2 (2/0.1 is 19.999…).
+fn levels(q: f64) -> usize {
+    (2.0 / q + 1e-9).floor() as usize + 1
+}
+
+/// round((v + 1)/q) clamped to 0..levels; ties go to the even index, as numpy's `round`
+/// (the thesis code's) does; NaN gives 0.
+fn grid_index(v: f64, q: f64, levels: usize) -> usize {
+    let r = ((v + 1.0) / q).round_ties_even();
+    if r >= (levels - 1) as f64 {
+        levels - 1
+    } else if r > 0.0 {
+        r as usize
+    } else {
+        0
+    }
+}
+
+impl ThesisCode {
+    /// Levels per axis of the token grid (27).
+    pub fn token_levels(&self) -> usize {
+        levels(self.token_grid)
+    }
+
+    /// Levels per axis of the decode grid (267).
+    pub fn decode_levels(&self) -> usize {
+        levels(self.decode_grid)
+    }
+
+    /// Checks the sizes, naming what to change.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.hidden < 1 {
+            return Err("thesis_code.hidden must be at least 1".into());
+        }
+        for (name, q) in [
+            ("token_grid", self.token_grid),
+            ("decode_grid", self.decode_grid),
+        ] {
+            if !(q.is_finite() && q > 0.0 && q <= 2.0) {
+                return Err(format!("thesis_code.{name} must be in (0, 2] (got {q})"));
+            }
+            if 2.0 / q >= MAX_LEVELS as f64 {
+                return Err(format!(
+                    "thesis_code.{name} = {q} gives more than {MAX_LEVELS} levels per axis"
+                ));
+            }
+        }
+        let pairs = self.decode_levels() * self.decode_levels();
+        if self.logits < 1 || self.logits > pairs {
+            return Err(format!(
+                "thesis_code.logits must be in 1..={pairs}, the (x, y) pairs of the {} decode grid (got {})",
+                self.decode_grid, self.logits
+            ));
+        }
+        if self.hidden.saturating_mul(self.logits) > MAX_DENSE_WEIGHTS {
+            return Err(format!(
+                "thesis_code.hidden × logits = {} × {} exceeds {MAX_DENSE_WEIGHTS} Dense weights",
+                self.hidden, self.logits
+            ));
+        }
+        Ok(())
+    }
+
+    /// The token of the point (x, y): index(x)·L + index(y) on the token grid.
+    pub fn token(&self, x: f64, y: f64) -> u32 {
+        let l = self.token_levels();
+        (grid_index(x, self.token_grid, l) * l + grid_index(y, self.token_grid, l)) as u32
+    }
+
+    /// The tokens of a scaled trajectory in block layout (2T values give T tokens).
+    ///
+    /// # Panics
+    /// If `scaled` has an odd length.
+    pub fn tokens(&self, scaled: &[f64]) -> Vec<u32> {
+        assert!(
+            scaled.len() % 2 == 0,
+            "a trajectory in block layout has an even number of values (got {})",
+            scaled.len()
+        );
+        let (xs, ys) = scaled.split_at(scaled.len() / 2);
+        xs.iter().zip(ys).map(|(&x, &y)| self.token(x, y)).collect()
+    }
+
+    /// The point a logit id stands for on the decode grid: (−1 + q'·(id / L'), −1 + q'·(id % L')).
+    pub fn decode_id(&self, id: u32) -> (f64, f64) {
+        let l = self.decode_levels() as u32;
+        (
+            -1.0 + self.decode_grid * (id / l) as f64,
+            -1.0 + self.decode_grid * (id % l) as f64,
+        )
+    }
+
+    /// Length of [`Frozen::lstm_parameters`]: 4H + 4H² + 4H.
+    pub fn lstm_parameter_count(&self) -> usize {
+        4 * self.hidden * (self.hidden + 2)
+    }
+}
+
+/// The dot product in the one fixed order every `f64` logit uses: four interleaved partial
+/// sums, combined as (s0 + s1) + (s2 + s3), then the tail in order.
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut s = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .fold(0.0, |acc, (x, y)| acc + x * y);
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            s[k] += x[k] * y[k];
+        }
+    }
+    (s[0] + s[1]) + (s[2] + s[3]) + tail
+}
+
+fn sigmoid(v: f64) -> f64 {
+    1.0 / (1.0 + (-v).exp())
+}
+
+/// γ_n = n·u/(1 − n·u): the relative error bound of an n-term floating-point dot product
+/// with unit roundoff u, in any summation order, with or without fused multiply-adds.
+fn gamma(n: usize, u: f64) -> f64 {
+    let nu = n as f64 * u;
+    nu / (1.0 - nu)
+}
+
+/// The frozen weights. Read only, so shared by clones (and so is the prefix cache).
+struct Weights {
+    /// LSTM input kernel [1, 4H], recurrent kernel [H, 4H] and bias [4H], row-major, in
+    /// that order, gates i, f, g, o of H columns each.
+    lstm: Vec<f64>,
+    /// Dense kernel transposed, [logits][H]: one logit's weights are contiguous, for the
+    /// `f64` re-check.
+    kernel_t: Vec<f64>,
+    bias: Vec<f64>,
+    /// The Dense kernel rounded to `f32`, [H][logits] (Keras's [in, out]), for the GEMM.
+    kernel32: Vec<f32>,
+    bias32: Vec<f32>,
+    /// max |w| and max |b| of the `f64` Dense layer, for the error bound.
+    max_kernel: f64,
+    max_bias: f64,
+}
+
+/// The prefix trie: node 0 is the empty prefix; `children[(node, token)]` is the node of the
+/// prefix extended by `token`, `argmax[node]` the logit id decoded at that prefix's last step.
+struct Cache {
+    limit: usize,
+    children: HashMap<(u32, u32), u32>,
+    argmax: Vec<u32>,
+    /// Incremented whenever the cache is emptied, so that a batch that looked nodes up
+    /// before does not attach to stale ones.
+    epoch: u64,
+    stats: CacheStats,
+}
+
+impl Cache {
+    fn new(limit: usize) -> Self {
+        Self {
+            limit,
+            children: HashMap::new(),
+            argmax: vec![u32::MAX],
+            epoch: 0,
+            stats: CacheStats::default(),
+        }
+    }
+
+    fn clear(&mut self) {
+        self.children = HashMap::new();
+        self.argmax.truncate(1);
+        self.epoch += 1;
+    }
+}
+
+/// What the prefix cache did since the [`Frozen`] was made (or its cache last cleared).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CacheStats {
+    /// Distinct token prefixes held.
+    pub nodes: usize,
+    /// Steps whose output came from the cache (their prefix was decoded by an earlier batch).
+    pub cached: u64,
+    /// Steps whose output came from another trajectory of the same batch with that prefix.
+    pub shared: u64,
+    /// Steps whose logits were computed.
+    pub computed: u64,
+}
+
+impl CacheStats {
+    /// Fraction of the steps decoded without computing their logits.
+    pub fn hit_rate(&self) -> f64 {
+        let all = self.cached + self.shared + self.computed;
+        if all == 0 {
+            0.0
+        } else {
+            (self.cached + self.shared) as f64 / all as f64
+        }
+    }
+}
+
+/// Where a step's output comes from while a batch is decoded.
+#[derive(Clone, Copy)]
+enum Slot {
+    Known(u32),
+    Row(usize),
+}
+
+/// The parent of a new prefix: a cache node, or another new prefix of the batch (a row).
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+enum Parent {
+    Node(u32),
+    Row(usize),
+}
+
+/// The frozen random LSTM and Dense layer of the `lstm-thesis-code` encoder, with the
+/// prefix cache. Holds the Dense kernel in `f64` and in `f32` (about 110 MB at the thesis
+/// sizes); clones share both, and the cache.
+#[derive(Clone)]
+pub struct Frozen {
+    spec: ThesisCode,
+    seed: u64,
+    weights: Arc<Weights>,
+    cache: Arc<Mutex<Cache>>,
+}
+
+impl fmt::Debug for Frozen {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Frozen")
+            .field("spec", &self.spec)
+            .field("seed", &self.seed)
+            .field("cache", &self.cache_stats())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Frozen {
+    /// The weights of seed `seed`, drawn from `ChaCha8Rng::seed_from_u64(seed)` in this
+    /// order: the LSTM input kernel [1, 4H], its recurrent kernel [H, 4H], then the Dense
+    /// kernel [H, logits], each row-major, each value uniform in ±√(1/Σshape); biases are 0
+    /// (spec section 9's rule). About 0.3 s at the thesis sizes.
+    ///
+    /// # Panics
+    /// If `spec.validate()` fails.
+    pub fn new(spec: &ThesisCode, seed: u64) -> Frozen {
+        if let Err(e) = spec.validate() {
+            panic!("invalid thesis-code front end: {e}");
+        }
+        let (h, n) = (spec.hidden, spec.logits);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut uniform = |count: usize, shape_sum: usize| -> Vec<f64> {
+            let bound = (1.0 / shape_sum as f64).sqrt();
+            (0..count)
+                .map(|_| rng.random_range(-bound..bound))
+                .collect()
+        };
+        let mut lstm = uniform(4 * h, 1 + 4 * h);
+        lstm.extend(uniform(4 * h * h, h + 4 * h));
+        lstm.extend(std::iter::repeat_n(0.0, 4 * h));
+        let kernel = uniform(h * n, h + n);
+        Self::from_parts(spec, seed, lstm, &kernel, vec![0.0; n])
+    }
+
+    /// A front end with the given weights: `lstm` as [`Frozen::lstm_parameters`], `kernel`
+    /// [H, logits] row-major, `bias` [logits].
+    fn from_parts(
+        spec: &ThesisCode,
+        seed: u64,
+        lstm: Vec<f64>,
+        kernel: &[f64],
+        bias: Vec<f64>,
+    ) -> Frozen {
+        let (h, n) = (spec.hidden, spec.logits);
+        assert_eq!(lstm.len(), spec.lstm_parameter_count());
+        assert_eq!(kernel.len(), h * n);
+        assert_eq!(bias.len(), n);
+        let mut kernel_t = vec![0.0; h * n];
+        for (k, row) in kernel.chunks_exact(n).enumerate() {
+            for (j, &w) in row.iter().enumerate() {
+                kernel_t[j * h + k] = w;
+            }
+        }
+        let max_abs = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let weights = Weights {
+            lstm,
+            kernel32: kernel.iter().map(|&w| w as f32).collect(),
+            bias32: bias.iter().map(|&b| b as f32).collect(),
+            max_kernel: max_abs(kernel),
+            max_bias: max_abs(&bias),
+            kernel_t,
+            bias,
+        };
+        Frozen {
+            spec: spec.clone(),
+            seed,
+            weights: Arc::new(weights),
+            cache: Arc::new(Mutex::new(Cache::new(CACHE_NODES))),
+        }
+    }
+
+    /// The same front end with its own, empty, prefix cache of at most `nodes` prefixes;
+    /// 0 turns caching off (every step's logits are computed). Results do not depend on it.
+    pub fn with_cache_limit(mut self, nodes: usize) -> Frozen {
+        self.cache = Arc::new(Mutex::new(Cache::new(nodes)));
+        self
+    }
+
+    /// The sizes.
+    pub fn spec(&self) -> &ThesisCode {
+        &self.spec
+    }
+
+    /// The seed the weights were drawn from (all a model file needs to store).
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// The LSTM's input kernel [1, 4H], recurrent kernel [H, 4H] and bias [4H], row-major,
+    /// in that order (gates i, f, g, o). They never change: nothing trains them.
+    pub fn lstm_parameters(&self) -> &[f64] {
+        &self.weights.lstm
+    }
+
+    /// What the prefix cache has done so far.
+    pub fn cache_stats(&self) -> CacheStats {
+        let cache = self.lock_cache();
+        CacheStats {
+            nodes: cache.argmax.len() - 1,
+            ..cache.stats
+        }
+    }
+
+    /// Empties the prefix cache and zeroes its statistics.
+    pub fn clear_cache(&self) {
+        let mut cache = self.lock_cache();
+        cache.clear();
+        cache.stats = CacheStats::default();
+    }
+
+    fn lock_cache(&self) -> MutexGuard<'_, Cache> {
+        // The cache holds only finished results, so a panic elsewhere cannot leave it
+        // inconsistent.
+        self.cache.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The decoded trajectory of one scaled trajectory (block layout, 2T values in and out).
+    pub fn decode(&self, scaled: &[f64]) -> Vec<f64> {
+        self.decode_batch(&[scaled]).pop().expect("one trajectory in, one out")
+    }
+
+    /// [`Frozen::decode`] of each trajectory, computing the logits of all their steps together.
+    /// The trajectories may have different lengths.
+    pub fn decode_batch(&self, inputs: &[&[f64]]) -> Vec<Vec<f64>> {
+        inputs
+            .chunks(TRAJECTORIES_PER_PASS)
+            .flat_map(|chunk| self.decode_pass(chunk))
+            .collect()
+    }
+
+    fn decode_pass(&self, inputs: &[&[f64]]) -> Vec<Vec<f64>> {
+        let tokens: Vec<Vec<u32>> = inputs.iter().map(|v| self.spec.tokens(v)).collect();
+        let mut slots: Vec<Vec<Slot>> = tokens
+            .iter()
+            .map(|t| vec![Slot::Row(usize::MAX); t.len()])
+            .collect();
+
+        // Look the prefixes up in the cache: how deep each trajectory is known.
+        let (caching, epoch, reached) = {
+            let mut cache = self.lock_cache();
+            let caching = cache.limit > 0;
+            let mut reached = vec![(0usize, 0u32); tokens.len()];
+            if caching {
+                for (i, seq) in tokens.iter().enumerate() {
+                    let mut node = 0;
+                    let mut depth = 0;
+                    while depth < seq.len() {
+                        match cache.children.get(&(node, seq[depth])) {
+                            Some(&child) => {
+                                slots[i][depth] = Slot::Known(cache.argmax[child as usize]);
+                                node = child;
+                                depth += 1;
+                            }
+                            None => break,
+                        }
+                    }
+                    reached[i] = (depth, node);
+                    cache.stats.cached += depth as u64;
+                }
+            }
+            (caching, cache.epoch, reached)
+        };
+
+        // The new prefixes, each once (a row): its parent, last token, and the trajectory
+        // and step whose LSTM run provides its hidden state.
+        let mut rows: Vec<(Parent, u32, usize, usize)> = Vec::new();
+        let mut index: HashMap<(Parent, u32), usize> = HashMap::new();
+        let mut shared = 0u64;
+        for (i, seq) in tokens.iter().enumerate() {
+            let (depth, node) = reached[i];
+            let mut parent = Parent::Node(node);
+            for t in depth..seq.len() {
+                let key = (parent, seq[t]);
+                let r = match caching.then(|| index.get(&key)).flatten() {
+                    Some(&r) => {
+                        shared += 1;
+                        r
+                    }
+                    None => {
+                        rows.push((parent, seq[t], i, t));
+                        if caching {
+                            index.insert(key, rows.len() - 1);
+                        }
+                        rows.len() - 1
+                    }
+                };
+                slots[i][t] = Slot::Row(r);
+                parent = Parent::Row(r);
+            }
+        }
+
+        // Hidden states of the rows: one LSTM run per trajectory that owns a row, as far as
+        // its last owned step.
+        let h = self.spec.hidden;
+        let mut states = vec![0.0; rows.len() * h];
+        let mut owned: Vec<Vec<(usize, usize)>> = vec![Vec::new(); tokens.len()];
+        for (r, &(_, _, i, t)) in rows.iter().enumerate() {
+            owned[i].push((t, r));
+        }
+        for (i, steps) in owned.iter().enumerate() {
+            if let Some(&(last, _)) = steps.last() {
+                let mut next = steps.iter().peekable();
+                self.run_lstm(&tokens[i][..=last], |t, state| {
+                    if let Some(&(_, r)) = next.next_if(|&&(s, _)| s == t) {
+                        states[r * h..(r + 1) * h].copy_from_slice(state);
+                    }
+                });
+            }
+        }
+        let argmax = self.argmax_rows(&states);
+
+        if caching {
+            self.remember(&rows, &argmax, epoch, shared);
+        }
+
+        slots
+            .iter()
+            .map(|steps| {
+                let mut out = vec![0.0; 2 * steps.len()];
+                for (t, slot) in steps.iter().enumerate() {
+                    let id = match *slot {
+                        Slot::Known(id) => id,
+                        Slot::Row(r) => argmax[r],
+                    };
+                    (out[t], out[steps.len() + t]) = self.spec.decode_id(id);
+                }
+                out
+            })
+            .collect()
+    }
+
+    /// Adds a batch's new prefixes to the cache, parents first (rows are made in that
+    /// order). Another thread may have added some meanwhile: same prefix, same value.
+    fn remember(&self, rows: &[(Parent, u32, usize, usize)], argmax: &[u32], epoch: u64, shared: u64) {
+        let mut cache = self.lock_cache();
+        cache.stats.shared += shared;
+        cache.stats.computed += rows.len() as u64;
+        if cache.argmax.len() + rows.len() > cache.limit {
+            cache.clear();
+        }
+        let stale = cache.epoch != epoch;
+        let mut node_of: Vec<Option<u32>> = vec![None; rows.len()];
+        for (r, &(parent, token, _, _)) in rows.iter().enumerate() {
+            let parent = match parent {
+                Parent::Node(0) => Some(0),
+                Parent::Node(n) => (!stale).then_some(n),
+                Parent::Row(p) => node_of[p],
+            };
+            let Some(parent) = parent else { continue };
+            let node = match cache.children.get(&(parent, token)) {
+                Some(&node) => node,
+                None if cache.argmax.len() < cache.limit => {
+                    let node = cache.argmax.len() as u32;
+                    cache.argmax.push(argmax[r]);
+                    cache.children.insert((parent, token), node);
+                    node
+                }
+                None => continue,
+            };
+            debug_assert_eq!(cache.argmax[node as usize], argmax[r]);
+            node_of[r] = Some(node);
+        }
+    }
+
+    /// Runs the LSTM over `tokens` from the zero state, handing each step's h_t to `visit`.
+    /// Fixed order: z = x·Wx, then + h_k·U_k for k = 0..H, then + b.
+    fn run_lstm(&self, tokens: &[u32], mut visit: impl FnMut(usize, &[f64])) {
+        let h = self.spec.hidden;
+        let g = 4 * h;
+        let lstm = &self.weights.lstm;
+        let (wx, rest) = lstm.split_at(g);
+        let (u, b) = rest.split_at(g * h);
+        let mut state = vec![0.0; h];
+        let mut cell = vec![0.0; h];
+        let mut z = vec![0.0; g];
+        for (t, &token) in tokens.iter().enumerate() {
+            let x = token as f64;
+            for (zj, w) in z.iter_mut().zip(wx) {
+                *zj = x * w;
+            }
+            for (hk, uk) in state.iter().zip(u.chunks_exact(g)) {
+                for (zj, w) in z.iter_mut().zip(uk) {
+                    *zj += hk * w;
+                }
+            }
+            for (zj, bj) in z.iter_mut().zip(b) {
+                *zj += bj;
+            }
+            for k in 0..h {
+                let i = sigmoid(z[k]);
+                let f = sigmoid(z[h + k]);
+                let gg = z[2 * h + k].tanh();
+                let o = sigmoid(z[3 * h + k]);
+                cell[k] = f * cell[k] + i * gg;
+                state[k] = o * cell[k].tanh();
+            }
+            visit(t, &state);
+        }
+    }
+
+    /// The exact argmax (lowest index on ties) of the `f64` logits b_j + [`dot`](h, w_j) of
+    /// each hidden state (`states` holds them, H values each).
+    ///
+    /// The logits are first computed in `f32`: ℓ_j = fl32(h·w_j + b_j). If e bounds
+    /// |ℓ_j − L_j| and d bounds |λ_j − L_j| for every j (L exact, λ the `f64` value), the
+    /// `f64` argmax j* satisfies ℓ_j* ≥ ℓ_max − 2(e + d), so only the logits that pass that
+    /// test are recomputed in `f64`. With rounding of h and w to `f32` (2 roundings per
+    /// product), H + 1 terms and any summation order, e ≤ γ_{H+3}(2⁻²⁴)·S with
+    /// S = max|w|·Σ|h_k| + max|b| ≥ Σ|w_kj·h_k| + |b_j|; d ≤ γ_{H+2}(2⁻⁵³)·S; plus
+    /// (H + 1)·2⁻¹⁴⁷ for underflow. The bound used is twice that.
+    fn argmax_rows(&self, states: &[f64]) -> Vec<u32> {
+        let (h, n) = (self.spec.hidden, self.spec.logits);
+        let w = &*self.weights;
+        let rows = states.len() / h;
+        let states32: Vec<f32> = states.iter().map(|&v| v as f32).collect();
+        let relative = gamma(h + 3, f32::EPSILON as f64 / 2.0) + gamma(h + 2, f64::EPSILON / 2.0);
+        let underflow = (h + 1) as f64 * 2f64.powi(-147);
+        let margin: Vec<f64> = states
+            .chunks_exact(h)
+            .map(|s| {
+                let sum: f64 = s.iter().map(|v| v.abs()).sum();
+                4.0 * (relative * (w.max_kernel * sum + w.max_bias) + underflow)
+            })
+            .collect();
+
+        let mut best = vec![f32::NEG_INFINITY; rows];
+        let mut candidates: Vec<Vec<(u32, f32)>> = vec![Vec::new(); rows];
+        let mut block = vec![0.0f32; ROW_BLOCK * COLUMN_BLOCK];
+        for r0 in (0..rows).step_by(ROW_BLOCK) {
+            let m = ROW_BLOCK.min(rows - r0);
+            for j0 in (0..n).step_by(COLUMN_BLOCK) {
+                let nb = COLUMN_BLOCK.min(n - j0);
+                // SAFETY: A is rows r0..r0+m of `states32` ([m, h], row stride h), B columns
+                // j0..j0+nb of `kernel32` ([h, nb] inside [h, n], row stride n), C the first
+                // m·nb values of `block` ([m, nb], row stride nb); all in bounds, C disjoint.
+                unsafe {
+                    matrixmultiply::sgemm(
+                        m,
+                        h,
+                        nb,
+                        1.0,
+                        states32[r0 * h..].as_ptr(),
+                        h as isize,
+                        1,
+                        w.kernel32[j0..].as_ptr(),
+                        n as isize,
+                        1,
+                        0.0,
+                        block.as_mut_ptr(),
+                        nb as isize,
+                        1,
+                    );
+                }
+                let bias = &w.bias32[j0..j0 + nb];
+                for (rr, logits) in block[..m * nb].chunks_exact_mut(nb).enumerate() {
+                    let r = r0 + rr;
+                    let mut top = f32::NEG_INFINITY;
+                    for (l, b) in logits.iter_mut().zip(bias) {
+                        *l += b;
+                        top = top.max(*l);
+                    }
+                    best[r] = best[r].max(top);
+                    let floor = best[r] as f64 - margin[r];
+                    if (top as f64) < floor {
+                        continue;
+                    }
+                    candidates[r].retain(|&(_, l)| l as f64 >= floor);
+                    candidates[r].extend(
+                        (j0 as u32..)
+                            .zip(logits.iter())
+                            .filter(|&(_, &l)| l as f64 >= floor)
+                            .map(|(j, &l)| (j, l)),
+                    );
+                }
+            }
+        }
+
+        states
+            .chunks_exact(h)
+            .zip(&candidates)
+            .enumerate()
+            .map(|(r, (state, cands))| {
+                let floor = best[r] as f64 - margin[r];
+                let mut pick = (u32::MAX, f64::NEG_INFINITY);
+                for &(j, l) in cands {
+                    if (l as f64) < floor {
+                        continue;
+                    }
+                    let ju = j as usize;
+                    let exact = dot(state, &w.kernel_t[ju * h..(ju + 1) * h]) + w.bias[ju];
+                    if exact > pick.1 || pick.0 == u32::MAX {
+                        pick = (j, exact);
+                    }
+                }
+                pick.0
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn placeholder() {}
+}
