@@ -254,3 +254,42 @@ fn runs_without_an_encoder_are_refused() {
     );
     assert!(!dir.join("figures").join("latent-fill.png").exists());
 }
+
+/// The property the thesis looked for in its LSTM (Figures 4.12, 4.15): after a short
+/// training, `lstm` moves a time-shuffled trajectory's descriptor farther from the true
+/// one than the gap between neighbouring archive members. Two seeds, so one lucky run
+/// does not carry it.
+#[test]
+fn a_trained_lstm_separates_shuffled_trajectories() {
+    for seed in ["1", "2"] {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("analyse-lstm-{seed}"));
+        aurora_run(
+            &dir,
+            &[
+                "--variant",
+                "incremental",
+                "--encoder",
+                "lstm",
+                "--seed",
+                seed,
+                "--generations",
+                "30",
+                "--epochs",
+                "10",
+                "--set",
+                "retrain_after=[15]",
+                "--set",
+                "network.hidden=32",
+            ],
+        );
+        let test = shuffle_test(&dir, 20, 7).unwrap();
+        assert_eq!(test.model_generation, 15);
+        assert!(
+            test.neighbour_distance > 0.0 && test.ratio > 1.0,
+            "seed {seed}: shuffled descriptors {} apart, archive spacing {} (ratio {})",
+            test.median_distance,
+            test.neighbour_distance,
+            test.ratio
+        );
+    }
+}

@@ -107,12 +107,10 @@ fn incremental_runs_write_their_trainings_and_repeat_exactly() {
     assert!(log.contains("generation 10: trained for") && log.contains("re-insertion dropped"));
 }
 
-#[test]
-fn encode_reproduces_the_archive_descriptors() {
-    let t = tempfile::tempdir().unwrap();
-    let dir = t.path().join("run");
-    incremental(&dir, &[]);
-    let members = csv_rows(&read(&dir, "archive.csv"));
+/// `aurora encode` with `model` on every final member's trajectory, recomputed with the
+/// test's own physics, gives the archive's descriptor columns bit for bit.
+fn check_encode(dir: &Path, model: &str, scratch: &Path) {
+    let members = csv_rows(&read(dir, "archive.csv"));
     let input: String = std::iter::once(
         (0..100)
             .map(|i| format!("v{i}"))
@@ -129,10 +127,10 @@ fn encode_reproduces_the_archive_descriptors() {
             + "\n"
     }))
     .collect();
-    let input_path = t.path().join("trajectories.csv");
+    let input_path = scratch.join("trajectories.csv");
     std::fs::write(&input_path, input).unwrap();
-    let out_path = t.path().join("bd.csv");
-    let model = dir.join("model-20.json");
+    let out_path = scratch.join("bd.csv");
+    let model = dir.join(model);
     run_ok(&[
         "encode",
         "--model",
@@ -148,8 +146,18 @@ fn encode_reproduces_the_archive_descriptors() {
         // archive.csv: g0,g1,gt0,gt1,bd0,bd1,curiosity.
         assert_eq!((&e[0], &e[1]), (&m[4], &m[5]));
     }
+}
+
+#[test]
+fn encode_reproduces_the_archive_descriptors() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("run");
+    incremental(&dir, &[]);
+    check_encode(&dir, "model-20.json", t.path());
     // A row of the wrong length is refused in one line.
+    let input_path = t.path().join("short.csv");
     std::fs::write(&input_path, "1,2,3\n4,5,6\n").unwrap();
+    let model = dir.join("model-20.json");
     let out = command(&[
         "encode",
         "--model",
@@ -161,6 +169,70 @@ fn encode_reproduces_the_archive_descriptors() {
     .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("a trajectory has 100"));
+}
+
+/// A short incremental run of a recurrent encoder with 6 hidden units.
+fn recurrent(dir: &Path, encoder: &str, extra: &[&str]) {
+    let mut args = vec![
+        "run",
+        "--variant",
+        "incremental",
+        "--encoder",
+        encoder,
+        "--generations",
+        "12",
+        "--epochs",
+        "3",
+        "--set",
+        "retrain_after=[6]",
+        "--set",
+        "network.hidden=6",
+        "--out",
+        dir.to_str().unwrap(),
+        "-q",
+    ];
+    args.extend(extra);
+    run_ok(&args);
+}
+
+#[test]
+fn recurrent_encoders_repeat_exactly_and_encode_their_archives() {
+    let t = tempfile::tempdir().unwrap();
+    for encoder in ["lstm", "gru", "seq2seq"] {
+        let one = t.path().join(format!("{encoder}-1"));
+        let two = t.path().join(format!("{encoder}-2"));
+        recurrent(&one, encoder, &["--threads", "1"]);
+        recurrent(&two, encoder, &["--threads", "2"]);
+        for name in ["model-0.json", "model-6.json", "training-6.csv", "archive.csv"] {
+            assert_eq!(read(&one, name), read(&two, name), "{encoder}: {name}");
+        }
+        let model = read(&one, "model-6.json");
+        assert!(model.contains(&format!("\"network\":\"{encoder}\"")), "{encoder}");
+        // The epoch cap of the recurrent encoders is 100 unless set (here 3).
+        assert!(read(&one, "config.toml").contains("epochs = 3"));
+        check_encode(&one, "model-6.json", t.path());
+    }
+}
+
+#[test]
+fn a_diverging_recurrent_training_is_abandoned() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("lstm-nan");
+    recurrent(
+        &dir,
+        "lstm",
+        &[
+            "--set",
+            "training.learning_rate=1e300",
+            "--set",
+            "training.clip_norm=1e308",
+            "--set",
+            "training.adagrad_initial=1e-300",
+        ],
+    );
+    let log = read(&dir, "log.txt");
+    assert!(log.contains("previous weights kept"), "{log}");
+    assert_eq!(read(&dir, "model-6.json"), read(&dir, "model-0.json"));
 }
 
 #[test]

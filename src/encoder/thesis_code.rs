@@ -717,6 +717,347 @@ impl Frozen {
 mod tests {
     use super::*;
 
+    fn tiny() -> ThesisCode {
+        ThesisCode {
+            hidden: 2,
+            logits: 10,
+            ..ThesisCode::default()
+        }
+    }
+
+    /// Random scaled trajectories of `steps` steps, a random walk so that the tokens vary.
+    fn walks(count: usize, steps: usize, seed: u64) -> Vec<Vec<f64>> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..count)
+            .map(|_| {
+                let mut v = vec![0.0; 2 * steps];
+                let (mut x, mut y) = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+                for t in 0..steps {
+                    x = f64::clamp(x + rng.random_range(-0.2..0.2), -1.0, 1.0);
+                    y = f64::clamp(y + rng.random_range(-0.2..0.2), -1.0, 1.0);
+                    (v[t], v[steps + t]) = (x, y);
+                }
+                v
+            })
+            .collect()
+    }
+
+    fn refs(v: &[Vec<f64>]) -> Vec<&[f64]> {
+        v.iter().map(|t| t.as_slice()).collect()
+    }
+
+    /// The pipeline written out naively: the LSTM gate by gate, every logit in `f64`, a
+    /// linear argmax.
+    fn naive_ids(frozen: &Frozen, scaled: &[f64]) -> Vec<u32> {
+        let spec = frozen.spec();
+        let (h, n) = (spec.hidden, spec.logits);
+        let p = frozen.lstm_parameters();
+        let wx = |col: usize| p[col];
+        let u = |row: usize, col: usize| p[4 * h + row * 4 * h + col];
+        let b = |col: usize| p[4 * h + 4 * h * h + col];
+        let w = &frozen.weights;
+        let (mut hs, mut cs) = (vec![0.0; h], vec![0.0; h]);
+        let mut ids = Vec::new();
+        for token in spec.tokens(scaled) {
+            let x = token as f64;
+            let pre = |gate: usize, k: usize, hs: &[f64]| {
+                let col = gate * h + k;
+                let mut z = x * wx(col);
+                for (m, hm) in hs.iter().enumerate() {
+                    z += hm * u(m, col);
+                }
+                z + b(col)
+            };
+            let mut next = vec![0.0; h];
+            for k in 0..h {
+                let i = 1.0 / (1.0 + (-pre(0, k, &hs)).exp());
+                let f = 1.0 / (1.0 + (-pre(1, k, &hs)).exp());
+                let g = pre(2, k, &hs).tanh();
+                let o = 1.0 / (1.0 + (-pre(3, k, &hs)).exp());
+                cs[k] = f * cs[k] + i * g;
+                next[k] = o * cs[k].tanh();
+            }
+            hs = next;
+            let logits: Vec<f64> = (0..n)
+                .map(|j| dot(&hs, &w.kernel_t[j * h..(j + 1) * h]) + w.bias[j])
+                .collect();
+            let mut best = 0;
+            for j in 1..n {
+                if logits[j] > logits[best] {
+                    best = j;
+                }
+            }
+            ids.push(best as u32);
+        }
+        ids
+    }
+
+    fn decoded(spec: &ThesisCode, ids: &[u32]) -> Vec<f64> {
+        let mut out = vec![0.0; 2 * ids.len()];
+        for (t, &id) in ids.iter().enumerate() {
+            (out[t], out[ids.len() + t]) = spec.decode_id(id);
+        }
+        out
+    }
+
     #[test]
-    fn placeholder() {}
+    fn tokenisation_by_hand() {
+        let spec = ThesisCode::default();
+        assert_eq!(spec.token_levels(), 27);
+        assert_eq!(spec.token(-1.0, -1.0), 0);
+        assert_eq!(spec.token(1.0, 1.0), 26 * 27 + 26);
+        assert_eq!(spec.token(1.0, 1.0), 728);
+        // (0 + 1)/0.075 = 13.33 → 13; (−0.5 + 1)/0.075 = 6.67 → 7.
+        assert_eq!(spec.token(0.0, -0.5), 13 * 27 + 7);
+        // Out of range clamps; 0.96 → 26.13 → 26.
+        assert_eq!(spec.token(3.0, -7.0), 26 * 27);
+        assert_eq!(spec.token(0.96, f64::NAN), 26 * 27);
+        // Block layout: x's first, then y's.
+        assert_eq!(spec.tokens(&[-1.0, 0.0, 1.0, -0.5]), vec![26, 13 * 27 + 7]);
+    }
+
+    #[test]
+    fn decoding_an_id_by_hand() {
+        let spec = ThesisCode::default();
+        assert_eq!(spec.decode_levels(), 267);
+        let (x, y) = spec.decode_id(267 * 5 + 7);
+        assert!((x - (-1.0 + 0.0375)).abs() < 1e-12, "{x}");
+        assert!((y - (-1.0 + 0.0525)).abs() < 1e-12, "{y}");
+        assert_eq!(spec.decode_id(0), (-1.0, -1.0));
+        // The last id the 71 288 logits reach is (266, 265); (266, 266) is never decoded.
+        let (x, y) = spec.decode_id(LOGITS as u32 - 1);
+        assert!((x - 0.995).abs() < 1e-12 && (y - 0.9875).abs() < 1e-12);
+        assert_eq!(LOGITS + 1, 267 * 267);
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        assert!(ThesisCode::default().validate().is_ok());
+        assert!(tiny().validate().is_ok());
+        let bad = |f: fn(&mut ThesisCode)| {
+            let mut s = ThesisCode::default();
+            f(&mut s);
+            s.validate().unwrap_err()
+        };
+        assert!(bad(|s| s.hidden = 0).contains("hidden"));
+        assert!(bad(|s| s.token_grid = 0.0).contains("token_grid"));
+        assert!(bad(|s| s.decode_grid = f64::NAN).contains("decode_grid"));
+        assert!(bad(|s| s.logits = 267 * 267 + 1).contains("logits"));
+        assert!(bad(|s| s.logits = 0).contains("logits"));
+        assert!(bad(|s| s.hidden = 4096).contains("Dense weights"));
+    }
+
+    #[test]
+    fn tiny_front_end_matches_the_naive_pipeline() {
+        let spec = tiny();
+        for seed in 0..5 {
+            let frozen = Frozen::new(&spec, seed);
+            let trajectories = walks(20, 50, seed);
+            let out = frozen.decode_batch(&refs(&trajectories));
+            for (t, o) in trajectories.iter().zip(&out) {
+                assert_eq!(o, &decoded(&spec, &naive_ids(&frozen, t)));
+            }
+        }
+    }
+
+    /// More rows than a row block and more logits than a column block: the blocked `f32`
+    /// search with its `f64` re-check finds the `f64` argmax.
+    #[test]
+    fn blocked_search_finds_the_f64_argmax() {
+        let spec = ThesisCode {
+            hidden: 16,
+            logits: 2 * COLUMN_BLOCK + 123,
+            ..ThesisCode::default()
+        };
+        let frozen = Frozen::new(&spec, 3).with_cache_limit(0);
+        let trajectories = walks(12, 50, 4);
+        assert!(12 * 50 > 2 * ROW_BLOCK);
+        let out = frozen.decode_batch(&refs(&trajectories));
+        for (t, o) in trajectories.iter().zip(&out) {
+            assert_eq!(o, &decoded(&spec, &naive_ids(&frozen, t)));
+        }
+    }
+
+    #[test]
+    fn thesis_front_end_matches_the_naive_pipeline() {
+        let spec = ThesisCode::default();
+        let frozen = Frozen::new(&spec, 11);
+        let p = frozen.lstm_parameters();
+        assert_eq!(p.len(), 512 + 128 * 512 + 512);
+        assert_eq!(p.len(), spec.lstm_parameter_count());
+        let (bx, bu) = ((1.0f64 / 513.0).sqrt(), (1.0f64 / 640.0).sqrt());
+        assert!(p[..512].iter().all(|v| v.abs() <= bx));
+        assert!(p[..512].iter().any(|v| v.abs() > 0.9 * bx));
+        assert!(p[512..512 + 65536].iter().all(|v| v.abs() <= bu));
+        assert!(p[512 + 65536..].iter().all(|&v| v == 0.0));
+        let bound = (1.0f64 / (128.0 + 71288.0)).sqrt();
+        assert!(frozen.weights.max_kernel <= bound && frozen.weights.max_kernel > 0.99 * bound);
+        assert!(frozen.weights.bias.iter().all(|&b| b == 0.0));
+
+        let trajectories = walks(2, 50, 12);
+        let out = frozen.decode_batch(&refs(&trajectories));
+        for (t, o) in trajectories.iter().zip(&out) {
+            assert_eq!(o.len(), 100);
+            assert_eq!(o, &decoded(&spec, &naive_ids(&frozen, t)));
+        }
+    }
+
+    #[test]
+    fn same_seed_same_weights_and_outputs() {
+        let spec = ThesisCode {
+            hidden: 8,
+            logits: 700,
+            ..ThesisCode::default()
+        };
+        let (a, b, c) = (
+            Frozen::new(&spec, 5),
+            Frozen::new(&spec, 5),
+            Frozen::new(&spec, 6),
+        );
+        assert_eq!(a.lstm_parameters(), b.lstm_parameters());
+        assert_eq!(a.weights.kernel_t, b.weights.kernel_t);
+        assert_ne!(a.lstm_parameters(), c.lstm_parameters());
+        assert_ne!(a.weights.kernel_t, c.weights.kernel_t);
+        let trajectories = walks(30, 50, 1);
+        let before = a.lstm_parameters().to_vec();
+        assert_eq!(
+            a.decode_batch(&refs(&trajectories)),
+            b.decode_batch(&refs(&trajectories))
+        );
+        assert_eq!(a.lstm_parameters(), before.as_slice());
+        assert_eq!(a.seed(), 5);
+    }
+
+    /// Trajectories sharing prefixes, duplicates, different lengths.
+    fn overlapping(seed: u64) -> Vec<Vec<f64>> {
+        let base = walks(6, 50, seed);
+        let mut out = base.clone();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
+        for k in 0..30 {
+            let mut v = base[k % 6].clone();
+            let from = rng.random_range(0..50);
+            for t in from..50 {
+                v[t] = rng.random_range(-1.0..1.0);
+            }
+            out.push(v);
+        }
+        out.push(base[0][..20].iter().chain(&base[0][50..70]).copied().collect());
+        out
+    }
+
+    #[test]
+    fn the_cache_never_changes_a_result() {
+        let spec = ThesisCode {
+            hidden: 8,
+            logits: 500,
+            ..ThesisCode::default()
+        };
+        let trajectories = overlapping(2);
+        let inputs = refs(&trajectories);
+        let plain = Frozen::new(&spec, 9).with_cache_limit(0);
+        let expected = plain.decode_batch(&inputs);
+        assert_eq!(plain.cache_stats().nodes, 0);
+        for (t, o) in trajectories.iter().zip(&expected) {
+            assert_eq!(o, &decoded(&spec, &naive_ids(&plain, t)));
+        }
+
+        let cached = Frozen::new(&spec, 9);
+        assert_eq!(cached.decode_batch(&inputs), expected);
+        let first = cached.cache_stats();
+        assert!(first.shared > 0 && first.cached == 0);
+        assert_eq!(first.nodes as u64, first.computed);
+        // Again, all from the cache; then one at a time; then in reverse order.
+        assert_eq!(cached.decode_batch(&inputs), expected);
+        assert_eq!(cached.cache_stats().computed, first.computed);
+        for (v, e) in inputs.iter().zip(&expected) {
+            assert_eq!(&cached.decode(v), e);
+        }
+        let mut reversed = inputs.clone();
+        reversed.reverse();
+        let mut back = cached.decode_batch(&reversed);
+        back.reverse();
+        assert_eq!(back, expected);
+
+        // A cache too small for one batch keeps being emptied.
+        let small = Frozen::new(&spec, 9).with_cache_limit(40);
+        for _ in 0..3 {
+            assert_eq!(small.decode_batch(&inputs), expected);
+            assert!(small.cache_stats().nodes <= 40);
+        }
+        for (v, e) in inputs.iter().zip(&expected) {
+            assert_eq!(&small.decode(v), e);
+        }
+
+        // Threads sharing one cache, each in its own order.
+        let shared = Frozen::new(&spec, 9).with_cache_limit(300);
+        std::thread::scope(|s| {
+            for k in 0..4 {
+                let shared = shared.clone();
+                let (inputs, expected) = (&inputs, &expected);
+                s.spawn(move || {
+                    for round in 0..5 {
+                        let order: Vec<usize> = (0..inputs.len())
+                            .map(|i| (i * (2 * k + 1) + round) % inputs.len())
+                            .collect();
+                        let batch: Vec<&[f64]> = order.iter().map(|&i| inputs[i]).collect();
+                        for (o, &i) in shared.decode_batch(&batch).iter().zip(&order) {
+                            assert_eq!(o, &expected[i]);
+                        }
+                    }
+                });
+            }
+        });
+    }
+
+    #[test]
+    fn cache_statistics_count_steps() {
+        let frozen = Frozen::new(&tiny(), 1);
+        let v = walks(1, 50, 3).pop().unwrap();
+        frozen.decode_batch(&[&v, &v]);
+        let s = frozen.cache_stats();
+        assert_eq!((s.cached, s.shared, s.computed, s.nodes), (0, 50, 50, 50));
+        frozen.decode_batch(&[&v, &v]);
+        assert_eq!(frozen.cache_stats().cached, 100);
+        assert!((frozen.cache_stats().hit_rate() - 150.0 / 200.0).abs() < 1e-12);
+        frozen.clear_cache();
+        assert_eq!(frozen.cache_stats(), CacheStats::default());
+    }
+
+    /// A front end whose logits are its bias alone: the Dense kernel is 0.
+    fn bias_only(bias: Vec<f64>) -> Frozen {
+        let spec = tiny();
+        let lstm = Frozen::new(&spec, 0).lstm_parameters().to_vec();
+        Frozen::from_parts(&spec, 0, lstm, &[0.0; 20], bias).with_cache_limit(0)
+    }
+
+    #[test]
+    fn ties_go_to_the_lowest_index() {
+        let v = walks(1, 50, 0).pop().unwrap();
+        let id_of = |frozen: &Frozen| {
+            let out = frozen.decode(&v);
+            assert!(out[..50].iter().all(|&x| x == out[0]));
+            assert!(out[50..].iter().all(|&y| y == out[50]));
+            (out[0], out[50])
+        };
+        let spec = tiny();
+        let mut bias = vec![0.0; 10];
+        (bias[3], bias[7]) = (1.0, 1.0);
+        assert_eq!(id_of(&bias_only(bias)), spec.decode_id(3));
+        // All logits 0: id 0.
+        assert_eq!(id_of(&bias_only(vec![0.0; 10])), spec.decode_id(0));
+    }
+
+    #[test]
+    fn differences_below_f32_resolution_are_resolved_in_f64() {
+        let spec = tiny();
+        // f32 sees ids 3 and 7 equal (1 + 1e-12 rounds to 1); f64 does not.
+        let mut bias = vec![0.0; 10];
+        (bias[3], bias[7]) = (1.0, 1.0 + 1e-12);
+        let out = bias_only(bias).decode(&walks(1, 50, 0)[0]);
+        assert_eq!((out[0], out[50]), spec.decode_id(7));
+        let mut bias = vec![0.5; 10];
+        (bias[2], bias[3]) = (1.0 + 1e-12, 1.0);
+        let out = bias_only(bias).decode(&walks(1, 50, 0)[0]);
+        assert_eq!((out[0], out[50]), spec.decode_id(2));
+    }
 }
