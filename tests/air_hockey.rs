@@ -54,7 +54,10 @@ fn hand_coded_runs_repeat_exactly_on_any_thread_count() {
     for line in read(&one, "archive.csv").lines().skip(1) {
         let v: Vec<f64> = line.split(',').map(|c| c.parse().unwrap()).collect();
         assert!(v[..8].iter().all(|g| g.abs() <= std::f64::consts::PI));
-        assert!(v[8].abs() <= 0.95 + 1e-3 && v[9].abs() <= 0.95 + 1e-3, "{line}");
+        assert!(
+            v[8].abs() <= 0.95 + 1e-3 && v[9].abs() <= 0.95 + 1e-3,
+            "{line}"
+        );
     }
     // The figures name the task's ground-truth axes.
     let svg = read(&one.join("figures"), "ground-truth-final.svg");

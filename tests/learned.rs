@@ -203,11 +203,19 @@ fn recurrent_encoders_repeat_exactly_and_encode_their_archives() {
         let two = t.path().join(format!("{encoder}-2"));
         recurrent(&one, encoder, &["--threads", "1"]);
         recurrent(&two, encoder, &["--threads", "2"]);
-        for name in ["model-0.json", "model-6.json", "training-6.csv", "archive.csv"] {
+        for name in [
+            "model-0.json",
+            "model-6.json",
+            "training-6.csv",
+            "archive.csv",
+        ] {
             assert_eq!(read(&one, name), read(&two, name), "{encoder}: {name}");
         }
         let model = read(&one, "model-6.json");
-        assert!(model.contains(&format!("\"network\":\"{encoder}\"")), "{encoder}");
+        assert!(
+            model.contains(&format!("\"network\":\"{encoder}\"")),
+            "{encoder}"
+        );
         // The epoch cap of the recurrent encoders is 100 unless set (here 3).
         assert!(read(&one, "config.toml").contains("epochs = 3"));
         check_encode(&one, "model-6.json", t.path());

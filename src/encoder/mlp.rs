@@ -74,10 +74,17 @@ impl Network for Mlp {
         (acts.swap_remove(3), output)
     }
 
-    fn gradient(&self, p: &[f64], input: &[f64], weight: f64, grads: &mut [f64]) -> f64 {
+    fn gradient(
+        &self,
+        p: &[f64],
+        input: &[f64],
+        target: &[f64],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64 {
         let acts = self.activations(p, input);
         let output = &acts[6];
-        let mut d = squared_error_gradient(output, input, weight);
+        let mut d = squared_error_gradient(output, target, weight);
         let layers = self.layers();
         let mut end = p.len();
         for (l, &(n_in, n_out, relu)) in layers.iter().enumerate().rev() {
@@ -104,7 +111,7 @@ impl Network for Mlp {
             d = dx;
             end = start;
         }
-        squared_error(output, input)
+        squared_error(output, target)
     }
 }
 
@@ -148,7 +155,7 @@ mod tests {
         }
         let input: Vec<f64> = (0..INPUT).map(|_| rng.random_range(-1.0..1.0)).collect();
         let mut grads = vec![0.0; p.len()];
-        net.gradient(&p, &input, 1.0, &mut grads);
+        net.gradient(&p, &input, &input, 1.0, &mut grads);
         let loss = |p: &[f64]| squared_error(&net.forward(p, &input).1, &input);
         let mut checked = 0;
         for i in (0..p.len()).step_by(37) {

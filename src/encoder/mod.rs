@@ -144,8 +144,14 @@ impl Shape {
     }
 }
 
-/// An autoencoder over a flat parameter vector. Inputs and reconstructions are scaled
-/// trajectories of [`INPUT`] values in block layout.
+/// An autoencoder over a flat parameter vector. Trajectories are scaled, [`INPUT`] values
+/// in block layout.
+///
+/// A network may start with a part that never trains (`lstm-thesis-code`'s frozen front
+/// end): [`Network::prepare`] computes that part once per trajectory and training, and the
+/// other methods take its result as `input`; for every other network `input` is the
+/// trajectory itself. The reconstruction is always compared with the scaled trajectory,
+/// `target`.
 pub trait Network: Send + Sync {
     /// Length of the parameter vector.
     fn parameter_count(&self) -> usize;
@@ -153,13 +159,25 @@ pub trait Network: Send + Sync {
     fn latent_dim(&self) -> usize;
     /// Freshly initialised parameters.
     fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64>;
-    /// The latent code and the reconstruction of a scaled trajectory.
+    /// What the trainable part reads for each scaled trajectory (the trajectories
+    /// themselves unless the network has a frozen front end).
+    fn prepare(&self, _p: &[f64], trajectories: &[&[f64]]) -> Vec<Vec<f64>> {
+        trajectories.iter().map(|t| t.to_vec()).collect()
+    }
+    /// The latent code and the reconstruction of a prepared input.
     fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>);
     /// The latent code alone.
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
         self.forward(p, input).0
     }
-    /// The squared reconstruction error of `input` summed over its values; adds
-    /// `weight ·` its gradient with respect to the parameters to `grads`.
-    fn gradient(&self, p: &[f64], input: &[f64], weight: f64, grads: &mut [f64]) -> f64;
+    /// The squared error of the reconstruction of `input` against `target`, summed over
+    /// the values; adds `weight ·` its gradient with respect to the parameters to `grads`.
+    fn gradient(
+        &self,
+        p: &[f64],
+        input: &[f64],
+        target: &[f64],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64;
 }

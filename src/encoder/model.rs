@@ -108,34 +108,44 @@ impl Model {
 
     /// The latent code of a raw trajectory.
     pub fn describe(&self, trajectory: &[f64]) -> Vec<f64> {
-        self.network()
-            .encode(&self.parameters, &self.scaler.scale(trajectory))
+        self.encode(trajectory).latent
     }
 
     /// Latent code and reconstruction error of a raw trajectory, in one forward pass.
     pub fn encode(&self, trajectory: &[f64]) -> Encoding {
-        Self::encode_with(
-            self.network().as_ref(),
+        let network = self.network();
+        let mut codes = Self::encode_with(
+            network.as_ref(),
             &self.parameters,
             &self.scaler,
-            trajectory,
-        )
+            &[trajectory],
+        );
+        codes.pop().expect("one encoding per trajectory")
     }
 
-    /// [`Model::encode`] with the network already built (for many trajectories).
+    /// [`Model::encode`] of many trajectories with the network already built; each result
+    /// depends only on its own trajectory, however they are grouped.
     pub fn encode_with(
         network: &dyn Network,
         parameters: &[f64],
         scaler: &Scaler,
-        trajectory: &[f64],
-    ) -> Encoding {
-        let input = scaler.scale(trajectory);
-        let (latent, output) = network.forward(parameters, &input);
-        let mse = super::network::squared_error(&output, &input) / INPUT as f64;
-        Encoding {
-            latent,
-            rmse: mse.sqrt(),
-        }
+        trajectories: &[&[f64]],
+    ) -> Vec<Encoding> {
+        let scaled: Vec<Vec<f64>> = trajectories.iter().map(|t| scaler.scale(t)).collect();
+        let refs: Vec<&[f64]> = scaled.iter().map(Vec::as_slice).collect();
+        let inputs = network.prepare(parameters, &refs);
+        inputs
+            .iter()
+            .zip(&scaled)
+            .map(|(input, target)| {
+                let (latent, output) = network.forward(parameters, input);
+                let mse = super::network::squared_error(&output, target) / INPUT as f64;
+                Encoding {
+                    latent,
+                    rmse: mse.sqrt(),
+                }
+            })
+            .collect()
     }
 
     /// `aurora encode`: the descriptors (`bd0,bd1`) of the trajectories in a CSV file, one
@@ -177,8 +187,9 @@ impl Model {
                 ))
                 .into());
             }
-            let latent = network.encode(&self.parameters, &self.scaler.scale(&values));
-            let row: Vec<String> = latent.into_iter().map(format_f64).collect();
+            let code =
+                Self::encode_with(network.as_ref(), &self.parameters, &self.scaler, &[&values]);
+            let row: Vec<String> = code[0].latent.iter().copied().map(format_f64).collect();
             out.push_str(&row.join(","));
             out.push('\n');
         }

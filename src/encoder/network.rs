@@ -386,11 +386,18 @@ impl super::Network for Autoencoder {
         encode(p, input).to_vec()
     }
 
-    fn gradient(&self, p: &[f64], input: &[f64], weight: f64, grads: &mut [f64]) -> f64 {
+    fn gradient(
+        &self,
+        p: &[f64],
+        input: &[f64],
+        target: &[f64],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64 {
         let mut tr = Trace::default();
         forward(p, input, &mut tr);
-        backward(p, &tr, input, weight, grads);
-        squared_error(&tr.output, input)
+        backward(p, &tr, target, weight, grads);
+        squared_error(&tr.output, target)
     }
 }
 

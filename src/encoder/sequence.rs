@@ -65,16 +65,23 @@ impl Network for RecurrentAe {
         network::encode(pa, &front.output).to_vec()
     }
 
-    fn gradient(&self, p: &[f64], input: &[f64], weight: f64, grads: &mut [f64]) -> f64 {
+    fn gradient(
+        &self,
+        p: &[f64],
+        input: &[f64],
+        target: &[f64],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64 {
         let (front, tr) = self.run(p, input);
         let (pf, pa) = self.split(p);
         let (gf, ga) = grads.split_at_mut(pf.len());
         // The autoencoder reconstructs the true trajectory from the front end's values.
-        let d_out = squared_error_gradient(&tr.output, input, weight);
+        let d_out = squared_error_gradient(&tr.output, target, weight);
         let mut d_front = vec![0.0; INPUT];
         network::backward_output(pa, &tr, &d_out, ga, Some(&mut d_front));
         self.frontend.backward(pf, &front, &d_front, gf);
-        squared_error(&tr.output, input)
+        squared_error(&tr.output, target)
     }
 }
 
@@ -106,11 +113,18 @@ impl Network for Seq2seqAe {
         self.net.encode(p, input)
     }
 
-    fn gradient(&self, p: &[f64], input: &[f64], weight: f64, grads: &mut [f64]) -> f64 {
+    fn gradient(
+        &self,
+        p: &[f64],
+        input: &[f64],
+        target: &[f64],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64 {
         let tr = self.net.forward(p, input);
-        let d_out = squared_error_gradient(&tr.output, input, weight);
+        let d_out = squared_error_gradient(&tr.output, target, weight);
         self.net.backward(p, &tr, &d_out, grads);
-        squared_error(&tr.output, input)
+        squared_error(&tr.output, target)
     }
 }
 
@@ -134,7 +148,7 @@ mod tests {
     /// a spread of parameters in the front end and in the autoencoder.
     fn check_gradient(net: &dyn Network, p: &[f64], input: &[f64], sample: usize) {
         let mut grads = vec![0.0; p.len()];
-        net.gradient(p, input, 1.0, &mut grads);
+        net.gradient(p, input, input, 1.0, &mut grads);
         let loss = |p: &[f64]| squared_error(&net.forward(p, input).1, input);
         let step = (p.len() / sample).max(1);
         let mut non_zero = 0;
@@ -180,7 +194,8 @@ mod tests {
             check_gradient(&net, &p, &trajectory(0.7, 0.9), 400);
             // The front end's own tensors get gradient through the autoencoder.
             let mut grads = vec![0.0; p.len()];
-            net.gradient(&p, &trajectory(0.7, 0.9), 1.0, &mut grads);
+            let t = trajectory(0.7, 0.9);
+            net.gradient(&p, &t, &t, 1.0, &mut grads);
             let front = net.frontend.parameter_count();
             assert!(grads[..front].iter().any(|g| *g != 0.0));
         }

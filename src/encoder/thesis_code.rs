@@ -202,6 +202,27 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     (s[0] + s[1]) + (s[2] + s[3]) + tail
 }
 
+/// Adds `bias` to `logits` and returns their maximum, in 16 independent lanes so that it
+/// vectorises (`f32::max` in one chain does not).
+fn add_and_max(logits: &mut [f32], bias: &[f32]) -> f32 {
+    const LANES: usize = 16;
+    let mut top = [f32::NEG_INFINITY; LANES];
+    let mut chunks = logits.chunks_exact_mut(LANES);
+    let mut bias_chunks = bias.chunks_exact(LANES);
+    for (l, b) in (&mut chunks).zip(&mut bias_chunks) {
+        for k in 0..LANES {
+            l[k] += b[k];
+            top[k] = if l[k] > top[k] { l[k] } else { top[k] };
+        }
+    }
+    let mut max = top.iter().fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
+    for (l, b) in chunks.into_remainder().iter_mut().zip(bias_chunks.remainder()) {
+        *l += b;
+        max = if *l > max { *l } else { max };
+    }
+    max
+}
+
 fn sigmoid(v: f64) -> f64 {
     1.0 / (1.0 + (-v).exp())
 }
@@ -228,6 +249,9 @@ struct Weights {
     /// max |w| and max |b| of the `f64` Dense layer, for the error bound.
     max_kernel: f64,
     max_bias: f64,
+    /// The argmax of the bias: the output wherever h_t = 0 (while the token stays 0, the
+    /// launch point's, the zero state stays 0), where all the logits tie but for the bias.
+    bias_argmax: u32,
 }
 
 /// The prefix trie: node 0 is the empty prefix; `children[(node, token)]` is the node of the
@@ -367,7 +391,9 @@ impl Frozen {
             }
         }
         let max_abs = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let bias_argmax = (0..n).fold(0, |best, j| if bias[j] > bias[best] { j } else { best });
         let weights = Weights {
+            bias_argmax: bias_argmax as u32,
             lstm,
             kernel32: kernel.iter().map(|&w| w as f32).collect(),
             bias32: bias.iter().map(|&b| b as f32).collect(),
@@ -624,6 +650,24 @@ impl Frozen {
     /// S = max|w|·Σ|h_k| + max|b| ≥ Σ|w_kj·h_k| + |b_j|; d ≤ γ_{H+2}(2⁻⁵³)·S; plus
     /// (H + 1)·2⁻¹⁴⁷ for underflow. The bound used is twice that.
     fn argmax_rows(&self, states: &[f64]) -> Vec<u32> {
+        let h = self.spec.hidden;
+        let w = &*self.weights;
+        // A zero state gives λ_j = ±0 + b_j: the bias decides, and the f32 search would
+        // see every logit tie.
+        let (zero, live): (Vec<usize>, Vec<usize>) =
+            (0..states.len() / h).partition(|&r| states[r * h..(r + 1) * h].iter().all(|&v| v == 0.0));
+        let mut out = vec![w.bias_argmax; states.len() / h];
+        if zero.len() < out.len() {
+            let compact: Vec<f64> = live.iter().flat_map(|&r| &states[r * h..(r + 1) * h]).copied().collect();
+            for (&r, id) in live.iter().zip(self.search(&compact)) {
+                out[r] = id;
+            }
+        }
+        out
+    }
+
+    /// [`Frozen::argmax_rows`] by the blocked `f32` search and its `f64` re-check.
+    fn search(&self, states: &[f64]) -> Vec<u32> {
         let (h, n) = (self.spec.hidden, self.spec.logits);
         let w = &*self.weights;
         let rows = states.len() / h;
@@ -641,10 +685,13 @@ impl Frozen {
         let mut best = vec![f32::NEG_INFINITY; rows];
         let mut candidates: Vec<Vec<(u32, f32)>> = vec![Vec::new(); rows];
         let mut block = vec![0.0f32; ROW_BLOCK * COLUMN_BLOCK];
-        for r0 in (0..rows).step_by(ROW_BLOCK) {
-            let m = ROW_BLOCK.min(rows - r0);
-            for j0 in (0..n).step_by(COLUMN_BLOCK) {
-                let nb = COLUMN_BLOCK.min(n - j0);
+        // Column blocks outermost: a block of the kernel is packed from memory once and
+        // then re-packed from cache for the following row blocks.
+        for j0 in (0..n).step_by(COLUMN_BLOCK) {
+            let nb = COLUMN_BLOCK.min(n - j0);
+            let bias = &w.bias32[j0..j0 + nb];
+            for r0 in (0..rows).step_by(ROW_BLOCK) {
+                let m = ROW_BLOCK.min(rows - r0);
                 // SAFETY: A is rows r0..r0+m of `states32` ([m, h], row stride h), B columns
                 // j0..j0+nb of `kernel32` ([h, nb] inside [h, n], row stride n), C the first
                 // m·nb values of `block` ([m, nb], row stride nb); all in bounds, C disjoint.
@@ -666,14 +713,9 @@ impl Frozen {
                         1,
                     );
                 }
-                let bias = &w.bias32[j0..j0 + nb];
                 for (rr, logits) in block[..m * nb].chunks_exact_mut(nb).enumerate() {
                     let r = r0 + rr;
-                    let mut top = f32::NEG_INFINITY;
-                    for (l, b) in logits.iter_mut().zip(bias) {
-                        *l += b;
-                        top = top.max(*l);
-                    }
+                    let top = add_and_max(logits, bias);
                     best[r] = best[r].max(top);
                     let floor = best[r] as f64 - margin[r];
                     if (top as f64) < floor {
@@ -690,6 +732,7 @@ impl Frozen {
             }
         }
 
+        eprintln!("DEBUG rows {rows} candidates {} margin mean {:e}", candidates.iter().map(|c| c.len()).sum::<usize>(), margin.iter().sum::<f64>() / rows as f64);
         states
             .chunks_exact(h)
             .zip(&candidates)
@@ -1059,5 +1102,212 @@ mod tests {
         (bias[2], bias[3]) = (1.0 + 1e-12, 1.0);
         let out = bias_only(bias).decode(&walks(1, 50, 0)[0]);
         assert_eq!((out[0], out[50]), spec.decode_id(2));
+    }
+
+    /// Ballistic throws (spec section 1, `thesis` genes), 100 values in block layout, raw.
+    fn throw(genes: [f64; 2]) -> Option<Vec<f64>> {
+        let (theta, force) = (genes[0] * std::f64::consts::FRAC_PI_2, genes[1] * 200.0);
+        if force * theta.sin() <= 3.0 * 9.81 {
+            return None;
+        }
+        let mut a = (force * theta.cos(), force * theta.sin() - 9.81);
+        let (mut v, mut p) = ((0.0, 0.0), (0.0, 0.0));
+        let mut out = vec![0.0; 100];
+        for t in 1..50 {
+            v = (v.0 + a.0, v.1 + a.1);
+            p = (p.0 + v.0, p.1 + v.1);
+            a = (0.0, -9.81);
+            if p.1 <= 0.0 {
+                p.1 = 0.0;
+                a.1 = -0.6 * v.1;
+                v.1 = 0.0;
+            }
+            (out[t], out[50 + t]) = p;
+        }
+        Some(out)
+    }
+
+    /// Min-max scaling per block (spec section 2), fitted on `fit`.
+    fn scaler(fit: &[Vec<f64>]) -> impl Fn(&[f64]) -> Vec<f64> {
+        let range = |block: usize| {
+            let values = fit.iter().flat_map(|v| &v[50 * block..50 * (block + 1)]);
+            values.fold((f64::MAX, f64::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)))
+        };
+        let (rx, ry) = (range(0), range(1));
+        move |v: &[f64]| {
+            v.iter()
+                .enumerate()
+                .map(|(i, &x)| {
+                    let (lo, hi) = if i < 50 { rx } else { ry };
+                    2.0 * (x - lo) / (hi - lo) - 1.0
+                })
+                .collect()
+        }
+    }
+
+    /// Polynomial mutation, `thesis` form (spec section 6); None for a clone.
+    fn mutate(genes: [f64; 2], rng: &mut ChaCha8Rng) -> Option<[f64; 2]> {
+        let (lo, hi, eta) = (0.001, 0.999, 10.0);
+        let mut child = genes;
+        let mut changed = false;
+        for g in &mut child {
+            if rng.random_bool(0.1) {
+                changed = true;
+                let u: f64 = rng.random();
+                *g = if u <= 0.5 {
+                    *g + ((2.0 * u).powf(1.0 / (1.0 + eta)) - 1.0) * (*g - lo)
+                } else {
+                    *g + (1.0 - (2.0 * (1.0 - u)).powf(1.0 / (1.0 + eta))) * (hi - *g)
+                };
+            }
+        }
+        changed.then_some(child)
+    }
+
+    /// Time per trajectory and cache hit rates on ballistic trajectories:
+    /// `cargo test --release timing -- --ignored --nocapture`.
+    #[test]
+    #[ignore = "timing, about a minute"]
+    fn timing() {
+        // CPU time of this thread (the machine may be shared), wall time where unavailable.
+        struct Instant(f64);
+        impl Instant {
+            fn read() -> f64 {
+                std::fs::read_to_string("/proc/thread-self/schedstat")
+                    .ok()
+                    .and_then(|s| s.split_whitespace().next()?.parse::<f64>().ok())
+                    .map(|ns| ns * 1e-9)
+                    .unwrap_or_else(|| {
+                        let epoch = std::time::UNIX_EPOCH;
+                        epoch.elapsed().unwrap().as_secs_f64()
+                    })
+            }
+            fn now() -> Self {
+                Instant(Self::read())
+            }
+            fn elapsed(&self) -> std::time::Duration {
+                std::time::Duration::from_secs_f64(Self::read() - self.0)
+            }
+        }
+        let spec = ThesisCode::default();
+        let t0 = Instant::now();
+        let frozen = Frozen::new(&spec, 1);
+        println!("Frozen::new: {:.2} s", t0.elapsed().as_secs_f64());
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let grid: Vec<Vec<f64>> = (0..100 * 100)
+            .filter_map(|k| throw([0.001 + 0.998 * (k / 100) as f64 / 99.0, 0.001 + 0.998 * (k % 100) as f64 / 99.0]))
+            .collect();
+        let scale = scaler(&grid);
+        let mut random_batch = |rng: &mut ChaCha8Rng| -> Vec<Vec<f64>> {
+            let mut out = Vec::new();
+            while out.len() < 200 {
+                let genes = [rng.random_range(0.001..0.999), rng.random_range(0.001..0.999)];
+                if let Some(t) = throw(genes) {
+                    out.push(scale(&t));
+                }
+            }
+            out
+        };
+        let batch = random_batch(&mut rng);
+        let time = |frozen: &Frozen, batch: &[Vec<f64>], label: &str| {
+            let before = frozen.cache_stats();
+            let t0 = Instant::now();
+            let out = frozen.decode_batch(&refs(batch));
+            let s = t0.elapsed().as_secs_f64();
+            let after = frozen.cache_stats();
+            let steps = |c: CacheStats| c.cached + c.shared + c.computed;
+            let computed = after.computed - before.computed;
+            println!(
+                "{label:48} {:7.2} ms/trajectory, {:5.1}% of steps not computed",
+                s * 1e3 / batch.len() as f64,
+                100.0 * (1.0 - computed as f64 / (steps(after) - steps(before)).max(1) as f64)
+            );
+            out
+        };
+        let off = frozen.clone().with_cache_limit(0);
+        let reference = time(&off, &batch, "B = 200 random throws, no cache");
+
+        // Parts of the uncached cost.
+        let rows: Vec<f64> = {
+            let mut states = Vec::new();
+            let t0 = Instant::now();
+            for v in &batch {
+                frozen.run_lstm(&spec.tokens(v), |_, h| states.extend_from_slice(h));
+            }
+            println!("  LSTM alone: {:.3} ms/trajectory", t0.elapsed().as_secs_f64() * 1e3 / 200.0);
+            states
+        };
+        for lim in [1e-10, 1e-20, 1e-30, 1e-38, 1e-45] {
+            let c = rows.iter().filter(|v| v.abs() < lim && **v != 0.0).count();
+            println!("  |h| < {lim:e}: {:.3}%", 100.0 * c as f64 / rows.len() as f64);
+        }
+        for r in [0usize, 1, 7, 60, 333] {
+            let h = &rows[r * 128..(r + 1) * 128];
+            let mut l: Vec<f64> = (0..spec.logits).map(|j| dot(h, &frozen.weights.kernel_t[j * 128..(j + 1) * 128])).collect();
+            l.sort_by(|a, b| b.partial_cmp(a).unwrap());
+            println!("row {r}: h[..8] {:?} sum|h| {} top {:?}", &h[..8], h.iter().map(|v| v.abs()).sum::<f64>(), &l[..6]);
+        }
+        let t0 = Instant::now();
+        let ids = frozen.argmax_rows(&rows[..2000 * 128]);
+        println!("  logits + argmax: {:.3} ms/row", t0.elapsed().as_secs_f64() * 1e3 / 2000.0);
+        let t0 = Instant::now();
+        let naive: Vec<u32> = rows[..8 * 128]
+            .chunks_exact(128)
+            .map(|h| {
+                let mut best = (0, f64::NEG_INFINITY);
+                for j in 0..spec.logits {
+                    let l = dot(h, &frozen.weights.kernel_t[j * 128..(j + 1) * 128]);
+                    if l > best.1 {
+                        best = (j as u32, l);
+                    }
+                }
+                best.0
+            })
+            .collect();
+        println!("  naive f64 logits + argmax: {:.3} ms/row", t0.elapsed().as_secs_f64() * 1e3 / 8.0);
+        assert_eq!(naive, ids[..8]);
+
+        let fresh = frozen.clone().with_cache_limit(CACHE_NODES);
+        assert_eq!(time(&fresh, &batch, "same, fresh cache (sharing within the batch)"), reference);
+        time(&fresh, &batch, "same batch again (all cached)");
+
+        // Independent random batches into one cache.
+        let warm = frozen.clone().with_cache_limit(CACHE_NODES);
+        for k in 1..=20 {
+            let b = random_batch(&mut rng);
+            let t = time(&warm, &b, &format!("random batch {k}, warm cache"));
+            if k == 1 {
+                assert_eq!(t, off.decode_batch(&refs(&b)));
+            }
+        }
+        println!("  cache: {:?}", warm.cache_stats());
+
+        // AURORA-like: 200 mutated offspring of a growing population per generation.
+        let aurora = frozen.clone().with_cache_limit(CACHE_NODES);
+        let mut population: Vec<[f64; 2]> = Vec::new();
+        while population.len() < 200 {
+            let genes = [rng.random_range(0.001..0.999), rng.random_range(0.001..0.999)];
+            if throw(genes).is_some() {
+                population.push(genes);
+            }
+        }
+        let start: Vec<Vec<f64>> = population.iter().map(|&g| scale(&throw(g).unwrap())).collect();
+        time(&aurora, &start, "AURORA generation 0 (200 random)");
+        for generation in 1..=20 {
+            let mut offspring = Vec::new();
+            let mut genes = Vec::new();
+            while offspring.len() < 200 {
+                let parent = population[rng.random_range(0..population.len())];
+                if let Some(child) = mutate(parent, &mut rng) {
+                    if let Some(t) = throw(child) {
+                        offspring.push(scale(&t));
+                        genes.push(child);
+                    }
+                }
+            }
+            time(&aurora, &offspring, &format!("AURORA generation {generation}, 200 offspring"));
+            population.extend(genes.iter().step_by(4));
+        }
+        println!("  cache: {:?}", aurora.cache_stats());
     }
 }

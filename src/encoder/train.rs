@@ -130,11 +130,24 @@ impl Adagrad {
     }
 }
 
+/// A training's samples: what the network reads ([`Network::prepare`]) and the scaled
+/// trajectories its reconstructions are compared with.
+struct Samples {
+    inputs: Vec<Vec<f64>>,
+    targets: Vec<Vec<f64>>,
+}
+
+impl Samples {
+    fn len(&self) -> usize {
+        self.targets.len()
+    }
+}
+
 /// Mean over `batch` of the summed squared error, and its gradient into `grads`.
 fn batch_gradient(
     network: &dyn Network,
     params: &[f64],
-    data: &[Vec<f64>],
+    data: &Samples,
     batch: &[usize],
     grads: &mut [f64],
 ) -> f64 {
@@ -142,17 +155,17 @@ fn batch_gradient(
     let w = 1.0 / batch.len() as f64;
     let mut loss = 0.0;
     for &i in batch {
-        loss += network.gradient(params, &data[i], w, grads);
+        loss += network.gradient(params, &data.inputs[i], &data.targets[i], w, grads);
     }
     loss * w
 }
 
 /// Sum over `set` of each sample's mean squared error.
-fn validation_loss(network: &dyn Network, params: &[f64], data: &[Vec<f64>], set: &[usize]) -> f64 {
+fn validation_loss(network: &dyn Network, params: &[f64], data: &Samples, set: &[usize]) -> f64 {
     set.iter()
         .map(|&i| {
-            let (_, output) = network.forward(params, &data[i]);
-            super::network::squared_error(&output, &data[i]) / INPUT as f64
+            let (_, output) = network.forward(params, &data.inputs[i]);
+            super::network::squared_error(&output, &data.targets[i]) / INPUT as f64
         })
         .sum()
 }
@@ -169,7 +182,12 @@ pub fn train<R: Rng>(
     let before = model.clone();
     let network = model.network();
     model.scaler = Scaler::fit(model.scaler.layout, trajectories.iter().copied());
-    let data: Vec<Vec<f64>> = trajectories.iter().map(|t| model.scaler.scale(t)).collect();
+    let targets: Vec<Vec<f64>> = trajectories.iter().map(|t| model.scaler.scale(t)).collect();
+    let scaled: Vec<&[f64]> = targets.iter().map(Vec::as_slice).collect();
+    let data = Samples {
+        inputs: network.prepare(&model.parameters, &scaled),
+        targets,
+    };
     let mut report = TrainingReport {
         epochs: Vec::new(),
         abandoned: None,
@@ -209,7 +227,7 @@ pub fn train<R: Rng>(
 struct Run<'a> {
     network: &'a dyn Network,
     model: &'a mut Model,
-    data: &'a [Vec<f64>],
+    data: &'a Samples,
     config: &'a TrainingConfig,
     /// The epoch cap E of the learning-rate decay: `epochs`, or `max_epochs` for the
     /// `cully2019` procedure with validation (its cap per split).

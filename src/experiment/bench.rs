@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use anyhow::Result;
+use clap::ValueEnum;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -116,8 +117,9 @@ pub fn bench(options: &BenchOptions) -> Result<()> {
     Ok(())
 }
 
-/// Epoch and inference timings of the autoencoder on ballistic trajectories.
+/// Epoch and inference timings of every encoder on ballistic trajectories.
 fn encoder(options: &BenchOptions) {
+    use crate::encoder::{EncoderKind, Shape};
     let task = Config::preset(Preset::Thesis, Variant::Handcoded).ballistic;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let trajectories: Vec<Vec<f64>> = std::iter::repeat_with(|| {
@@ -133,51 +135,54 @@ fn encoder(options: &BenchOptions) {
     .collect();
     let data: Vec<&[f64]> = trajectories.iter().map(|t| t.as_slice()).collect();
     println!(
-        "autoencoder (single thread), median of {}:",
+        "encoders on ballistic trajectories (single thread), median of {}:",
         options.repeats
     );
-    for batch_size in [1, 256] {
-        let config = TrainingConfig {
-            epochs: 1,
-            batch_size,
-            ..TrainingConfig::preset(Procedure::Thesis)
-        };
-        let mut model = ae_model(&mut rng, &data);
-        let times: Vec<f64> = (0..options.repeats)
-            .map(|_| {
+    for kind in EncoderKind::value_variants() {
+        let shape = Shape::default();
+        let layout = crate::task::Layout::Blocks;
+        let initial = Model::initial(*kind, &shape, layout, &mut rng, data.iter().copied());
+        // The recurrent encoders time their epoch on 500 samples and scale it to 5000.
+        let n = if kind.is_recurrent() { 500 } else { 5000 };
+        for batch_size in [1, 32, 256] {
+            let config = TrainingConfig {
+                epochs: 1,
+                batch_size,
+                ..TrainingConfig::preset(Procedure::Thesis)
+            };
+            let mut model = initial.clone();
+            let times: Vec<f64> = (0..options.repeats)
+                .map(|_| {
+                    let t = Instant::now();
+                    train(&mut model, &data[..n], &config, false, &mut rng);
+                    t.elapsed().as_secs_f64()
+                })
+                .collect();
+            let secs = median(times) * 5000.0 / n as f64;
+            println!(
+                "  {:8} one epoch over 5000 samples, batch {batch_size:>3}: {:9.1} ms ({:.1} µs per sample)",
+                super::enum_name(kind),
+                secs * 1e3,
+                secs * 1e6 / 5000.0
+            );
+        }
+        let network = initial.network();
+        let times: Vec<f64> = (0..options.repeats.max(5))
+            .map(|i| {
+                let batch = &data[(i * 200) % 4800..][..200];
                 let t = Instant::now();
-                train(&mut model, &data, &config, false, &mut rng);
+                let (p, scaler) = (&initial.parameters, &initial.scaler);
+                let codes = Model::encode_with(network.as_ref(), p, scaler, batch);
+                std::hint::black_box(codes);
                 t.elapsed().as_secs_f64()
             })
             .collect();
-        let secs = median(times);
         println!(
-            "  one epoch over 5000 samples, batch {batch_size:>3}: {:8.1} ms ({:.1} µs per sample)",
-            secs * 1e3,
-            secs * 1e6 / 5000.0
+            "  {:8} descriptors and reconstruction errors of 200 offspring: {:9.1} µs",
+            super::enum_name(kind),
+            median(times) * 1e6
         );
     }
-    let model = ae_model(&mut rng, &data);
-    let times: Vec<f64> = (0..options.repeats.max(20))
-        .map(|i| {
-            let batch = &data[(i * 200) % 4800..][..200];
-            let t = Instant::now();
-            let codes: Vec<_> = batch.iter().map(|d| model.encode(d)).collect();
-            std::hint::black_box(codes);
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
-    println!(
-        "  descriptors and reconstruction errors of 200 offspring: {:8.1} µs",
-        median(times) * 1e6
-    );
-}
-
-/// A fresh section-9 autoencoder scaled on `data` (ballistic trajectories).
-fn ae_model(rng: &mut ChaCha8Rng, data: &[&[f64]]) -> Model {
-    let (kind, shape) = (crate::encoder::EncoderKind::Ae, Default::default());
-    let layout = crate::task::Layout::Blocks;
-    Model::initial(kind, &shape, layout, rng, data.iter().copied())
 }
 
 /// Simulated air-hockey episodes per second, single-threaded and on the run's pool, and one

@@ -13,6 +13,13 @@
 //! preset = ["thesis", "cully2019"]
 //! ballistic.gene_min = [0.001, 0.05]
 //! ```
+//!
+//! Settings that only make sense together go in `cases`, a list of tables crossed with the
+//! grid and the seeds as one more dimension:
+//!
+//! ```toml
+//! cases = [{ variant = "handcoded" }, { variant = "incremental", encoder = "lstm" }]
+//! ```
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -38,8 +45,19 @@ pub struct Sweep {
     pub runs: Vec<SweepRun>,
 }
 
-/// A grid dimension: a (possibly dotted) key and its values.
-type Dimension = (Vec<String>, Vec<toml::Value>);
+/// One setting: a (possibly dotted) key and its value.
+type Assignment = (Vec<String>, toml::Value);
+
+/// A dimension of the sweep: its alternatives, each a set of settings made together.
+type Dimension = Vec<Vec<Assignment>>;
+
+/// A grid dimension: one key, one alternative per value.
+fn key_dimension(path: Vec<String>, values: Vec<toml::Value>) -> Dimension {
+    values
+        .into_iter()
+        .map(|v| vec![(path.clone(), v)])
+        .collect()
+}
 
 fn dimensions(
     prefix: &[String],
@@ -50,7 +68,9 @@ fn dimensions(
         let mut path = prefix.to_vec();
         path.push(key.clone());
         match value {
-            toml::Value::Array(values) if !values.is_empty() => out.push((path, values.clone())),
+            toml::Value::Array(values) if !values.is_empty() => {
+                out.push(key_dimension(path, values.clone()))
+            }
             toml::Value::Table(t) => dimensions(&path, t, out)?,
             _ => {
                 return Err(UsageError(format!(
@@ -120,12 +140,12 @@ impl Sweep {
                     "sweep: give the seeds either as `seeds` or as grid.seed, not both".into(),
                 ))
             }
-            Some(toml::Value::Integer(n)) if n >= 1 => dims.push((
+            Some(toml::Value::Integer(n)) if n >= 1 => dims.push(key_dimension(
                 vec!["seed".into()],
                 (1..=n).map(toml::Value::Integer).collect(),
             )),
             Some(toml::Value::Array(seeds)) if !seeds.is_empty() => {
-                dims.push((vec!["seed".into()], seeds))
+                dims.push(key_dimension(vec!["seed".into()], seeds))
             }
             Some(_) => {
                 return Err(UsageError(
@@ -133,17 +153,38 @@ impl Sweep {
                 ))
             }
         }
+        match table.remove("cases") {
+            None => {}
+            Some(toml::Value::Array(cases)) if !cases.is_empty() => {
+                let mut dim = Dimension::new();
+                for case in cases {
+                    let toml::Value::Table(case) = case else {
+                        return Err(UsageError(
+                            "sweep: every entry of `cases` must be a table of settings".into(),
+                        ));
+                    };
+                    dim.push(case.into_iter().map(|(k, v)| (vec![k], v)).collect());
+                }
+                // Cases come first: a sweep's runs are grouped by case.
+                dims.insert(0, dim);
+            }
+            Some(_) => {
+                return Err(UsageError(
+                    "sweep: `cases` must be a non-empty list of tables of settings".into(),
+                ))
+            }
+        }
         if let Some(key) = table.keys().next() {
             return Err(UsageError(format!(
-                "sweep: unknown key `{key}`; a sweep file has `seeds`, [base] and [grid]"
+                "sweep: unknown key `{key}`; a sweep file has `seeds`, `cases`, [base] and [grid]"
             )));
         }
         let mut combos: Vec<Vec<usize>> = vec![Vec::new()];
-        for (_, values) in &dims {
+        for alternatives in &dims {
             combos = combos
                 .into_iter()
                 .flat_map(|c| {
-                    (0..values.len()).map(move |i| {
+                    (0..alternatives.len()).map(move |i| {
                         let mut c = c.clone();
                         c.push(i);
                         c
@@ -155,9 +196,11 @@ impl Sweep {
         for combo in combos {
             let mut flags = toml::Table::new();
             let mut name = Vec::new();
-            for ((path, values), &i) in dims.iter().zip(&combo) {
-                insert_path(&mut flags, path, values[i].clone());
-                name.push(format!("{}={}", path.join("."), label(&values[i])));
+            for (alternatives, &i) in dims.iter().zip(&combo) {
+                for (path, value) in &alternatives[i] {
+                    insert_path(&mut flags, path, value.clone());
+                    name.push(format!("{}={}", path.join("."), label(value)));
+                }
             }
             let name = if name.is_empty() {
                 "run".into()
@@ -324,6 +367,32 @@ mod tests {
         unique.sort();
         unique.dedup();
         assert_eq!(unique.len(), names.len());
+    }
+
+    #[test]
+    fn cases_are_crossed_as_one_dimension() {
+        let s = sweep(
+            "seeds = 2\ncases = [{ variant = \"handcoded\" }, { variant = \"incremental\", encoder = \"gru\" }]\n[grid]\nrule = [\"thesis\", \"cully2019\"]\n",
+        )
+        .unwrap();
+        assert_eq!(s.runs.len(), 2 * 2 * 2);
+        let names: Vec<&str> = s.runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(names[0], "variant=handcoded_rule=thesis_seed=1");
+        assert_eq!(
+            names[7],
+            "encoder=gru_variant=incremental_rule=cully2019_seed=2"
+        );
+        use crate::descriptor::{EncoderKind, Variant};
+        let last = &s.runs[7].config;
+        assert_eq!(
+            (last.variant, last.encoder),
+            (Variant::Incremental, Some(EncoderKind::Gru))
+        );
+        // The recurrent encoder's epoch cap came with it.
+        assert_eq!(last.training.epochs, 100);
+        assert_eq!(s.runs[0].config.encoder, None);
+        assert!(sweep("cases = [1]\n").unwrap_err().0.contains("cases"));
+        assert!(sweep("cases = []\n").unwrap_err().0.contains("cases"));
     }
 
     #[test]

@@ -39,6 +39,9 @@ pub struct GenerationStats {
     pub dropped: Option<usize>,
 }
 
+/// Trajectories a thread encodes together.
+const DESCRIBE_CHUNK: usize = 25;
+
 /// A training of the encoder, for the run directory to record.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainingEvent {
@@ -300,12 +303,18 @@ impl<'a> Search<'a> {
             (None, Some(model)) => {
                 let network = model.network();
                 let network = network.as_ref();
+                // Fixed chunks (a network may batch within one); each encoding depends only
+                // on its own trajectory, so neither the chunks nor the threads change it.
                 let encodings: Vec<_> = self.pool.install(|| {
                     batch
-                        .par_iter()
-                        .map(|i| {
+                        .par_chunks(DESCRIBE_CHUNK)
+                        .flat_map_iter(|chunk| {
                             let (p, s) = (&model.parameters, &model.scaler);
-                            Model::encode_with(network, p, s, &i.evaluation.sensory)
+                            let t: Vec<&[f64]> = chunk
+                                .iter()
+                                .map(|i| i.evaluation.sensory.as_slice())
+                                .collect();
+                            Model::encode_with(network, p, s, &t)
                         })
                         .collect()
                 });
