@@ -28,6 +28,16 @@ fn incremental_args<'a>(dir: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
     args
 }
 
+/// Training settings whose loss overflows at the first step.
+const DIVERGING: &[&str] = &[
+    "--set",
+    "training.learning_rate=1e300",
+    "--set",
+    "training.clip_norm=1e308",
+    "--set",
+    "training.adagrad_initial=1e-300",
+];
+
 fn incremental(dir: &Path, extra: &[&str]) -> Output {
     run_ok(&incremental_args(dir, extra))
 }
@@ -226,18 +236,7 @@ fn recurrent_encoders_repeat_exactly_and_encode_their_archives() {
 fn a_diverging_recurrent_training_is_abandoned() {
     let t = tempfile::tempdir().unwrap();
     let dir = t.path().join("lstm-nan");
-    recurrent(
-        &dir,
-        "lstm",
-        &[
-            "--set",
-            "training.learning_rate=1e300",
-            "--set",
-            "training.clip_norm=1e308",
-            "--set",
-            "training.adagrad_initial=1e-300",
-        ],
-    );
+    recurrent(&dir, "lstm", DIVERGING);
     let log = read(&dir, "log.txt");
     assert!(log.contains("previous weights kept"), "{log}");
     assert_eq!(read(&dir, "model-6.json"), read(&dir, "model-0.json"));
@@ -287,17 +286,7 @@ fn pretrained_trains_once_on_the_grid() {
 fn a_diverging_training_is_abandoned_and_the_run_goes_on() {
     let t = tempfile::tempdir().unwrap();
     let dir = t.path().join("nan");
-    incremental(
-        &dir,
-        &[
-            "--set",
-            "training.learning_rate=1e300",
-            "--set",
-            "training.clip_norm=1e308",
-            "--set",
-            "training.adagrad_initial=1e-300",
-        ],
-    );
+    incremental(&dir, DIVERGING);
     let log = read(&dir, "log.txt");
     assert!(
         log.contains("training failed") && log.contains("previous weights kept"),

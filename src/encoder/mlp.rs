@@ -149,29 +149,8 @@ mod tests {
     fn gradients_match_finite_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let net = Mlp { latent: 3 };
-        let mut p = net.initial_parameters(&mut rng);
-        for v in p.iter_mut() {
-            *v += rng.random_range(-0.05..0.05); // biases non-zero too
-        }
+        let p = crate::encoder::testing::perturbed(&net, &mut rng);
         let input: Vec<f64> = (0..INPUT).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let mut grads = vec![0.0; p.len()];
-        net.gradient(&p, &input, &input, 1.0, &mut grads);
-        let loss = |p: &[f64]| squared_error(&net.forward(p, &input).1, &input);
-        let mut checked = 0;
-        for i in (0..p.len()).step_by(37) {
-            let h = 1e-6;
-            let (mut up, mut down) = (p.clone(), p.clone());
-            up[i] += h;
-            down[i] -= h;
-            let numeric = (loss(&up) - loss(&down)) / (2.0 * h);
-            let tolerance = 1e-7 + 1e-5 * numeric.abs();
-            assert!(
-                (numeric - grads[i]).abs() < tolerance,
-                "parameter {i}: analytic {} numeric {numeric}",
-                grads[i]
-            );
-            checked += usize::from(grads[i] != 0.0);
-        }
-        assert!(checked > 50, "only {checked} non-zero gradients checked");
+        crate::encoder::testing::check_gradient(&net, &p, &input, 200);
     }
 }

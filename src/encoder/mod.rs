@@ -181,3 +181,49 @@ pub trait Network: Send + Sync {
         grads: &mut [f64],
     ) -> f64;
 }
+
+/// Checks shared by the networks' tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    use super::Network;
+    use rand::Rng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Initial parameters with every zero (the biases) replaced by a small random value, so
+    /// that no gradient is a special case.
+    pub fn perturbed(net: &dyn Network, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        let mut p = net.initial_parameters(rng);
+        for v in p.iter_mut() {
+            if *v == 0.0 {
+                *v = rng.random_range(-0.1..0.1);
+            }
+        }
+        p
+    }
+
+    /// Central differences of the loss against the analytic gradient for about `sample`
+    /// parameters spread over the whole vector; at least a quarter of them must have a
+    /// non-zero gradient.
+    pub fn check_gradient(net: &dyn Network, p: &[f64], input: &[f64], sample: usize) {
+        let mut grads = vec![0.0; p.len()];
+        net.gradient(p, input, input, 1.0, &mut grads);
+        let loss = |p: &[f64]| super::network::squared_error(&net.forward(p, input).1, input);
+        let step = (p.len() / sample).max(1);
+        let mut non_zero = 0;
+        for i in (0..p.len()).step_by(step) {
+            let h = 1e-6;
+            let (mut up, mut down) = (p.to_vec(), p.to_vec());
+            up[i] += h;
+            down[i] -= h;
+            let numeric = (loss(&up) - loss(&down)) / (2.0 * h);
+            let tolerance = 1e-7 + 1e-5 * numeric.abs();
+            assert!(
+                (numeric - grads[i]).abs() < tolerance,
+                "parameter {i}: analytic {} numeric {numeric}",
+                grads[i]
+            );
+            non_zero += usize::from(grads[i] != 0.0);
+        }
+        assert!(non_zero > sample / 4, "only {non_zero} non-zero gradients");
+    }
+}

@@ -132,7 +132,7 @@ impl Network for Seq2seqAe {
 mod tests {
     use super::*;
     use crate::encoder::recurrent::Cell;
-    use rand::{Rng, SeedableRng};
+    use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
     /// A smooth scaled trajectory in block layout.
@@ -144,40 +144,7 @@ mod tests {
             .collect()
     }
 
-    /// Central differences of the whole encoder's loss against its analytic gradient, for
-    /// a spread of parameters in the front end and in the autoencoder.
-    fn check_gradient(net: &dyn Network, p: &[f64], input: &[f64], sample: usize) {
-        let mut grads = vec![0.0; p.len()];
-        net.gradient(p, input, input, 1.0, &mut grads);
-        let loss = |p: &[f64]| squared_error(&net.forward(p, input).1, input);
-        let step = (p.len() / sample).max(1);
-        let mut non_zero = 0;
-        for i in (0..p.len()).step_by(step) {
-            let h = 1e-6;
-            let (mut up, mut down) = (p.to_vec(), p.to_vec());
-            up[i] += h;
-            down[i] -= h;
-            let numeric = (loss(&up) - loss(&down)) / (2.0 * h);
-            let tolerance = 1e-7 + 1e-5 * numeric.abs();
-            assert!(
-                (numeric - grads[i]).abs() < tolerance,
-                "parameter {i}: analytic {} numeric {numeric}",
-                grads[i]
-            );
-            non_zero += usize::from(grads[i] != 0.0);
-        }
-        assert!(non_zero > sample / 4, "only {non_zero} non-zero gradients");
-    }
-
-    fn perturbed(net: &dyn Network, rng: &mut ChaCha8Rng) -> Vec<f64> {
-        let mut p = net.initial_parameters(rng);
-        for v in p.iter_mut() {
-            if *v == 0.0 {
-                *v = rng.random_range(-0.1..0.1); // biases too
-            }
-        }
-        p
-    }
+    use crate::encoder::testing::{check_gradient, perturbed};
 
     #[test]
     fn the_whole_lstm_and_gru_encoders_match_finite_differences() {

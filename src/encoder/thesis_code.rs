@@ -223,6 +223,31 @@ fn add_and_max(logits: &mut [f32], bias: &[f32]) -> f32 {
     max
 }
 
+/// z += Σ_k state_k·u_k (u_k the rows of `u`, z.len() wide), adding the terms to each z_j
+/// one at a time in the order k = 0, 1, …; four rows per pass over z, which leaves that
+/// order, and so the result, unchanged.
+fn accumulate(z: &mut [f64], state: &[f64], u: &[f64]) {
+    let g = z.len();
+    let mut rows = u.chunks_exact(g);
+    let mut hs = state.chunks_exact(4);
+    for hk in &mut hs {
+        let (u0, u1, u2, u3) = (
+            rows.next().unwrap(),
+            rows.next().unwrap(),
+            rows.next().unwrap(),
+            rows.next().unwrap(),
+        );
+        for j in 0..g {
+            z[j] = z[j] + hk[0] * u0[j] + hk[1] * u1[j] + hk[2] * u2[j] + hk[3] * u3[j];
+        }
+    }
+    for (hk, uk) in hs.remainder().iter().zip(rows) {
+        for (zj, w) in z.iter_mut().zip(uk) {
+            *zj += hk * w;
+        }
+    }
+}
+
 fn sigmoid(v: f64) -> f64 {
     1.0 / (1.0 + (-v).exp())
 }
@@ -243,15 +268,119 @@ struct Weights {
     /// `f64` re-check.
     kernel_t: Vec<f64>,
     bias: Vec<f64>,
-    /// The Dense kernel rounded to `f32`, [H][logits] (Keras's [in, out]), for the GEMM.
-    kernel32: Vec<f32>,
-    bias32: Vec<f32>,
+    /// The Dense layer rounded to `f32`, laid out for the search's kernel.
+    scan: Scan,
     /// max |w| and max |b| of the `f64` Dense layer, for the error bound.
     max_kernel: f64,
     max_bias: f64,
     /// The argmax of the bias: the output wherever h_t = 0 (while the token stays 0, the
     /// launch point's, the zero state stays 0), where all the logits tie but for the bias.
     bias_argmax: u32,
+}
+
+/// The kernel that computes the `f32` logits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kernel {
+    /// `matrixmultiply::sgemm` on blocks, then a scan: any CPU.
+    Gemm,
+    /// A fused AVX-512 kernel that keeps its tile of logits in registers and scans it there
+    /// (1.6 times as fast on the CPU this was measured on).
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Kernel {
+    fn detect() -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return Kernel::Avx512;
+        }
+        Kernel::Gemm
+    }
+}
+
+/// The `f32` Dense layer in the layout of its [`Kernel`].
+enum Scan {
+    /// The kernel [H][logits] (Keras's [in, out]) and the bias.
+    Gemm { kernel: Vec<f32>, bias: Vec<f32> },
+    /// Panels of [`avx512::NR`] logits, [panel][H][NR], and the bias in panels, −∞ in the
+    /// last panel's padding.
+    #[cfg(target_arch = "x86_64")]
+    Avx512 { panels: Vec<f32>, bias: Vec<f32> },
+}
+
+impl Scan {
+    fn new(search: Kernel, kernel: &[f64], bias: &[f64], h: usize) -> Scan {
+        match search {
+            Kernel::Gemm => Scan::Gemm {
+                kernel: kernel.iter().map(|&w| w as f32).collect(),
+                bias: bias.iter().map(|&b| b as f32).collect(),
+            },
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => {
+                let (n, nr) = (bias.len(), avx512::NR);
+                let count = n.div_ceil(nr);
+                let mut panels = vec![0.0f32; count * h * nr];
+                for (k, row) in kernel.chunks_exact(n).enumerate() {
+                    for (j, &w) in row.iter().enumerate() {
+                        panels[(j / nr) * h * nr + k * nr + j % nr] = w as f32;
+                    }
+                }
+                let mut padded = vec![f32::NEG_INFINITY; count * nr];
+                for (p, &b) in padded.iter_mut().zip(bias) {
+                    *p = b as f32;
+                }
+                Scan::Avx512 {
+                    panels,
+                    bias: padded,
+                }
+            }
+        }
+    }
+}
+
+/// Per hidden state, the running `f32` maximum and the logits that may still be the `f64`
+/// argmax: those within `margin` of the maximum (see [`Frozen::search`]).
+struct Tracker {
+    margin: Vec<f64>,
+    best: Vec<f32>,
+    candidates: Vec<Vec<(u32, f32)>>,
+}
+
+impl Tracker {
+    fn floor(&self, r: usize) -> f64 {
+        self.best[r] as f64 - self.margin[r]
+    }
+
+    /// The largest `f32` at most [`Tracker::floor`].
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    fn floor32(&self, r: usize) -> f32 {
+        let floor = self.floor(r);
+        let f = floor as f32;
+        if f as f64 > floor {
+            f.next_down()
+        } else {
+            f
+        }
+    }
+
+    /// Takes row r's logits of columns j0.., whose maximum is `top`.
+    fn offer(&mut self, r: usize, j0: usize, logits: &[f32], top: f32) {
+        if top > self.best[r] {
+            self.best[r] = top;
+        }
+        let floor = self.floor(r);
+        if (top as f64) < floor {
+            return;
+        }
+        self.candidates[r].retain(|&(_, l)| l as f64 >= floor);
+        self.candidates[r].extend(
+            (j0 as u32..)
+                .zip(logits)
+                .filter(|&(_, &l)| l as f64 >= floor)
+                .map(|(j, &l)| (j, l)),
+        );
+    }
 }
 
 /// The prefix trie: node 0 is the empty prefix; `children[(node, token)]` is the node of the
@@ -353,6 +482,11 @@ impl Frozen {
     /// # Panics
     /// If `spec.validate()` fails.
     pub fn new(spec: &ThesisCode, seed: u64) -> Frozen {
+        Self::generate(spec, seed, Kernel::detect())
+    }
+
+    /// [`Frozen::new`] with the given `f32` kernel.
+    fn generate(spec: &ThesisCode, seed: u64, search: Kernel) -> Frozen {
         if let Err(e) = spec.validate() {
             panic!("invalid thesis-code front end: {e}");
         }
@@ -368,7 +502,7 @@ impl Frozen {
         lstm.extend(uniform(4 * h * h, h + 4 * h));
         lstm.extend(std::iter::repeat_n(0.0, 4 * h));
         let kernel = uniform(h * n, h + n);
-        Self::from_parts(spec, seed, lstm, &kernel, vec![0.0; n])
+        Self::from_parts(spec, seed, lstm, &kernel, vec![0.0; n], search)
     }
 
     /// A front end with the given weights: `lstm` as [`Frozen::lstm_parameters`], `kernel`
@@ -379,6 +513,7 @@ impl Frozen {
         lstm: Vec<f64>,
         kernel: &[f64],
         bias: Vec<f64>,
+        search: Kernel,
     ) -> Frozen {
         let (h, n) = (spec.hidden, spec.logits);
         assert_eq!(lstm.len(), spec.lstm_parameter_count());
@@ -395,8 +530,7 @@ impl Frozen {
         let weights = Weights {
             bias_argmax: bias_argmax as u32,
             lstm,
-            kernel32: kernel.iter().map(|&w| w as f32).collect(),
-            bias32: bias.iter().map(|&b| b as f32).collect(),
+            scan: Scan::new(search, kernel, &bias, h),
             max_kernel: max_abs(kernel),
             max_bias: max_abs(&bias),
             kernel_t,
@@ -619,11 +753,7 @@ impl Frozen {
             for (zj, w) in z.iter_mut().zip(wx) {
                 *zj = x * w;
             }
-            for (hk, uk) in state.iter().zip(u.chunks_exact(g)) {
-                for (zj, w) in z.iter_mut().zip(uk) {
-                    *zj += hk * w;
-                }
-            }
+            accumulate(&mut z, &state, u);
             for (zj, bj) in z.iter_mut().zip(b) {
                 *zj += bj;
             }
@@ -666,81 +796,51 @@ impl Frozen {
         out
     }
 
-    /// [`Frozen::argmax_rows`] by the blocked `f32` search and its `f64` re-check.
+    /// [`Frozen::argmax_rows`] by an `f32` search and an `f64` re-check.
+    ///
+    /// The logits are first computed in `f32`: ℓ_j = fl32(h·w_j + b_j). If e bounds
+    /// |ℓ_j − L_j| and d bounds |λ_j − L_j| for every j (L exact, λ the `f64` value), the
+    /// `f64` argmax j* satisfies ℓ_j* ≥ ℓ_max − 2(e + d), so only the logits that pass that
+    /// test are recomputed in `f64`. With rounding of h and w to `f32` (2 roundings per
+    /// product), H + 1 terms and any summation order, with or without fused multiply-adds,
+    /// e ≤ γ_{H+3}(2⁻²⁴)·S with S = max|w|·Σ|h_k| + max|b| ≥ Σ|w_kj·h_k| + |b_j|;
+    /// d ≤ γ_{H+2}(2⁻⁵³)·S; plus (H + 1)·2⁻¹⁴⁷ for underflow. The margin used is twice
+    /// 2(e + d). On the thesis's hidden states it leaves about 1.002 candidates per state.
     fn search(&self, states: &[f64]) -> Vec<u32> {
-        let (h, n) = (self.spec.hidden, self.spec.logits);
+        let h = self.spec.hidden;
         let w = &*self.weights;
         let rows = states.len() / h;
-        let states32: Vec<f32> = states.iter().map(|&v| v as f32).collect();
         let relative = gamma(h + 3, f32::EPSILON as f64 / 2.0) + gamma(h + 2, f64::EPSILON / 2.0);
         let underflow = (h + 1) as f64 * 2f64.powi(-147);
-        let margin: Vec<f64> = states
-            .chunks_exact(h)
-            .map(|s| {
-                let sum: f64 = s.iter().map(|v| v.abs()).sum();
-                4.0 * (relative * (w.max_kernel * sum + w.max_bias) + underflow)
-            })
-            .collect();
-
-        let mut best = vec![f32::NEG_INFINITY; rows];
-        let mut candidates: Vec<Vec<(u32, f32)>> = vec![Vec::new(); rows];
-        let mut block = vec![0.0f32; ROW_BLOCK * COLUMN_BLOCK];
-        // Column blocks outermost: a block of the kernel is packed from memory once and
-        // then re-packed from cache for the following row blocks.
-        for j0 in (0..n).step_by(COLUMN_BLOCK) {
-            let nb = COLUMN_BLOCK.min(n - j0);
-            let bias = &w.bias32[j0..j0 + nb];
-            for r0 in (0..rows).step_by(ROW_BLOCK) {
-                let m = ROW_BLOCK.min(rows - r0);
-                // SAFETY: A is rows r0..r0+m of `states32` ([m, h], row stride h), B columns
-                // j0..j0+nb of `kernel32` ([h, nb] inside [h, n], row stride n), C the first
-                // m·nb values of `block` ([m, nb], row stride nb); all in bounds, C disjoint.
-                unsafe {
-                    matrixmultiply::sgemm(
-                        m,
-                        h,
-                        nb,
-                        1.0,
-                        states32[r0 * h..].as_ptr(),
-                        h as isize,
-                        1,
-                        w.kernel32[j0..].as_ptr(),
-                        n as isize,
-                        1,
-                        0.0,
-                        block.as_mut_ptr(),
-                        nb as isize,
-                        1,
-                    );
-                }
-                for (rr, logits) in block[..m * nb].chunks_exact_mut(nb).enumerate() {
-                    let r = r0 + rr;
-                    let top = add_and_max(logits, bias);
-                    best[r] = best[r].max(top);
-                    let floor = best[r] as f64 - margin[r];
-                    if (top as f64) < floor {
-                        continue;
-                    }
-                    candidates[r].retain(|&(_, l)| l as f64 >= floor);
-                    candidates[r].extend(
-                        (j0 as u32..)
-                            .zip(logits.iter())
-                            .filter(|&(_, &l)| l as f64 >= floor)
-                            .map(|(j, &l)| (j, l)),
-                    );
-                }
+        let mut tracker = Tracker {
+            margin: states
+                .chunks_exact(h)
+                .map(|s| {
+                    let sum: f64 = s.iter().map(|v| v.abs()).sum();
+                    4.0 * (relative * (w.max_kernel * sum + w.max_bias) + underflow)
+                })
+                .collect(),
+            best: vec![f32::NEG_INFINITY; rows],
+            candidates: vec![Vec::new(); rows],
+        };
+        let states32: Vec<f32> = states.iter().map(|&v| v as f32).collect();
+        match &w.scan {
+            Scan::Gemm { kernel, bias } => self.scan_gemm(&states32, kernel, bias, &mut tracker),
+            #[cfg(target_arch = "x86_64")]
+            Scan::Avx512 { panels, bias } => {
+                // SAFETY: `Scan::Avx512` is only built where the CPU has AVX-512F.
+                unsafe { avx512::scan(&states32, h, self.spec.logits, panels, bias, &mut tracker) }
             }
         }
 
-        eprintln!("DEBUG rows {rows} candidates {} margin mean {:e}", candidates.iter().map(|c| c.len()).sum::<usize>(), margin.iter().sum::<f64>() / rows as f64);
         states
             .chunks_exact(h)
-            .zip(&candidates)
+            .zip(&tracker.candidates)
             .enumerate()
-            .map(|(r, (state, cands))| {
-                let floor = best[r] as f64 - margin[r];
+            .map(|(r, (state, candidates))| {
+                let floor = tracker.floor(r);
                 let mut pick = (u32::MAX, f64::NEG_INFINITY);
-                for &(j, l) in cands {
+                for &(j, l) in candidates {
                     if (l as f64) < floor {
                         continue;
                     }
@@ -754,11 +854,180 @@ impl Frozen {
             })
             .collect()
     }
+
+    /// The `f32` logits by `matrixmultiply::sgemm` on blocks of [`ROW_BLOCK`] states ×
+    /// [`COLUMN_BLOCK`] logits, each block scanned while it is in cache.
+    fn scan_gemm(&self, states32: &[f32], kernel: &[f32], bias: &[f32], tracker: &mut Tracker) {
+        let (h, n) = (self.spec.hidden, self.spec.logits);
+        let rows = states32.len() / h;
+        let mut block = vec![0.0f32; ROW_BLOCK * COLUMN_BLOCK];
+        // Column blocks outermost: a block of the kernel is read from memory once, then
+        // re-packed from cache for the following row blocks.
+        for j0 in (0..n).step_by(COLUMN_BLOCK) {
+            let nb = COLUMN_BLOCK.min(n - j0);
+            let bias = &bias[j0..j0 + nb];
+            for r0 in (0..rows).step_by(ROW_BLOCK) {
+                let m = ROW_BLOCK.min(rows - r0);
+                // SAFETY: A is rows r0..r0+m of `states32` ([m, h], row stride h), B columns
+                // j0..j0+nb of `kernel` ([h, nb] inside [h, n], row stride n), C the first
+                // m·nb values of `block` ([m, nb], row stride nb); all in bounds, C disjoint.
+                unsafe {
+                    matrixmultiply::sgemm(
+                        m,
+                        h,
+                        nb,
+                        1.0,
+                        states32[r0 * h..].as_ptr(),
+                        h as isize,
+                        1,
+                        kernel[j0..].as_ptr(),
+                        n as isize,
+                        1,
+                        0.0,
+                        block.as_mut_ptr(),
+                        nb as isize,
+                        1,
+                    );
+                }
+                for (rr, logits) in block[..m * nb].chunks_exact_mut(nb).enumerate() {
+                    let top = add_and_max(logits, bias);
+                    if top as f64 >= tracker.floor(r0 + rr) {
+                        tracker.offer(r0 + rr, j0, logits, top);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The fused AVX-512 kernel of [`Kernel::Avx512`].
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    use super::Tracker;
+
+    /// Hidden states per tile.
+    pub const MR: usize = 8;
+    /// Vectors of 16 logits per tile row.
+    const NV: usize = 3;
+    /// Logits per tile (and per panel of the packed kernel).
+    pub const NR: usize = 16 * NV;
+    /// Panels per column group: 32 × 24 KB of kernel, re-read from L2 for every tile.
+    const GROUP: usize = 32;
+
+    /// Offers every tile row with a logit at or above its floor to `tracker`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F; `panels` and `bias` as [`super::Scan::Avx512`] holds them
+    /// for `n` logits and `h` hidden units.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn scan(
+        states32: &[f32],
+        h: usize,
+        n: usize,
+        panels: &[f32],
+        bias: &[f32],
+        tracker: &mut Tracker,
+    ) {
+        let rows = states32.len() / h;
+        let count = n.div_ceil(NR);
+        assert!(panels.len() == count * h * NR && bias.len() == count * NR);
+        // The states in tiles [tile][H][MR], zero rows as padding.
+        let tiles = rows.div_ceil(MR);
+        let mut packed = vec![0.0f32; tiles * h * MR];
+        for (r, state) in states32.chunks_exact(h).enumerate() {
+            for (k, &v) in state.iter().enumerate() {
+                packed[(r / MR) * h * MR + k * MR + r % MR] = v;
+            }
+        }
+        let mut out = [[0.0f32; NR]; MR];
+        for g0 in (0..count).step_by(GROUP) {
+            for t in 0..tiles {
+                let a = &packed[t * h * MR..(t + 1) * h * MR];
+                let live = MR.min(rows - t * MR);
+                let mut floors = [f32::INFINITY; MR];
+                for (r, f) in floors.iter_mut().enumerate().take(live) {
+                    *f = tracker.floor32(t * MR + r);
+                }
+                for p in g0..(g0 + GROUP).min(count) {
+                    let b = &panels[p * h * NR..(p + 1) * h * NR];
+                    let flagged = tile(a, b, &bias[p * NR..(p + 1) * NR], &floors, &mut out);
+                    if flagged == 0 {
+                        continue;
+                    }
+                    let width = NR.min(n - p * NR);
+                    for (r, logits) in out.iter().enumerate().take(live) {
+                        if flagged & (1 << r) != 0 {
+                            let logits = &logits[..width];
+                            let top = logits.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+                            tracker.offer(t * MR + r, p * NR, logits, top);
+                            floors[r] = tracker.floor32(t * MR + r);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The MR × NR logits of a tile, `a` the states [H][MR] and `b` the panel [H][NR]; rows
+    /// with a logit ≥ their floor are flagged (bit r) and written to `out`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn tile(
+        a: &[f32],
+        b: &[f32],
+        bias: &[f32],
+        floors: &[f32; MR],
+        out: &mut [[f32; NR]; MR],
+    ) -> u8 {
+        let h = a.len() / MR;
+        debug_assert!(b.len() == h * NR && bias.len() == NR);
+        let (a, b) = (a.as_ptr(), b.as_ptr());
+        let mut acc = [[_mm512_setzero_ps(); NV]; MR];
+        for k in 0..h {
+            let mut bv = [_mm512_setzero_ps(); NV];
+            for (v, bv) in bv.iter_mut().enumerate() {
+                *bv = _mm512_loadu_ps(b.add(k * NR + 16 * v));
+            }
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let av = _mm512_set1_ps(*a.add(k * MR + r));
+                for (acc, &bv) in acc.iter_mut().zip(&bv) {
+                    *acc = _mm512_fmadd_ps(av, bv, *acc);
+                }
+            }
+        }
+        let mut flagged = 0u8;
+        for (r, acc) in acc.iter_mut().enumerate() {
+            let floor = _mm512_set1_ps(floors[r]);
+            let mut hit = 0u16;
+            for (v, acc) in acc.iter_mut().enumerate() {
+                *acc = _mm512_add_ps(*acc, _mm512_loadu_ps(bias.as_ptr().add(16 * v)));
+                hit |= _mm512_cmp_ps_mask::<_CMP_GE_OQ>(*acc, floor);
+            }
+            if hit != 0 {
+                flagged |= 1 << r;
+                for (v, acc) in acc.iter().enumerate() {
+                    _mm512_storeu_ps(out[r].as_mut_ptr().add(16 * v), *acc);
+                }
+            }
+        }
+        flagged
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The `f32` kernels this CPU can run.
+    fn kernels() -> Vec<Kernel> {
+        let mut all = vec![Kernel::Gemm];
+        if Kernel::detect() != Kernel::Gemm {
+            all.push(Kernel::detect());
+        }
+        all
+    }
 
     fn tiny() -> ThesisCode {
         ThesisCode {
@@ -893,12 +1162,14 @@ mod tests {
     #[test]
     fn tiny_front_end_matches_the_naive_pipeline() {
         let spec = tiny();
-        for seed in 0..5 {
-            let frozen = Frozen::new(&spec, seed);
-            let trajectories = walks(20, 50, seed);
-            let out = frozen.decode_batch(&refs(&trajectories));
-            for (t, o) in trajectories.iter().zip(&out) {
-                assert_eq!(o, &decoded(&spec, &naive_ids(&frozen, t)));
+        for kernel in kernels() {
+            for seed in 0..5 {
+                let frozen = Frozen::generate(&spec, seed, kernel);
+                let trajectories = walks(20, 50, seed);
+                let out = frozen.decode_batch(&refs(&trajectories));
+                for (t, o) in trajectories.iter().zip(&out) {
+                    assert_eq!(o, &decoded(&spec, &naive_ids(&frozen, t)));
+                }
             }
         }
     }
@@ -912,12 +1183,14 @@ mod tests {
             logits: 2 * COLUMN_BLOCK + 123,
             ..ThesisCode::default()
         };
-        let frozen = Frozen::new(&spec, 3).with_cache_limit(0);
         let trajectories = walks(12, 50, 4);
         assert!(12 * 50 > 2 * ROW_BLOCK);
-        let out = frozen.decode_batch(&refs(&trajectories));
-        for (t, o) in trajectories.iter().zip(&out) {
-            assert_eq!(o, &decoded(&spec, &naive_ids(&frozen, t)));
+        for kernel in kernels() {
+            let frozen = Frozen::generate(&spec, 3, kernel).with_cache_limit(0);
+            let out = frozen.decode_batch(&refs(&trajectories));
+            for (t, o) in trajectories.iter().zip(&out) {
+                assert_eq!(o, &decoded(&spec, &naive_ids(&frozen, t)));
+            }
         }
     }
 
@@ -942,6 +1215,13 @@ mod tests {
         for (t, o) in trajectories.iter().zip(&out) {
             assert_eq!(o.len(), 100);
             assert_eq!(o, &decoded(&spec, &naive_ids(&frozen, t)));
+        }
+        // Every kernel agrees (71 288 is not a multiple of a panel: the padding is scanned).
+        let more = walks(40, 50, 13);
+        let expected = frozen.decode_batch(&refs(&more));
+        for kernel in kernels() {
+            let other = Frozen::generate(&spec, 11, kernel).with_cache_limit(0);
+            assert_eq!(other.decode_batch(&refs(&more)), expected);
         }
     }
 
@@ -1067,10 +1347,10 @@ mod tests {
     }
 
     /// A front end whose logits are its bias alone: the Dense kernel is 0.
-    fn bias_only(bias: Vec<f64>) -> Frozen {
+    fn bias_only(bias: Vec<f64>, kernel: Kernel) -> Frozen {
         let spec = tiny();
         let lstm = Frozen::new(&spec, 0).lstm_parameters().to_vec();
-        Frozen::from_parts(&spec, 0, lstm, &[0.0; 20], bias).with_cache_limit(0)
+        Frozen::from_parts(&spec, 0, lstm, &[0.0; 20], bias, kernel).with_cache_limit(0)
     }
 
     #[test]
@@ -1083,25 +1363,29 @@ mod tests {
             (out[0], out[50])
         };
         let spec = tiny();
-        let mut bias = vec![0.0; 10];
-        (bias[3], bias[7]) = (1.0, 1.0);
-        assert_eq!(id_of(&bias_only(bias)), spec.decode_id(3));
-        // All logits 0: id 0.
-        assert_eq!(id_of(&bias_only(vec![0.0; 10])), spec.decode_id(0));
+        for kernel in kernels() {
+            let mut bias = vec![0.0; 10];
+            (bias[3], bias[7]) = (1.0, 1.0);
+            assert_eq!(id_of(&bias_only(bias, kernel)), spec.decode_id(3));
+            // All logits 0: id 0.
+            assert_eq!(id_of(&bias_only(vec![0.0; 10], kernel)), spec.decode_id(0));
+        }
     }
 
     #[test]
     fn differences_below_f32_resolution_are_resolved_in_f64() {
         let spec = tiny();
-        // f32 sees ids 3 and 7 equal (1 + 1e-12 rounds to 1); f64 does not.
-        let mut bias = vec![0.0; 10];
-        (bias[3], bias[7]) = (1.0, 1.0 + 1e-12);
-        let out = bias_only(bias).decode(&walks(1, 50, 0)[0]);
-        assert_eq!((out[0], out[50]), spec.decode_id(7));
-        let mut bias = vec![0.5; 10];
-        (bias[2], bias[3]) = (1.0 + 1e-12, 1.0);
-        let out = bias_only(bias).decode(&walks(1, 50, 0)[0]);
-        assert_eq!((out[0], out[50]), spec.decode_id(2));
+        for kernel in kernels() {
+            // f32 sees ids 3 and 7 equal (1 + 1e-12 rounds to 1); f64 does not.
+            let mut bias = vec![0.0; 10];
+            (bias[3], bias[7]) = (1.0, 1.0 + 1e-12);
+            let out = bias_only(bias, kernel).decode(&walks(1, 50, 0)[0]);
+            assert_eq!((out[0], out[50]), spec.decode_id(7));
+            let mut bias = vec![0.5; 10];
+            (bias[2], bias[3]) = (1.0 + 1e-12, 1.0);
+            let out = bias_only(bias, kernel).decode(&walks(1, 50, 0)[0]);
+            assert_eq!((out[0], out[50]), spec.decode_id(2));
+        }
     }
 
     /// Ballistic throws (spec section 1, `thesis` genes), 100 values in block layout, raw.
@@ -1198,7 +1482,7 @@ mod tests {
             .filter_map(|k| throw([0.001 + 0.998 * (k / 100) as f64 / 99.0, 0.001 + 0.998 * (k % 100) as f64 / 99.0]))
             .collect();
         let scale = scaler(&grid);
-        let mut random_batch = |rng: &mut ChaCha8Rng| -> Vec<Vec<f64>> {
+        let random_batch = |rng: &mut ChaCha8Rng| -> Vec<Vec<f64>> {
             let mut out = Vec::new();
             while out.len() < 200 {
                 let genes = [rng.random_range(0.001..0.999), rng.random_range(0.001..0.999)];

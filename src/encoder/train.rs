@@ -143,7 +143,13 @@ impl Samples {
     }
 }
 
-/// Mean over `batch` of the summed squared error, and its gradient into `grads`.
+/// Samples whose gradients one thread sums before the parts are added up.
+const GRADIENT_CHUNK: usize = 8;
+
+/// Mean over `batch` of the summed squared error, and its gradient into `grads`. A batch
+/// larger than [`GRADIENT_CHUNK`] is split into chunks of that size whose gradients are
+/// computed in parallel (on the caller's rayon pool) and added in chunk order, so the
+/// result does not depend on the thread count.
 fn batch_gradient(
     network: &dyn Network,
     params: &[f64],
@@ -151,27 +157,53 @@ fn batch_gradient(
     batch: &[usize],
     grads: &mut [f64],
 ) -> f64 {
+    use rayon::prelude::*;
     grads.iter_mut().for_each(|g| *g = 0.0);
     let w = 1.0 / batch.len() as f64;
+    let chunk_gradient = |chunk: &[usize], grads: &mut [f64]| -> f64 {
+        chunk
+            .iter()
+            .map(|&i| network.gradient(params, &data.inputs[i], &data.targets[i], w, grads))
+            .sum::<f64>()
+    };
+    if batch.len() <= GRADIENT_CHUNK {
+        return chunk_gradient(batch, grads) * w;
+    }
+    let parts: Vec<(f64, Vec<f64>)> = batch
+        .par_chunks(GRADIENT_CHUNK)
+        .map(|chunk| {
+            let mut g = vec![0.0; grads.len()];
+            (chunk_gradient(chunk, &mut g), g)
+        })
+        .collect();
     let mut loss = 0.0;
-    for &i in batch {
-        loss += network.gradient(params, &data.inputs[i], &data.targets[i], w, grads);
+    for (l, g) in parts {
+        loss += l;
+        grads.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
     }
     loss * w
 }
 
-/// Sum over `set` of each sample's mean squared error.
+/// Sum over `set` of each sample's mean squared error, in parallel chunks added in order.
 fn validation_loss(network: &dyn Network, params: &[f64], data: &Samples, set: &[usize]) -> f64 {
-    set.iter()
-        .map(|&i| {
-            let (_, output) = network.forward(params, &data.inputs[i]);
-            super::network::squared_error(&output, &data.targets[i]) / INPUT as f64
+    use rayon::prelude::*;
+    let parts: Vec<f64> = set
+        .par_chunks(GRADIENT_CHUNK)
+        .map(|chunk| {
+            chunk
+                .iter()
+                .map(|&i| {
+                    let (_, output) = network.forward(params, &data.inputs[i]);
+                    super::network::squared_error(&output, &data.targets[i]) / INPUT as f64
+                })
+                .sum::<f64>()
         })
-        .sum()
+        .collect();
+    parts.iter().sum()
 }
 
 /// Trains `model` on raw trajectories, warm-starting from its weights and refitting its
-/// scaler. Without `validate` (the pretrained dataset) it runs E epochs on all the data.
+/// scaler. Runs on the caller's rayon pool; the result does not depend on its size. Without `validate` (the pretrained dataset) it runs E epochs on all the data.
 pub fn train<R: Rng>(
     model: &mut Model,
     trajectories: &[&[f64]],
@@ -184,9 +216,14 @@ pub fn train<R: Rng>(
     model.scaler = Scaler::fit(model.scaler.layout, trajectories.iter().copied());
     let targets: Vec<Vec<f64>> = trajectories.iter().map(|t| model.scaler.scale(t)).collect();
     let scaled: Vec<&[f64]> = targets.iter().map(Vec::as_slice).collect();
-    let data = Samples {
-        inputs: network.prepare(&model.parameters, &scaled),
-        targets,
+    let data = {
+        use rayon::prelude::*;
+        let p = &model.parameters;
+        let inputs = scaled
+            .par_chunks(GRADIENT_CHUNK)
+            .flat_map_iter(|chunk| network.prepare(p, chunk))
+            .collect();
+        Samples { inputs, targets }
     };
     let mut report = TrainingReport {
         epochs: Vec::new(),

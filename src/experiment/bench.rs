@@ -134,8 +134,13 @@ fn encoder(options: &BenchOptions) {
     .map(|e| e.sensory)
     .collect();
     let data: Vec<&[f64]> = trajectories.iter().map(|t| t.as_slice()).collect();
+    let pool = match super::worker_pool(options.threads) {
+        Ok(pool) => pool,
+        Err(e) => return eprintln!("encoder bench: {e:#}"),
+    };
     println!(
-        "encoders on ballistic trajectories (single thread), median of {}:",
+        "encoders on ballistic trajectories ({} threads: batches above 8 split their gradient, descriptors one thread), median of {}:",
+        pool.current_num_threads(),
         options.repeats
     );
     for kind in EncoderKind::value_variants() {
@@ -154,7 +159,7 @@ fn encoder(options: &BenchOptions) {
             let times: Vec<f64> = (0..options.repeats)
                 .map(|_| {
                     let t = Instant::now();
-                    train(&mut model, &data[..n], &config, false, &mut rng);
+                    pool.install(|| train(&mut model, &data[..n], &config, false, &mut rng));
                     t.elapsed().as_secs_f64()
                 })
                 .collect();

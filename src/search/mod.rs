@@ -203,9 +203,11 @@ impl<'a> Search<'a> {
                 .map(|i| i.evaluation.sensory.as_slice())
                 .collect();
             let mut model = self.initial_model(&data);
-            let report = config
-                .train_initial
-                .then(|| train(&mut model, &data, &config.training, true, &mut self.rng));
+            let report = config.train_initial.then(|| {
+                let rng = &mut self.rng;
+                self.pool
+                    .install(|| train(&mut model, &data, &config.training, true, rng))
+            });
             self.model = Some(model);
             if let Some(report) = report {
                 self.record_training(report, None);
@@ -259,13 +261,10 @@ impl<'a> Search<'a> {
             .install(|| grid.par_iter().filter_map(|g| task.evaluate(g)).collect());
         let data: Vec<&[f64]> = evaluations.iter().map(|e| e.sensory.as_slice()).collect();
         let mut model = self.initial_model(&data);
-        let report = train(
-            &mut model,
-            &data,
-            &self.config.training,
-            false,
-            &mut self.rng,
-        );
+        let (training, rng) = (&self.config.training, &mut self.rng);
+        let report = self
+            .pool
+            .install(|| train(&mut model, &data, training, false, rng));
         self.model = Some(model);
         self.record_training(report, None);
     }
@@ -339,7 +338,10 @@ impl<'a> Search<'a> {
             .iter()
             .map(|m| m.evaluation.sensory.as_slice())
             .collect();
-        let report = train(&mut model, &data, &config.training, true, &mut self.rng);
+        let rng = &mut self.rng;
+        let report = self
+            .pool
+            .install(|| train(&mut model, &data, &config.training, true, rng));
         let abandoned = report.abandoned.is_some();
         self.model = Some(model);
         let before = self.archive.len();
