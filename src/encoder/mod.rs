@@ -11,6 +11,7 @@ pub mod model;
 pub mod network;
 pub mod recurrent;
 pub mod sequence;
+pub mod thesis_code;
 pub mod train;
 
 use network::dot;
@@ -37,6 +38,10 @@ pub enum EncoderKind {
     /// An LSTM encoder whose final cell state is projected to the latent, and an LSTM
     /// decoder (as in AURORA-CSC and QDax).
     Seq2seq,
+    /// The thesis code's pipeline, defect included: scalar token ids on a 0.075 grid →
+    /// a random LSTM(128) → Dense(128→71288) → argmax decoded on the 0.0075 grid → the
+    /// section-9 autoencoder. No gradient reaches the LSTM, which never learns.
+    LstmThesisCode,
 }
 
 impl EncoderKind {
@@ -44,16 +49,28 @@ impl EncoderKind {
     pub fn default_epochs(self) -> u64 {
         match self {
             EncoderKind::Ae | EncoderKind::Mlp => 500,
-            EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::Seq2seq => 100,
+            EncoderKind::Lstm
+            | EncoderKind::Gru
+            | EncoderKind::Seq2seq
+            | EncoderKind::LstmThesisCode => 100,
+        }
+    }
+
+    /// The default samples per optimiser step: the thesis's 1, but 32 for the recurrent
+    /// encoders, whose per-sample cost (50 steps of a 128-unit cell, forward and back)
+    /// would otherwise put a thesis-budget run far beyond an hour on two cores; a batch
+    /// is also what lets the cores share a step. See the README for the effect.
+    /// (`lstm-thesis-code` trains only its autoencoder and keeps the thesis's 1.)
+    pub fn default_batch_size(self) -> usize {
+        match self {
+            EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::Seq2seq => 32,
+            EncoderKind::Ae | EncoderKind::Mlp | EncoderKind::LstmThesisCode => 1,
         }
     }
 
     /// Whether the network is recurrent (spec section 11).
     pub fn is_recurrent(self) -> bool {
-        matches!(
-            self,
-            EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::Seq2seq
-        )
+        !matches!(self, EncoderKind::Ae | EncoderKind::Mlp)
     }
 }
 
@@ -68,8 +85,11 @@ pub struct Shape {
     /// Hidden units H of the recurrent layers.
     pub hidden: usize,
     /// Token grid step q of the `lstm` and `gru` inputs, in scaled units (0.0075: 267
-    /// tokens per coordinate).
+    /// tokens per coordinate); also the grid `lstm-thesis-code` decodes its argmax on.
     pub quantisation: f64,
+    /// Grid step of `lstm-thesis-code`'s input tokens (the thesis code's 0.075: 27 levels
+    /// per coordinate, token id = x-index·27 + y-index).
+    pub token_grid: f64,
 }
 
 impl Default for Shape {
@@ -78,6 +98,7 @@ impl Default for Shape {
             latent: 2,
             hidden: recurrent::HIDDEN,
             quantisation: recurrent::QUANTISATION,
+            token_grid: thesis_code::TOKEN_GRID,
         }
     }
 }
@@ -88,7 +109,10 @@ impl Shape {
         if self.latent < 1 {
             return Err("network.latent must be at least 1".into());
         }
-        let on_ae = matches!(kind, EncoderKind::Ae | EncoderKind::Lstm | EncoderKind::Gru);
+        let on_ae = matches!(
+            kind,
+            EncoderKind::Ae | EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::LstmThesisCode
+        );
         if on_ae && self.latent != network::LATENT {
             return Err(format!(
                 "the `ae` network of spec section 9 (under `ae`, `lstm` and `gru`) has a 2-D latent (network.latent = {}); use --encoder mlp or seq2seq for other dimensions",
@@ -104,7 +128,22 @@ impl Shape {
                 .seq2seq()
                 .validate()
                 .map_err(|e| format!("network: {e} (network.hidden, network.latent)")),
+            EncoderKind::LstmThesisCode => self.thesis_code().validate().map_err(|e| {
+                format!("network: {e} (network.hidden, network.token_grid, network.quantisation)")
+            }),
             EncoderKind::Ae | EncoderKind::Mlp => Ok(()),
+        }
+    }
+
+    /// `lstm-thesis-code`'s front end: its logits are every (x, y) pair of the decode grid
+    /// but the last, as the thesis code's 71 288 = 267² − 1.
+    fn thesis_code(&self) -> thesis_code::ThesisCode {
+        let decode_levels = (2.0 / self.quantisation + 1e-9).floor() as usize + 1;
+        thesis_code::ThesisCode {
+            hidden: self.hidden,
+            token_grid: self.token_grid,
+            decode_grid: self.quantisation,
+            logits: (decode_levels * decode_levels).saturating_sub(1).max(1),
         }
     }
 
@@ -127,8 +166,9 @@ impl Shape {
         }
     }
 
-    /// The network of `kind` with this shape.
-    pub fn build(&self, kind: EncoderKind) -> Box<dyn Network> {
+    /// The network of `kind` with this shape; `frozen_seed` draws `lstm-thesis-code`'s
+    /// front end.
+    pub fn build(&self, kind: EncoderKind, frozen_seed: u64) -> Box<dyn Network> {
         match kind {
             EncoderKind::Ae => Box::new(network::Autoencoder),
             EncoderKind::Mlp => Box::new(mlp::Mlp {
@@ -140,6 +180,10 @@ impl Shape {
             EncoderKind::Seq2seq => Box::new(sequence::Seq2seqAe {
                 net: self.seq2seq(),
             }),
+            EncoderKind::LstmThesisCode => Box::new(sequence::ThesisCodeAe::shared(
+                &self.thesis_code(),
+                frozen_seed,
+            )),
         }
     }
 }
@@ -180,6 +224,26 @@ pub trait Network: Send + Sync {
         weight: f64,
         grads: &mut [f64],
     ) -> f64;
+    /// [`Network::forward`] of several inputs (a network may process them together; each
+    /// result must not depend on the others).
+    fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
+        inputs.iter().map(|x| self.forward(p, x)).collect()
+    }
+    /// [`Network::gradient`] summed over several samples, in their order.
+    fn gradient_batch(
+        &self,
+        p: &[f64],
+        inputs: &[&[f64]],
+        targets: &[&[f64]],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64 {
+        inputs
+            .iter()
+            .zip(targets)
+            .map(|(x, t)| self.gradient(p, x, t, weight, grads))
+            .sum()
+    }
 }
 
 /// Checks shared by the networks' tests.

@@ -73,6 +73,13 @@ pub struct Model {
     pub shape: Shape,
     pub parameters: Vec<f64>,
     pub scaler: Scaler,
+    /// Seed of the frozen weights of `lstm-thesis-code` (0 and absent for the others).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub frozen_seed: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 /// The descriptor of a trajectory and how well it was reconstructed.
@@ -93,17 +100,25 @@ impl Model {
         rng: &mut dyn RngCore,
         data: impl IntoIterator<Item = &'a [f64]>,
     ) -> Self {
+        // Only the thesis-code front end draws a seed, so the other encoders' random
+        // streams are what they were before it existed.
+        let frozen_seed = if kind == EncoderKind::LstmThesisCode {
+            rng.next_u64() | 1
+        } else {
+            0
+        };
         Self {
             network: kind,
             shape: shape.clone(),
-            parameters: shape.build(kind).initial_parameters(rng),
+            parameters: shape.build(kind, frozen_seed).initial_parameters(rng),
             scaler: Scaler::fit(layout, data),
+            frozen_seed,
         }
     }
 
     /// The network these parameters belong to.
     pub fn network(&self) -> Box<dyn Network> {
-        self.shape.build(self.network)
+        self.shape.build(self.network, self.frozen_seed)
     }
 
     /// The latent code of a raw trajectory.
@@ -134,11 +149,12 @@ impl Model {
         let scaled: Vec<Vec<f64>> = trajectories.iter().map(|t| scaler.scale(t)).collect();
         let refs: Vec<&[f64]> = scaled.iter().map(Vec::as_slice).collect();
         let inputs = network.prepare(parameters, &refs);
-        inputs
-            .iter()
+        let inputs: Vec<&[f64]> = inputs.iter().map(Vec::as_slice).collect();
+        network
+            .forward_batch(parameters, &inputs)
+            .into_iter()
             .zip(&scaled)
-            .map(|(input, target)| {
-                let (latent, output) = network.forward(parameters, input);
+            .map(|((latent, output), target)| {
                 let mse = super::network::squared_error(&output, target) / INPUT as f64;
                 Encoding {
                     latent,

@@ -3,8 +3,8 @@
 //! these sizes a framework's per-operation overhead would dominate, and hand-written loops
 //! are bit-reproducible.
 //!
-//! - [`Layer`]: one LSTM or GRU layer over a sequence whose steps are dense vectors or
-//!   one-hot tokens ([`Input`]), with its [`Trace`] and backward pass.
+//! - [`Layer`]: one LSTM or GRU layer over a batch of sequences whose steps are dense
+//!   vectors or one-hot tokens ([`Input`]), with its [`Trace`] and backward pass.
 //! - [`Frontend`]: the front end of the `lstm` and `gru` encoders: each step's (x, y) as two
 //!   tokens → cell → Dense(H→2), giving the 100 values the autoencoder of section 9 reads.
 //! - [`Seq2seq`]: the LSTM autoencoder of the `seq2seq` encoder (AURORA-CSC, QDax).
@@ -24,7 +24,26 @@
 //!
 //! With H = 128 and q = 0.0075 the `lstm` front end has 339 714 parameters, the `gru` one
 //! 254 850, and `seq2seq` with a 2-d latent 134 660 (see the tests for the sums).
+//!
+//! Batches: every pass takes B sequences of equal length at once, so that each step's
+//! recurrent product is one [B, H]×[H, G·H] matrix product (`gemm`) rather than B
+//! vector-matrix products that each stream the whole kernel from L2; a backward pass adds
+//! the sum of the B per-sample gradients. The single-sequence methods are the batch of one.
+//! Results do not depend on the batch: a sample's outputs are the same bits alone or in any
+//! batch, and a batch's gradients are the same bits as its samples' added one after another
+//! in batch order, because every element of every product is one chain of fused
+//! multiply-adds in a fixed order and each gradient gathers its terms sample by sample.
+//!
+//! Speed: the products and the cells' element-wise arithmetic, with σ and tanh through
+//! `exp` (a polynomial rather than the C library's, so that it vectorises), are compiled
+//! for AVX-512, for AVX2 + FMA and for the build's target (`Kernels`), and the best the
+//! CPU has runs (`Isa`). All three give the same bits, a fused multiply-add being one
+//! rounding everywhere; the last is slow on an x86-64 without FMA, where `mul_add` is the C
+//! library's software `fma`. Big buffers are reused per thread (`recycle`). With H = 128
+//! and batches of 8 to 32, a front end's forward and backward pass takes about a fifth of
+//! the CPU time per sample of the earlier one-sample-at-a-time code (AVX-512 Xeon).
 
+use std::cell::RefCell;
 use std::ops::Range;
 
 use rand::{Rng, RngCore};
@@ -136,7 +155,89 @@ fn split_mut<const N: usize>(mut p: &mut [f64], sizes: [usize; N]) -> [&mut [f64
     })
 }
 
+/// The equal length of a batch's sequences; 0 for an empty batch. Panics when they differ.
+fn common_length(inputs: &[&[f64]]) -> usize {
+    let len = inputs.first().map_or(0, |x| x.len());
+    assert!(
+        inputs.iter().all(|x| x.len() == len),
+        "the sequences of a batch must have one length"
+    );
+    len
+}
+
+thread_local! {
+    /// Big buffers of this thread's finished passes, for its next passes. A pass over a
+    /// batch needs megabytes; the C allocator hands blocks that size back to the system on
+    /// free, and taking them again costs a page fault per 4 KiB (measured: about 5 000 per
+    /// forward and backward of 32 samples, a third of its time). Per thread, so no locks.
+    static SPARE: RefCell<Vec<Vec<f64>>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Spares kept per thread, and the smallest buffer worth keeping. A `seq2seq` forward and
+/// backward pass holds at most 11 big buffers at once (two traces of 4, then 3 more), so
+/// in a steady state the spares are about one pass's own memory.
+const SPARES: usize = 16;
+const SPARE_MIN: usize = 1 << 10;
+
+/// The thread's smallest spare with room for `len` values, its old contents kept, or a new
+/// empty buffer.
+fn spare(len: usize) -> Vec<f64> {
+    let fit = |spare: &mut Vec<Vec<f64>>| {
+        let best = (0..spare.len())
+            .filter(|&i| spare[i].capacity() >= len)
+            .min_by_key(|&i| spare[i].capacity());
+        best.map(|i| spare.swap_remove(i))
+    };
+    let reused = if len < SPARE_MIN {
+        None
+    } else {
+        SPARE.try_with(|s| fit(&mut s.borrow_mut())).ok().flatten()
+    };
+    reused.unwrap_or_else(|| Vec::with_capacity(len))
+}
+
+/// An empty buffer with room for `len` values.
+fn buffer(len: usize) -> Vec<f64> {
+    let mut v = spare(len);
+    v.clear();
+    v
+}
+
+/// `len` zeros.
+fn zeroed(len: usize) -> Vec<f64> {
+    let mut v = buffer(len);
+    v.resize(len, 0.0);
+    v
+}
+
+/// `len` values that the caller overwrites before it reads them: a spare's old contents, so
+/// that reusing it costs no pass over memory.
+fn scratch(len: usize) -> Vec<f64> {
+    let mut v = spare(len);
+    v.resize(len, 0.0);
+    v
+}
+
+/// Keeps a buffer as one of the thread's spares (in place of a smaller one when there are
+/// [`SPARES`] already).
+fn recycle(v: Vec<f64>) {
+    if v.capacity() < SPARE_MIN {
+        return;
+    }
+    let _ = SPARE.try_with(|s| {
+        let mut spare = s.borrow_mut();
+        if spare.len() < SPARES {
+            spare.push(v);
+        } else if let Some(small) = spare.iter_mut().min_by_key(|s| s.capacity()) {
+            if small.capacity() < v.capacity() {
+                *small = v;
+            }
+        }
+    });
+}
+
 /// `y += a·x`.
+#[inline(always)]
 fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
     for (y, x) in y.iter_mut().zip(x) {
         *y += a * x;
@@ -145,7 +246,9 @@ fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
 
 /// `acc += x·M`, where row k of M is `m[k·stride..k·stride + acc.len()]`: the rows are
 /// added into the accumulator four at a time, so each pass over it does four multiply-adds
-/// per element and vectorises (no reduction, no allocation).
+/// per element and vectorises (no reduction, no allocation). For the small products (the
+/// Dense layers, dense inputs); the recurrent ones go through [`gemm`].
+#[inline(always)]
 fn add_product(acc: &mut [f64], x: &[f64], m: &[f64], stride: usize) {
     let n = acc.len();
     let row = |k: usize| &m[k * stride..k * stride + n];
@@ -229,36 +332,1012 @@ fn dot4(rows: [&[f64]; 4], d: &[f64]) -> [f64; 4] {
     out
 }
 
-/// `dM += Σ_t a_tᵀ·d_t`, the gradient of M in `acc_t += a_t·M` over a whole sequence:
-/// `a` is [T, rows], d_t is `d[t·stride..][..n]`, row k of `dm` is `dm[k·stride..][..n]`.
-/// Each row of `dm` gathers its T terms through [`add_product`], so `dm` is swept once for
-/// the sequence rather than once per step.
-fn add_outer_products(dm: &mut [f64], stride: usize, n: usize, a: &[f64], rows: usize, d: &[f64]) {
-    let mut column = vec![0.0; a.len() / rows];
-    for k in 0..rows {
-        for (c, a_t) in column.iter_mut().zip(a.chunks_exact(rows)) {
-            *c = a_t[k];
+// The heavy loops: the products and the element-wise cell arithmetic of one step of a whole
+// batch. Each is compiled once per instruction set from an `#[inline(always)]` body
+// ([`Kernels`]), so the vector width is the CPU's while the default target stays the
+// build's; the passes that call them are plain code.
+
+/// The instruction set the heavy loops run on; all give the same bits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Isa {
+    /// 512-bit vectors, product tiles 4 × 32.
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+    /// 256-bit vectors with FMA, tiles 4 × 8.
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    /// The build's own target, tiles 4 × 8.
+    Portable,
+}
+
+impl Isa {
+    /// The best the CPU has (the detection is cached by `std`).
+    fn best() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let fma = is_x86_feature_detected!("fma");
+            if fma && is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
+            if fma && is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
         }
-        add_product(&mut dm[k * stride..k * stride + n], &column, d, stride);
+        Isa::Portable
     }
 }
 
-fn sigmoid(v: f64) -> f64 {
-    1.0 / (1.0 + (-v).exp())
+/// The heavy loops compiled for one instruction set ([`Avx512`], [`Avx2`], [`Portable`]);
+/// each method is the body of the same name.
+trait Kernels {
+    /// Columns NR of a product tile.
+    const NR: usize;
+    fn gemm(c: &mut [f64], at: [usize; 2], a: Strided, rows: usize, p: &Panels);
+    fn add_outer(dm: &mut [f64], at: [usize; 3], x: Sequences, d: Sequences, rows: [usize; 2]);
+    fn add_inputs(tr: &mut Trace, t: usize, wb: [&[f64]; 2]);
+    fn add_input_gradients(tr: &Trace, das: &[f64], grads: [&mut [f64]; 2]);
+    fn lstm_cells(tr: &mut Trace, t: usize);
+    fn lstm_cells_backward(
+        tr: &Trace,
+        t: usize,
+        d_h: &[f64],
+        state: [&mut [f64]; 2],
+        da: &mut [f64],
+    );
+    fn gru_gates(tr: &mut Trace, t: usize);
+    fn gru_outputs(tr: &mut Trace, t: usize);
+    fn gru_outputs_backward(tr: &Trace, t: usize, d_h: &[f64], dh: [&mut [f64]; 2], da: &mut [f64]);
+    fn gru_gates_backward(
+        tr: &Trace,
+        t: usize,
+        d_reset: &[f64],
+        d_prev: &mut [f64],
+        da: &mut [f64],
+    );
 }
 
-/// The inputs of a whole sequence.
+/// Implements [`Kernels`] for `$isa` with tiles `$nr` wide: each method runs its body,
+/// compiled with the target features `$features` when given (then the type must be used
+/// only where [`Isa::best`] found them).
+macro_rules! kernels {
+    ($isa:ident, $nr:literal $(, $features:literal)?) => {
+        impl Kernels for $isa {
+            const NR: usize = $nr;
+            kernels! {
+                @methods [$($features)?];
+                fn gemm(c: &mut [f64], at: [usize; 2], a: Strided, rows: usize, p: &Panels)
+                    => gemm::<$nr>;
+                fn add_outer(
+                    dm: &mut [f64], at: [usize; 3], x: Sequences, d: Sequences, rows: [usize; 2]
+                ) => add_outer::<$nr>;
+                fn add_inputs(tr: &mut Trace, t: usize, wb: [&[f64]; 2]) => add_inputs;
+                fn add_input_gradients(tr: &Trace, das: &[f64], grads: [&mut [f64]; 2])
+                    => add_input_gradients::<$nr>;
+                fn lstm_cells(tr: &mut Trace, t: usize) => lstm_cells;
+                fn lstm_cells_backward(
+                    tr: &Trace, t: usize, d_h: &[f64], state: [&mut [f64]; 2], da: &mut [f64]
+                ) => lstm_cells_backward;
+                fn gru_gates(tr: &mut Trace, t: usize) => gru_gates;
+                fn gru_outputs(tr: &mut Trace, t: usize) => gru_outputs;
+                fn gru_outputs_backward(
+                    tr: &Trace, t: usize, d_h: &[f64], dh: [&mut [f64]; 2], da: &mut [f64]
+                ) => gru_outputs_backward;
+                fn gru_gates_backward(
+                    tr: &Trace, t: usize, d_reset: &[f64], d_prev: &mut [f64], da: &mut [f64]
+                ) => gru_gates_backward;
+            }
+        }
+    };
+    (@methods [$features:literal]; $(fn $f:ident($($arg:ident: $ty:ty),*) => $body:expr;)*) => {
+        $(
+            fn $f($($arg: $ty),*) {
+                #[target_feature(enable = $features)]
+                fn compiled($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                // SAFETY: an instruction set's kernels run only where the CPU has it
+                // (`Isa::best`, and the tests' `runnable`).
+                unsafe { compiled($($arg),*) }
+            }
+        )*
+    };
+    (@methods []; $(fn $f:ident($($arg:ident: $ty:ty),*) => $body:expr;)*) => {
+        $(
+            fn $f($($arg: $ty),*) {
+                $body($($arg),*)
+            }
+        )*
+    };
+}
+
+/// [`Isa::Avx512`]'s kernels.
+#[cfg(target_arch = "x86_64")]
+struct Avx512;
+#[cfg(target_arch = "x86_64")]
+kernels!(Avx512, 32, "avx512f,fma");
+
+/// [`Isa::Avx2`]'s kernels.
+#[cfg(target_arch = "x86_64")]
+struct Avx2;
+#[cfg(target_arch = "x86_64")]
+kernels!(Avx2, 8, "avx2,fma");
+
+/// [`Isa::Portable`]'s kernels.
+struct Portable;
+kernels!(Portable, 8);
+
+/// Rows of a tile of a product: every product runs on tiles of MR rows × NR columns, held
+/// in registers while the whole inner dimension streams past.
+const MR: usize = 4;
+
+/// Rows of a matrix at a fixed stride: row r is `data[at + r·stride..]`.
+#[derive(Clone, Copy)]
+struct Strided<'a> {
+    data: &'a [f64],
+    at: usize,
+    stride: usize,
+}
+
+impl Strided<'_> {
+    fn skip(self, rows: usize) -> Self {
+        Self {
+            at: self.at + rows * self.stride,
+            ..self
+        }
+    }
+}
+
+/// The rows of a batch of sequences: sample b's step t is `data[at + b·sample + t·step..]`.
+#[derive(Clone, Copy)]
+struct Sequences<'a> {
+    data: &'a [f64],
+    at: usize,
+    sample: usize,
+    step: usize,
+}
+
+impl<'a> Sequences<'a> {
+    /// The same rows from column `columns` on.
+    fn shifted(self, columns: usize) -> Self {
+        Self {
+            at: self.at + columns,
+            ..self
+        }
+    }
+
+    #[inline(always)]
+    fn row(&self, b: usize, t: usize, len: usize) -> &'a [f64] {
+        &self.data[self.at + b * self.sample + t * self.step..][..len]
+    }
+}
+
+/// A matrix [depth, width] laid out for [`gemm`]: its columns in panels of `nr`, each panel
+/// its `depth` rows one after another, zero past `width`. A tile then reads one contiguous
+/// panel instead of rows G·H apart (which would all fall in the same L1 set).
+struct Panels {
+    depth: usize,
+    width: usize,
+    nr: usize,
+    data: Vec<f64>,
+}
+
+impl Panels {
+    /// Columns `cols` of the matrix whose row k is `m[k·stride..]`, for k < `depth`.
+    fn columns(m: &[f64], stride: usize, depth: usize, cols: Range<usize>, nr: usize) -> Self {
+        let width = cols.len();
+        let mut data = vec![0.0; width.div_ceil(nr) * depth * nr];
+        for (q, panel) in data.chunks_exact_mut(depth * nr).enumerate() {
+            let (from, n) = (cols.start + q * nr, nr.min(width - q * nr));
+            for (k, row) in panel.chunks_exact_mut(nr).enumerate() {
+                row[..n].copy_from_slice(&m[k * stride + from..][..n]);
+            }
+        }
+        Self {
+            depth,
+            width,
+            nr,
+            data,
+        }
+    }
+
+    /// The transpose of the same block: element (j, k) is `m[k·stride + cols.start + j]`,
+    /// for k < `width`.
+    fn transposed(m: &[f64], stride: usize, width: usize, cols: Range<usize>, nr: usize) -> Self {
+        let depth = cols.len();
+        let mut data = vec![0.0; width.div_ceil(nr) * depth * nr];
+        for (q, panel) in data.chunks_exact_mut(depth * nr).enumerate() {
+            for i in 0..nr.min(width - q * nr) {
+                let row = &m[(q * nr + i) * stride + cols.start..][..depth];
+                for (v, &x) in panel.iter_mut().skip(i).step_by(nr).zip(row) {
+                    *v = x;
+                }
+            }
+        }
+        Self {
+            depth,
+            width,
+            nr,
+            data,
+        }
+    }
+}
+
+/// A tile's starting values: R rows of `cols` ≤ NR values at `stride`, zero past `cols`.
+#[inline(always)]
+fn load_tile<const R: usize, const NR: usize>(
+    c: &[f64],
+    stride: usize,
+    cols: usize,
+) -> [[f64; NR]; R] {
+    std::array::from_fn(|i| {
+        let row = &c[i * stride..][..cols];
+        if cols == NR {
+            row.try_into().expect("NR values")
+        } else {
+            let mut v = [0.0; NR];
+            v[..cols].copy_from_slice(row);
+            v
+        }
+    })
+}
+
+/// Writes a tile's first `cols` columns back (the partial path copies first, so that the
+/// accumulators never have their address taken and stay in registers).
+#[inline(always)]
+fn store_tile<const R: usize, const NR: usize>(
+    c: &mut [f64],
+    stride: usize,
+    cols: usize,
+    acc: &[[f64; NR]; R],
+) {
+    for (i, &v) in acc.iter().enumerate() {
+        let row = &mut c[i * stride..][..cols];
+        if cols == NR {
+            row.copy_from_slice(&v);
+        } else {
+            row.copy_from_slice(&v[..cols]);
+        }
+    }
+}
+
+/// One R × NR tile of [`gemm`]: `c` starts at the tile's first element.
+#[inline(always)]
+fn tile<const R: usize, const NR: usize>(
+    c: &mut [f64],
+    stride: usize,
+    a: Strided,
+    panel: &[[f64; NR]],
+    cols: usize,
+) {
+    let depth = panel.len();
+    let rows: [&[f64]; R] = std::array::from_fn(|i| &a.data[a.at + i * a.stride..][..depth]);
+    let mut acc = load_tile::<R, NR>(c, stride, cols);
+    for (k, p) in panel.iter().enumerate() {
+        for (acc, row) in acc.iter_mut().zip(rows) {
+            let x = row[k];
+            for (s, &v) in acc.iter_mut().zip(p) {
+                *s = x.mul_add(v, *s);
+            }
+        }
+    }
+    store_tile(c, stride, cols, &acc);
+}
+
+/// `C += A·P` for `rows` rows: row r of C is `c[c_at + r·c_stride..][..P.width]`, row r of
+/// A has P.depth values. Each element of C is one fused multiply-add chain over k = 0, 1, …
+/// from its old value, whatever the tile it falls in.
+#[inline(always)]
+fn gemm<const NR: usize>(
+    c: &mut [f64],
+    [c_at, c_stride]: [usize; 2],
+    a: Strided,
+    rows: usize,
+    p: &Panels,
+) {
+    assert_eq!(p.nr, NR, "panels of another width");
+    if p.depth == 0 {
+        return;
+    }
+    let (panels, _) = p.data.as_chunks::<NR>();
+    for (q, panel) in panels.chunks_exact(p.depth).enumerate() {
+        let col = q * NR;
+        let cols = NR.min(p.width - col);
+        let mut r = 0;
+        while r + MR <= rows {
+            let at = c_at + r * c_stride + col;
+            tile::<MR, NR>(&mut c[at..], c_stride, a.skip(r), panel, cols);
+            r += MR;
+        }
+        if r < rows {
+            let (c, a) = (&mut c[c_at + r * c_stride + col..], a.skip(r));
+            match rows - r {
+                1 => tile::<1, NR>(c, c_stride, a, panel, cols),
+                2 => tile::<2, NR>(c, c_stride, a, panel, cols),
+                _ => tile::<3, NR>(c, c_stride, a, panel, cols),
+            }
+        }
+    }
+}
+
+/// One R × NR tile of [`add_outer`] over a chunk of rows: `dm` starts at the tile's first
+/// element; `x` holds each row's values for the tile's R rows of M (the first R of MR), `d`
+/// its values for the tile's columns.
+#[inline(always)]
+fn outer_tile<const R: usize, const NR: usize>(
+    dm: &mut [f64],
+    stride: usize,
+    x: &[[f64; MR]],
+    d: &[[f64; NR]],
+    cols: usize,
+) {
+    let mut acc = load_tile::<R, NR>(dm, stride, cols);
+    for (x, d) in x.iter().zip(d) {
+        for (acc, &x) in acc.iter_mut().zip(x) {
+            for (s, &v) in acc.iter_mut().zip(d) {
+                *s = x.mul_add(v, *s);
+            }
+        }
+    }
+    store_tile(dm, stride, cols, &acc);
+}
+
+/// Rows (sample steps) [`add_outer`] gathers at a time. They are copied into contiguous
+/// panels first: a column strip read straight from rows G·H values apart (a multiple of
+/// 4 KiB) falls in a few L1 sets and would be fetched from L2 again for every tile.
+const OUTER_CHUNK: usize = 96;
+
+/// `dM += Σ_b Σ_t x_{b,t}ᵀ·d_{b,t}` for a [rows, cols] block of M whose row k is
+/// `dm[k·stride..][..cols]` (`at` = [stride, rows, cols]; x has `rows` values a row, d
+/// `cols`), over `[batch, steps]` sequences: the gradient of M in `acc += x·M`. Each
+/// element is one fused multiply-add chain over (b, t) in order from its old value, so a
+/// batch adds the same bits as its samples one after another.
+#[inline(always)]
+fn add_outer<const NR: usize>(
+    dm: &mut [f64],
+    [stride, rows, cols]: [usize; 3],
+    x: Sequences,
+    d: Sequences,
+    [batch, steps]: [usize; 2],
+) {
+    let total = batch * steps;
+    // The chunk's x, tile by tile (tile k's rows from k·n on), and one column panel of d.
+    // Values past `rows` or `cols` are left over from earlier chunks and never stored.
+    let mut xp = vec![[0.0; MR]; rows.div_ceil(MR) * OUTER_CHUNK];
+    let mut dp = [[0.0; NR]; OUTER_CHUNK];
+    for first in (0..total).step_by(OUTER_CHUNK) {
+        let n = OUTER_CHUNK.min(total - first);
+        let sample_step = |i: usize| ((first + i) / steps, (first + i) % steps);
+        for i in 0..n {
+            let (b, t) = sample_step(i);
+            for (k, values) in x.row(b, t, rows).chunks(MR).enumerate() {
+                xp[k * n + i][..values.len()].copy_from_slice(values);
+            }
+        }
+        for col in (0..cols).step_by(NR) {
+            let width = NR.min(cols - col);
+            for (i, panel) in dp[..n].iter_mut().enumerate() {
+                let (b, t) = sample_step(i);
+                panel[..width].copy_from_slice(&d.row(b, t, cols)[col..col + width]);
+            }
+            let d = &dp[..n];
+            let mut k = 0;
+            while k + MR <= rows {
+                let (dm, x) = (&mut dm[k * stride + col..], &xp[k / MR * n..][..n]);
+                outer_tile::<MR, NR>(dm, stride, x, d, width);
+                k += MR;
+            }
+            if k < rows {
+                let (dm, x) = (&mut dm[k * stride + col..], &xp[k / MR * n..][..n]);
+                match rows - k {
+                    1 => outer_tile::<1, NR>(dm, stride, x, d, width),
+                    2 => outer_tile::<2, NR>(dm, stride, x, d, width),
+                    _ => outer_tile::<3, NR>(dm, stride, x, d, width),
+                }
+            }
+        }
+    }
+}
+
+/// The inputs' part of step t of every sample, b + x_t·W, into its gates (before the step's
+/// product adds h_{t−1}·U): rows of W for one-hot inputs, a product for dense ones.
+#[inline(always)]
+fn add_inputs(tr: &mut Trace, t: usize, [w, bias]: [&[f64]; 2]) {
+    let gw = tr.width();
+    let [_, gs, _] = tr.strides();
+    let row = |k: usize| &w[k * gw..(k + 1) * gw];
+    for b in 0..tr.batch {
+        let r = b * tr.steps + t;
+        let a = &mut tr.gates[b * gs + t * gw..][..gw];
+        match &tr.input {
+            Input::Dense(x) => {
+                let ni = w.len() / gw;
+                a.copy_from_slice(bias);
+                add_product(a, &x[r * ni..][..ni], w, gw);
+            }
+            Input::OneHot { active, per_step } => {
+                let (first, more) = active[r * per_step..][..*per_step].split_at(1);
+                for (a, (&b, &w)) in a.iter_mut().zip(bias.iter().zip(row(first[0]))) {
+                    *a = b + w;
+                }
+                for &k in more {
+                    axpy(1.0, row(k), a);
+                }
+            }
+        }
+    }
+}
+
+/// The gradients of the input kernel and the bias (`grads` = [dW, db]) from every step's
+/// dL/d(pre-activations) (`das`, [B, T, G·H]): sums over the samples' steps in order.
+#[inline(always)]
+fn add_input_gradients<const NR: usize>(tr: &Trace, das: &[f64], [dw, db]: [&mut [f64]; 2]) {
+    let (gw, batch, steps) = (tr.width(), tr.batch, tr.steps);
+    for da in das.chunks_exact(gw) {
+        axpy(1.0, da, db);
+    }
+    match &tr.input {
+        Input::Dense(x) => {
+            let ni = dw.len() / gw;
+            let x = Sequences {
+                data: x,
+                at: 0,
+                sample: steps * ni,
+                step: ni,
+            };
+            let da = Sequences {
+                data: das,
+                at: 0,
+                sample: steps * gw,
+                step: gw,
+            };
+            add_outer::<NR>(dw, [gw, ni, gw], x, da, [batch, steps]);
+        }
+        Input::OneHot { active, per_step } => {
+            // Row k of dW gathers the da of every step whose input has token k. By token, so
+            // that each row is loaded once; the stable sort keeps each row's terms in
+            // (sample, step) order.
+            let mut uses: Vec<(usize, usize)> = (0..active.len())
+                .map(|i| (active[i], i / per_step))
+                .collect();
+            uses.sort_by_key(|&(k, _)| k);
+            for (k, r) in uses {
+                axpy(
+                    1.0,
+                    &das[r * gw..(r + 1) * gw],
+                    &mut dw[k * gw..(k + 1) * gw],
+                );
+            }
+        }
+    }
+}
+
+const LN2_HI: f64 = 0.693_147_180_369_123_8;
+const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+
+/// eˣ to about 1 ulp, branch-free so that loops over it vectorise: x = n·ln 2 + r with
+/// |r| ≤ ln 2 / 2 (n by the 1.5·2⁵² rounding trick), e^r by its Taylor series to r¹³
+/// (remainder < 4e−18), 2ⁿ by building the exponent bits. x is clamped to [−708, 709],
+/// where 2ⁿ is a normal number (e^−708 ≈ 3e−308, e^709 ≈ 8e307); NaN stays NaN.
+#[inline(always)]
+fn exp(x: f64) -> f64 {
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    // 1/13!, 1/12!, …, 1/2!, 1, 1.
+    const TAYLOR: [f64; 14] = [
+        1.0 / 6_227_020_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ];
+    let x = x.clamp(-708.0, 709.0);
+    let shifted = x.mul_add(std::f64::consts::LOG2_E, SHIFT);
+    let n = shifted - SHIFT;
+    let r = n.mul_add(-LN2_LO, n.mul_add(-LN2_HI, x));
+    let mut p = TAYLOR[0];
+    for c in &TAYLOR[1..] {
+        p = p.mul_add(r, *c);
+    }
+    // The low bits of `shifted` hold n; n + 1023 fills the 11 exponent bits.
+    p * f64::from_bits(shifted.to_bits().wrapping_add(1023) << 52)
+}
+
+#[inline(always)]
+fn sigmoid(v: f64) -> f64 {
+    1.0 / (1.0 + exp(-v))
+}
+
+/// tanh v = 1 − 2/(e^{2v} + 1): within about 2e−16 of the true value (absolute, so with a
+/// larger relative error for |v| ≪ 1, which is harmless here).
+#[inline(always)]
+fn tanh(v: f64) -> f64 {
+    1.0 - 2.0 / (exp(2.0 * v) + 1.0)
+}
+
+/// Row t and row t + 1 of a matrix of rows of n values.
+#[inline(always)]
+fn adjacent_rows(m: &mut [f64], t: usize, n: usize) -> (&[f64], &mut [f64]) {
+    let (past, next) = m.split_at_mut((t + 1) * n);
+    (&past[t * n..], &mut next[..n])
+}
+
+/// σ of every value, in place.
+#[inline(always)]
+fn sigmoid_all(v: &mut [f64]) {
+    for v in v {
+        *v = sigmoid(*v);
+    }
+}
+
+/// tanh of every value, in place.
+#[inline(always)]
+fn tanh_all(v: &mut [f64]) {
+    for v in v {
+        *v = tanh(*v);
+    }
+}
+
+/// One LSTM step of one sample: `a` holds b + x_t·W + h_{t−1}·U on entry and the gate
+/// activations i, f, g, o on exit. (One simple loop per quantity: LLVM vectorises these,
+/// not one loop doing it all.)
+#[inline(always)]
+fn lstm_cell(a: &mut [f64], c_prev: &[f64], h: &mut [f64], c: &mut [f64], tanh_c: &mut [f64]) {
+    let n = h.len();
+    let (ifg, ao) = a.split_at_mut(3 * n);
+    let (aif, ag) = ifg.split_at_mut(2 * n);
+    sigmoid_all(aif);
+    tanh_all(ag);
+    sigmoid_all(ao);
+    let (ai, af) = aif.split_at(n);
+    let gates = ai.iter().zip(af).zip(ag.iter());
+    for ((c, &c_prev), ((&i, &f), &g)) in c.iter_mut().zip(c_prev).zip(gates) {
+        *c = f * c_prev + i * g;
+    }
+    for (t, &c) in tanh_c.iter_mut().zip(&*c) {
+        *t = tanh(c);
+    }
+    for (h, (&o, &t)) in h.iter_mut().zip(ao.iter().zip(&*tanh_c)) {
+        *h = o * t;
+    }
+}
+
+/// [`lstm_cell`] for step t of every sample of a forward pass, after the step's product.
+#[inline(always)]
+fn lstm_cells(tr: &mut Trace, t: usize) {
+    let (hn, gw) = (tr.hidden, tr.width());
+    let [hs, gs, xs] = tr.strides();
+    for b in 0..tr.batch {
+        let a = &mut tr.gates[b * gs + t * gw..][..gw];
+        let (_, h) = adjacent_rows(&mut tr.h[b * hs..], t, hn);
+        let (c_prev, c) = adjacent_rows(&mut tr.c[b * hs..], t, hn);
+        lstm_cell(a, c_prev, h, c, &mut tr.aux[b * xs + t * hn..][..hn]);
+    }
+}
+
+/// Backward of [`lstm_cell`] up to the gates' pre-activations `da`; `dh` is dL/dh_t in
+/// total, `dc` dL/dc_t from the later steps on entry and dL/dc_{t−1} on exit. Slices as
+/// arguments and one simple loop per quantity, so that LLVM knows they do not overlap and
+/// vectorises.
+#[inline(always)]
+fn lstm_cell_backward(
+    gates: &[f64],
+    [c_prev, tanh_c, dh]: [&[f64]; 3],
+    dc: &mut [f64],
+    da: &mut [f64],
+) {
+    let n = dh.len();
+    let (gi, rest) = gates.split_at(n);
+    let (gf, rest) = rest.split_at(n);
+    let (gg, go) = rest.split_at(n);
+    let (dai, rest) = da.split_at_mut(n);
+    let (daf, rest) = rest.split_at_mut(n);
+    let (dag, dao) = rest.split_at_mut(n);
+    // dc becomes dL/dc_t in total.
+    for ((dc, &dh), (&o, &tc)) in dc.iter_mut().zip(dh).zip(go.iter().zip(tanh_c)) {
+        *dc += dh * o * (1.0 - tc * tc);
+    }
+    for ((d, &dc), (&i, &g)) in dai.iter_mut().zip(&*dc).zip(gi.iter().zip(gg)) {
+        *d = dc * g * i * (1.0 - i);
+    }
+    for ((d, &dc), (&f, &c)) in daf.iter_mut().zip(&*dc).zip(gf.iter().zip(c_prev)) {
+        *d = dc * c * f * (1.0 - f);
+    }
+    for ((d, &dc), (&i, &g)) in dag.iter_mut().zip(&*dc).zip(gi.iter().zip(gg)) {
+        *d = dc * i * (1.0 - g * g);
+    }
+    for ((d, &dh), (&o, &tc)) in dao.iter_mut().zip(dh).zip(go.iter().zip(tanh_c)) {
+        *d = dh * tc * o * (1.0 - o);
+    }
+    for (dc, &f) in dc.iter_mut().zip(gf) {
+        *dc *= f;
+    }
+}
+
+/// Backward of [`lstm_cells`] up to the gates' pre-activations (`da`, [B, T, 4H]): on
+/// entry `dh` ([B, H]) holds dL/dh_t from the later steps, to which `d_h`'s step t is
+/// added, and `dc` dL/dc_t; on exit `dc` holds dL/dc_{t−1}.
+#[inline(always)]
+fn lstm_cells_backward(
+    tr: &Trace,
+    t: usize,
+    d_h: &[f64],
+    [dh, dc]: [&mut [f64]; 2],
+    da: &mut [f64],
+) {
+    let (hn, gw, steps) = (tr.hidden, tr.width(), tr.steps);
+    let [hs, gs, xs] = tr.strides();
+    for b in 0..tr.batch {
+        let (dh, dc) = (&mut dh[b * hn..][..hn], &mut dc[b * hn..][..hn]);
+        axpy(1.0, &d_h[(b * steps + t) * hn..][..hn], dh);
+        let c_prev = &tr.c[b * hs + t * hn..][..hn];
+        let tanh_c = &tr.aux[b * xs + t * hn..][..hn];
+        let gates = &tr.gates[b * gs + t * gw..][..gw];
+        let da = &mut da[b * gs + t * gw..][..gw];
+        lstm_cell_backward(gates, [c_prev, tanh_c, dh], dc, da);
+    }
+}
+
+/// The GRU's z and r at step t of every sample, after their product: σ of the
+/// pre-activations, and r⊙h_{t−1} into `aux`.
+#[inline(always)]
+fn gru_gates(tr: &mut Trace, t: usize) {
+    let (hn, gw) = (tr.hidden, tr.width());
+    let [hs, gs, xs] = tr.strides();
+    for b in 0..tr.batch {
+        let zr = &mut tr.gates[b * gs + t * gw..][..2 * hn];
+        sigmoid_all(zr);
+        let (r, h_prev) = (&zr[hn..], &tr.h[b * hs + t * hn..][..hn]);
+        let reset_h = &mut tr.aux[b * xs + t * hn..][..hn];
+        for (x, (&r, &h)) in reset_h.iter_mut().zip(r.iter().zip(h_prev)) {
+            *x = r * h;
+        }
+    }
+}
+
+/// The GRU's n and h_t at step t of every sample, after n's product.
+#[inline(always)]
+fn gru_outputs(tr: &mut Trace, t: usize) {
+    let (hn, gw) = (tr.hidden, tr.width());
+    let [hs, gs, _] = tr.strides();
+    for b in 0..tr.batch {
+        let (zr, a_n) = tr.gates[b * gs + t * gw..][..gw].split_at_mut(2 * hn);
+        tanh_all(a_n);
+        let (h_prev, h) = adjacent_rows(&mut tr.h[b * hs..], t, hn);
+        for (h, ((&z, &n), &h_prev)) in h.iter_mut().zip(zr.iter().zip(&*a_n).zip(h_prev)) {
+            *h = z * h_prev + (1.0 - z) * n;
+        }
+    }
+}
+
+/// Backward of h_t = z⊙h_{t−1} + (1 − z)⊙n for one sample: z's and n's parts of `da`
+/// (`da_z` of H values, `da_n`), and the direct path z⊙dh into `d_prev`.
+#[inline(always)]
+fn gru_output_backward(
+    [gates, h_prev, dh]: [&[f64]; 3],
+    d_prev: &mut [f64],
+    da_z: &mut [f64],
+    da_n: &mut [f64],
+) {
+    let n = dh.len();
+    let (z, n_) = (&gates[..n], &gates[2 * n..]);
+    let zn = z.iter().zip(n_);
+    for ((d, (&dh, &h)), (&z, &n)) in da_z.iter_mut().zip(dh.iter().zip(h_prev)).zip(zn) {
+        *d = dh * (h - n) * z * (1.0 - z);
+    }
+    for ((d, &dh), (&z, &n)) in da_n.iter_mut().zip(dh).zip(z.iter().zip(n_)) {
+        *d = dh * (1.0 - z) * (1.0 - n * n);
+    }
+    for ((d, &dh), &z) in d_prev.iter_mut().zip(dh).zip(z) {
+        *d = dh * z;
+    }
+}
+
+/// Backward of [`gru_outputs`] at step t: adds `d_h`'s step t into `dh` (dL/dh_t from the
+/// later steps, [B, H]), writes z's and n's parts of `da` and starts `d_prev` (dL/dh_{t−1})
+/// with the direct path z⊙dh.
+#[inline(always)]
+fn gru_outputs_backward(
+    tr: &Trace,
+    t: usize,
+    d_h: &[f64],
+    [dh, d_prev]: [&mut [f64]; 2],
+    da: &mut [f64],
+) {
+    let (hn, gw, steps) = (tr.hidden, tr.width(), tr.steps);
+    let [hs, gs, _] = tr.strides();
+    for b in 0..tr.batch {
+        let (dh, d_prev) = (&mut dh[b * hn..][..hn], &mut d_prev[b * hn..][..hn]);
+        axpy(1.0, &d_h[(b * steps + t) * hn..][..hn], dh);
+        let gates = &tr.gates[b * gs + t * gw..][..gw];
+        let h_prev = &tr.h[b * hs + t * hn..][..hn];
+        let (da_zr, da_n) = da[b * gs + t * gw..][..gw].split_at_mut(2 * hn);
+        gru_output_backward([gates, h_prev, dh], d_prev, &mut da_zr[..hn], da_n);
+    }
+}
+
+/// Backward of r⊙h_{t−1} for one sample, given its gradient `d_reset`: r's part of `da`,
+/// and the reset path into `d_prev`.
+#[inline(always)]
+fn gru_reset_backward([r, h_prev, d_reset]: [&[f64]; 3], d_prev: &mut [f64], da_r: &mut [f64]) {
+    let rh = r.iter().zip(h_prev);
+    for ((d, &dr), (&r, &h)) in da_r.iter_mut().zip(d_reset).zip(rh) {
+        *d = dr * h * r * (1.0 - r);
+    }
+    for ((d, &dr), &r) in d_prev.iter_mut().zip(d_reset).zip(r) {
+        *d += dr * r;
+    }
+}
+
+/// Backward of [`gru_gates`] at step t, given dL/d(r⊙h_{t−1}) (`d_reset`, [B, H], from n's
+/// product): writes r's part of `da` and adds the reset path into `d_prev`.
+#[inline(always)]
+fn gru_gates_backward(tr: &Trace, t: usize, d_reset: &[f64], d_prev: &mut [f64], da: &mut [f64]) {
+    let (hn, gw) = (tr.hidden, tr.width());
+    let [hs, gs, _] = tr.strides();
+    for b in 0..tr.batch {
+        let r = &tr.gates[b * gs + t * gw + hn..][..hn];
+        let h_prev = &tr.h[b * hs + t * hn..][..hn];
+        let da_r = &mut da[b * gs + t * gw + hn..][..hn];
+        let (d_reset, d_prev) = (&d_reset[b * hn..][..hn], &mut d_prev[b * hn..][..hn]);
+        gru_reset_backward([r, h_prev, d_reset], d_prev, da_r);
+    }
+}
+
+/// The recurrence of a forward pass over a whole batch, with the layer's parameters
+/// [W, U, b]: on entry `tr.h` (`tr.c`) holds every sample's initial state.
+fn forward_recurrence<K: Kernels>([w, u, bias]: [&[f64]; 3], tr: &mut Trace) {
+    let (batch, steps, hn, gw) = (tr.batch, tr.steps, tr.hidden, tr.width());
+    let [hs, gs, xs] = tr.strides();
+    match tr.cell {
+        Cell::Lstm => {
+            let kernel = Panels::columns(u, gw, hn, 0..gw, K::NR);
+            for t in 0..steps {
+                K::add_inputs(tr, t, [w, bias]);
+                let h = Strided {
+                    data: &tr.h,
+                    at: t * hn,
+                    stride: hs,
+                };
+                K::gemm(&mut tr.gates, [t * gw, gs], h, batch, &kernel);
+                K::lstm_cells(tr, t);
+            }
+        }
+        Cell::Gru => {
+            // z and r read h_{t−1}, n reads r⊙h_{t−1}: two products per step.
+            let zr = Panels::columns(u, gw, hn, 0..2 * hn, K::NR);
+            let n = Panels::columns(u, gw, hn, 2 * hn..gw, K::NR);
+            for t in 0..steps {
+                K::add_inputs(tr, t, [w, bias]);
+                let h = Strided {
+                    data: &tr.h,
+                    at: t * hn,
+                    stride: hs,
+                };
+                K::gemm(&mut tr.gates, [t * gw, gs], h, batch, &zr);
+                K::gru_gates(tr, t);
+                let reset_h = Strided {
+                    data: &tr.aux,
+                    at: t * hn,
+                    stride: xs,
+                };
+                K::gemm(&mut tr.gates, [t * gw + 2 * hn, gs], reset_h, batch, &n);
+                K::gru_outputs(tr, t);
+            }
+        }
+    }
+}
+
+/// The recurrence of a backward pass over a whole batch: given dL/dh_t of every sample and
+/// step (`d_h`, [B, T, H]) and, in `dh` and `dc` ([B, H]), dL/d(final state), leaves in
+/// them dL/d(initial state), writes every step's dL/d(pre-activations) into `das`
+/// ([B, T, G·H]) and adds the recurrent kernel's gradient into `du`.
+fn backward_recurrence<K: Kernels>(
+    u: &[f64],
+    tr: &Trace,
+    d_h: &[f64],
+    [dh, dc]: [&mut Vec<f64>; 2],
+    das: &mut [f64],
+    du: &mut [f64],
+) {
+    let (batch, steps, hn, gw) = (tr.batch, tr.steps, tr.hidden, tr.width());
+    let [hs, gs, xs] = tr.strides();
+    // dh: dL/dh_t, first from the later steps and then in total; d_prev: dL/dh_{t−1}.
+    let mut d_prev = zeroed(batch * hn);
+    let h_prev = Sequences {
+        data: &tr.h,
+        at: 0,
+        sample: hs,
+        step: hn,
+    };
+    let rows = [batch, steps];
+    match tr.cell {
+        Cell::Lstm => {
+            let transposed = Panels::transposed(u, gw, hn, 0..gw, K::NR);
+            for t in (0..steps).rev() {
+                K::lstm_cells_backward(tr, t, d_h, [dh, dc], das);
+                d_prev.fill(0.0);
+                let da = Strided {
+                    data: das,
+                    at: t * gw,
+                    stride: gs,
+                };
+                K::gemm(&mut d_prev, [0, hn], da, batch, &transposed);
+                std::mem::swap(dh, &mut d_prev);
+            }
+            let da = Sequences {
+                data: das,
+                at: 0,
+                sample: gs,
+                step: gw,
+            };
+            K::add_outer(du, [gw, hn, gw], h_prev, da, rows);
+        }
+        Cell::Gru => {
+            // Through h_t = z⊙h_{t−1} + (1 − z)⊙n, then n's recurrent product, which gives
+            // dL/d(r⊙h_{t−1}) and so r's gradient, then z's and r's products.
+            let zr = Panels::transposed(u, gw, hn, 0..2 * hn, K::NR);
+            let n = Panels::transposed(u, gw, hn, 2 * hn..gw, K::NR);
+            let mut d_reset = zeroed(batch * hn);
+            for t in (0..steps).rev() {
+                K::gru_outputs_backward(tr, t, d_h, [dh, &mut d_prev], das);
+                d_reset.fill(0.0);
+                let da_n = Strided {
+                    data: das,
+                    at: t * gw + 2 * hn,
+                    stride: gs,
+                };
+                K::gemm(&mut d_reset, [0, hn], da_n, batch, &n);
+                K::gru_gates_backward(tr, t, &d_reset, &mut d_prev, das);
+                let da_zr = Strided {
+                    data: das,
+                    at: t * gw,
+                    stride: gs,
+                };
+                K::gemm(&mut d_prev, [0, hn], da_zr, batch, &zr);
+                std::mem::swap(dh, &mut d_prev);
+            }
+            recycle(d_reset);
+            let da = Sequences {
+                data: das,
+                at: 0,
+                sample: gs,
+                step: gw,
+            };
+            K::add_outer(du, [gw, hn, 2 * hn], h_prev, da, rows);
+            // n's recurrent product reads r⊙h_{t−1}.
+            let reset_h = Sequences {
+                data: &tr.aux,
+                at: 0,
+                sample: xs,
+                step: hn,
+            };
+            let (du_n, da_n) = (&mut du[2 * hn..], da.shifted(2 * hn));
+            K::add_outer(du_n, [gw, hn, hn], reset_h, da_n, rows);
+        }
+    }
+    recycle(d_prev);
+}
+
+/// The forward pass of a layer (the body of [`Layer::forward_batch`]).
+fn forward_pass<K: Kernels>(
+    layer: &Layer,
+    p: &[f64],
+    input: Input,
+    batch: usize,
+    initial: Option<&State>,
+) -> Trace {
+    assert_eq!(p.len(), layer.parameter_count(), "wrong parameter count");
+    let (hn, gw, rows) = (layer.hidden, layer.width(), layer.rows(&input));
+    assert!(
+        (batch > 0 && rows % batch == 0) || (batch == 0 && rows == 0),
+        "the input is not {batch} sequences of one length"
+    );
+    let steps = rows.checked_div(batch).unwrap_or(0);
+    assert!(hn > 0, "a layer needs hidden units");
+    let lstm = layer.cell == Cell::Lstm;
+    if let Some(s) = initial {
+        assert_eq!(s.h.len(), batch * hn, "wrong initial state size");
+        if lstm {
+            assert_eq!(s.c.len(), batch * hn, "wrong initial cell state size");
+        }
+    }
+    // Every value is written before it is read: the gates and aux at their step, h and c
+    // from row 0 (the initial state) on.
+    let hs = (steps + 1) * hn;
+    let mut h = scratch(batch * hs);
+    let mut c = scratch(if lstm { batch * hs } else { 0 });
+    for (b, h) in h.chunks_exact_mut(hs).enumerate() {
+        match initial {
+            Some(s) => h[..hn].copy_from_slice(&s.h[b * hn..][..hn]),
+            None => h[..hn].fill(0.0),
+        }
+    }
+    for (b, c) in c.chunks_exact_mut(hs).enumerate() {
+        match initial {
+            Some(s) => c[..hn].copy_from_slice(&s.c[b * hn..][..hn]),
+            None => c[..hn].fill(0.0),
+        }
+    }
+    let mut tr = Trace {
+        input,
+        cell: layer.cell,
+        batch,
+        steps,
+        hidden: hn,
+        h,
+        c,
+        gates: scratch(rows * gw),
+        aux: scratch(rows * hn),
+    };
+    forward_recurrence::<K>(split(p, layer.sizes()), &mut tr);
+    tr
+}
+
+/// The parameter gradients of a layer's backward pass (the body of [`Layer::backward`]
+/// but the dense inputs' gradients): returns dL/d(initial states) and every step's
+/// dL/d(pre-activations), [B, T, G·H].
+fn backward_pass<K: Kernels>(
+    layer: &Layer,
+    p: &[f64],
+    tr: &Trace,
+    d_h: &[f64],
+    d_final: Option<&State>,
+    grads: &mut [f64],
+) -> (State, Vec<f64>) {
+    assert_eq!(p.len(), layer.parameter_count(), "wrong parameter count");
+    assert_eq!(grads.len(), p.len(), "wrong gradient length");
+    let (hn, gw) = (layer.hidden, layer.width());
+    let (batch, steps) = (tr.batch, tr.steps);
+    assert!(
+        tr.hidden == hn && tr.cell == layer.cell,
+        "a trace of another layer"
+    );
+    assert_eq!(
+        d_h.len(),
+        batch * steps * hn,
+        "wrong upstream gradient length"
+    );
+    let lstm = layer.cell == Cell::Lstm;
+    let [_, u, _] = split(p, layer.sizes());
+    let [dw, du, db] = split_mut(grads, layer.sizes());
+    let mut dh = zeroed(batch * hn);
+    let mut dc = zeroed(if lstm { batch * hn } else { 0 });
+    if let Some(s) = d_final {
+        dh.copy_from_slice(&s.h);
+        if lstm {
+            dc.copy_from_slice(&s.c);
+        }
+    }
+    // The recurrence needs only the products with U; the kernels' gradients are formed
+    // from every step's dL/d(pre-activations) after it. It writes all of `das`.
+    let mut das = scratch(batch * steps * gw);
+    backward_recurrence::<K>(u, tr, d_h, [&mut dh, &mut dc], &mut das, du);
+    K::add_input_gradients(tr, &das, [dw, db]);
+    (State { h: dh, c: dc }, das)
+}
+
+/// The inputs of a whole sequence, or of a batch of B sequences of T steps one after
+/// another (sample b's step t is row b·T + t).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Input {
-    /// Step t's input is `values[t·I..(t + 1)·I]`.
+    /// Row r's input is `values[r·I..(r + 1)·I]`.
     Dense(Vec<f64>),
-    /// Step t's input is one-hot (a sum of one-hots) at the indices
-    /// `active[t·per_step..(t + 1)·per_step]`: its product with the input kernel is the sum
+    /// Row r's input is one-hot (a sum of one-hots) at the indices
+    /// `active[r·per_step..(r + 1)·per_step]`: its product with the input kernel is the sum
     /// of those rows, an embedding lookup.
     OneHot { active: Vec<usize>, per_step: usize },
 }
 
-/// A recurrent state: h, and the LSTM's cell state c (empty for a GRU).
+/// A recurrent state: h, and the LSTM's cell state c (empty for a GRU); for a batch, the B
+/// samples' states one after another ([B, H] each).
 #[derive(Clone, Debug, PartialEq)]
 pub struct State {
     pub h: Vec<f64>,
@@ -270,7 +1349,7 @@ pub struct State {
 pub struct InputGradients {
     /// dL/d(input), laid out like [`Input::Dense`]; empty for one-hot inputs.
     pub inputs: Vec<f64>,
-    /// dL/d(initial state) (`c` empty for a GRU).
+    /// dL/d(initial state) (`c` empty for a GRU), laid out like [`State`].
     pub initial: State,
 }
 
@@ -283,42 +1362,77 @@ pub struct Layer {
     pub hidden: usize,
 }
 
-/// Everything a layer's backward pass needs from its forward pass, allocated once for the
-/// whole sequence.
+/// Everything a layer's backward pass needs from its forward pass over a batch, allocated
+/// once for the whole batch, sample by sample.
 #[derive(Clone, Debug)]
 pub struct Trace {
     input: Input,
+    cell: Cell,
+    batch: usize,
     steps: usize,
     hidden: usize,
-    /// h_0 (the initial state), h_1, …, h_T: [T + 1, H].
+    /// h_0 (the initial state), h_1, …, h_T of every sample: [B, T + 1, H].
     h: Vec<f64>,
-    /// The LSTM's c_0, …, c_T: [T + 1, H]; empty for a GRU.
+    /// The LSTM's c_0, …, c_T: [B, T + 1, H]; empty for a GRU.
     c: Vec<f64>,
-    /// Every step's gate activations (after σ or tanh): [T, G·H].
+    /// Every step's gate activations (after σ or tanh): [B, T, G·H].
     gates: Vec<f64>,
-    /// LSTM: tanh(c_t); GRU: r_t⊙h_{t−1}. [T, H].
+    /// LSTM: tanh(c_t); GRU: r_t⊙h_{t−1}. [B, T, H].
     aux: Vec<f64>,
 }
 
 impl Trace {
-    /// Number of steps.
+    /// G·H.
+    fn width(&self) -> usize {
+        self.cell.gates() * self.hidden
+    }
+
+    /// The sample strides of `h` and `c`, `gates` and `aux`.
+    fn strides(&self) -> [usize; 3] {
+        let n = self.steps * self.hidden;
+        [n + self.hidden, self.steps * self.width(), n]
+    }
+
+    /// Number of sequences B.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// Number of steps T of each.
     pub fn steps(&self) -> usize {
         self.steps
     }
 
-    /// The layer's outputs h_1, …, h_T: [T, H].
-    pub fn hidden_states(&self) -> &[f64] {
-        &self.h[self.hidden..]
+    /// Sample b's state sequence h_0, …, h_T.
+    fn states(&self, b: usize) -> &[f64] {
+        &self.h[b * (self.steps + 1) * self.hidden..][..(self.steps + 1) * self.hidden]
     }
 
-    /// The final h_T (the initial state when there are no steps).
-    pub fn final_h(&self) -> &[f64] {
-        &self.h[self.steps * self.hidden..]
+    /// Sample b's outputs h_1, …, h_T: [T, H].
+    pub fn hidden_states(&self, b: usize) -> &[f64] {
+        &self.states(b)[self.hidden..]
     }
 
-    /// The LSTM's final cell state c_T; empty for a GRU.
-    pub fn final_c(&self) -> &[f64] {
-        self.c.get(self.steps * self.hidden..).unwrap_or(&[])
+    /// Sample b's final h_T (its initial state when there are no steps).
+    pub fn final_h(&self, b: usize) -> &[f64] {
+        &self.states(b)[self.steps * self.hidden..]
+    }
+
+    /// Sample b's final cell state c_T (LSTM); empty for a GRU.
+    pub fn final_c(&self, b: usize) -> &[f64] {
+        if self.c.is_empty() {
+            return &[];
+        }
+        let (n, hn) = (self.steps + 1, self.hidden);
+        &self.c[(b * n + self.steps) * hn..][..hn]
+    }
+}
+
+impl Drop for Trace {
+    fn drop(&mut self) {
+        for v in [&mut self.h, &mut self.c, &mut self.gates, &mut self.aux] {
+            recycle(std::mem::take(v));
+        }
     }
 }
 
@@ -349,7 +1463,8 @@ impl Layer {
         [self.input * w, self.hidden * w, w]
     }
 
-    fn steps(&self, input: &Input) -> usize {
+    /// Rows (steps of all sequences) of an input.
+    fn rows(&self, input: &Input) -> usize {
         match input {
             Input::Dense(x) => {
                 assert_eq!(x.len() % self.input, 0, "dense input of a ragged length");
@@ -365,62 +1480,46 @@ impl Layer {
         }
     }
 
-    /// Runs the layer over a sequence from `initial` (zero when `None`). Panics when `p`,
-    /// the input or the state do not fit the layer's shape, or a one-hot index is ≥ I.
+    /// Runs the layer over one sequence from `initial` (zero when `None`): the batch of one.
     pub fn forward(&self, p: &[f64], input: Input, initial: Option<&State>) -> Trace {
-        assert_eq!(p.len(), self.parameter_count(), "wrong parameter count");
-        let (hn, gw, steps) = (self.hidden, self.width(), self.steps(&input));
-        let [w, u, b] = split(p, self.sizes());
-        let lstm = self.cell == Cell::Lstm;
-        // The inputs' part of every step first, b + x_t·W; the recurrence adds h_{t−1}·U.
-        let mut gates = vec![0.0; steps * gw];
-        for (t, a) in gates.chunks_exact_mut(gw).enumerate() {
-            a.copy_from_slice(b);
-            match &input {
-                Input::Dense(x) => add_product(a, &x[t * self.input..][..self.input], w, gw),
-                Input::OneHot { active, per_step } => {
-                    for &k in &active[t * per_step..][..*per_step] {
-                        axpy(1.0, &w[k * gw..(k + 1) * gw], a);
-                    }
-                }
-            }
-        }
-        let mut h = vec![0.0; (steps + 1) * hn];
-        let mut c = vec![0.0; if lstm { (steps + 1) * hn } else { 0 }];
-        if let Some(s) = initial {
-            h[..hn].copy_from_slice(&s.h);
-            if lstm {
-                c[..hn].copy_from_slice(&s.c);
-            }
-        }
-        let mut aux = vec![0.0; steps * hn];
-        for t in 0..steps {
-            let a = &mut gates[t * gw..(t + 1) * gw];
-            let (past, next) = h.split_at_mut((t + 1) * hn);
-            let (h_prev, h_t) = (&past[t * hn..], &mut next[..hn]);
-            let aux = &mut aux[t * hn..(t + 1) * hn];
-            if lstm {
-                let (past, next) = c.split_at_mut((t + 1) * hn);
-                lstm_step(a, u, h_prev, &past[t * hn..], h_t, &mut next[..hn], aux);
-            } else {
-                gru_step(a, u, h_prev, h_t, aux);
-            }
-        }
-        Trace {
-            input,
-            steps,
-            hidden: hn,
-            h,
-            c,
-            gates,
-            aux,
+        self.forward_batch(p, input, 1, initial)
+    }
+
+    /// Runs the layer over `batch` sequences of equal length (`input` holds them one after
+    /// another), each from its initial state in `initial` (zero when `None`). Panics when
+    /// `p`, the input or the states do not fit the layer's shape and the batch, or a
+    /// one-hot index is ≥ I.
+    pub fn forward_batch(
+        &self,
+        p: &[f64],
+        input: Input,
+        batch: usize,
+        initial: Option<&State>,
+    ) -> Trace {
+        self.forward_on(Isa::best(), p, input, batch, initial)
+    }
+
+    fn forward_on(
+        &self,
+        isa: Isa,
+        p: &[f64],
+        input: Input,
+        batch: usize,
+        initial: Option<&State>,
+    ) -> Trace {
+        match isa {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => forward_pass::<Avx512>(self, p, input, batch, initial),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => forward_pass::<Avx2>(self, p, input, batch, initial),
+            Isa::Portable => forward_pass::<Portable>(self, p, input, batch, initial),
         }
     }
 
-    /// Backward through time: given dL/dh_t for every step (`d_h`, [T, H]) and optionally
-    /// dL/d(final state) (its `c` unused by a GRU), ADDS the parameter gradients into `grads`
-    /// (laid out like `p`) and returns the gradients of the dense inputs and of the initial
-    /// state.
+    /// Backward through time over a batch: given dL/dh_t for every sample and step (`d_h`,
+    /// [B, T, H]) and optionally dL/d(final states) (laid out like [`State`]; `c` unused by
+    /// a GRU), ADDS the parameter gradients, summed over the batch, into `grads` (laid out
+    /// like `p`) and returns the gradients of the dense inputs and of the initial states.
     pub fn backward(
         &self,
         p: &[f64],
@@ -429,196 +1528,94 @@ impl Layer {
         d_final: Option<&State>,
         grads: &mut [f64],
     ) -> InputGradients {
-        assert_eq!(p.len(), self.parameter_count(), "wrong parameter count");
-        assert_eq!(grads.len(), p.len(), "wrong gradient length");
-        let (hn, gw, ni) = (self.hidden, self.width(), self.input);
-        assert_eq!(d_h.len(), tr.steps * hn, "wrong upstream gradient length");
-        let lstm = self.cell == Cell::Lstm;
-        let [w, u, _] = split(p, self.sizes());
-        let [dw, du, db] = split_mut(grads, self.sizes());
-        // dh: dL/dh_t, first from the later steps and then in total; dc likewise for c_t.
-        let mut dh = vec![0.0; hn];
-        let mut dc = vec![0.0; if lstm { hn } else { 0 }];
-        if let Some(s) = d_final {
-            dh.copy_from_slice(&s.h);
-            if lstm {
-                dc.copy_from_slice(&s.c);
+        self.backward_on(Isa::best(), p, tr, d_h, d_final, grads)
+    }
+
+    fn backward_on(
+        &self,
+        isa: Isa,
+        p: &[f64],
+        tr: &Trace,
+        d_h: &[f64],
+        d_final: Option<&State>,
+        grads: &mut [f64],
+    ) -> InputGradients {
+        let (initial, das) = self.parameter_gradients(isa, p, tr, d_h, d_final, grads);
+        let mut inputs = Vec::new();
+        if let Input::Dense(x) = &tr.input {
+            let (w, gw) = (split(p, self.sizes())[0], self.width());
+            inputs = vec![0.0; x.len()];
+            for (dx, da) in inputs
+                .chunks_exact_mut(self.input)
+                .zip(das.chunks_exact(gw))
+            {
+                add_row_dots(dx, w, gw, da);
             }
         }
-        let mut d_prev = vec![0.0; hn];
-        let mut d_reset = vec![0.0; hn];
-        // Every step's dL/d(pre-activations), [T, G·H]: the recurrence needs only the
-        // products with U; the kernels' gradients are formed from these after the loop.
-        let mut das = vec![0.0; tr.steps * gw];
-        for t in (0..tr.steps).rev() {
-            axpy(1.0, &d_h[t * hn..(t + 1) * hn], &mut dh);
-            let gates = &tr.gates[t * gw..(t + 1) * gw];
-            let h_prev = &tr.h[t * hn..(t + 1) * hn];
-            let da = &mut das[t * gw..(t + 1) * gw];
-            if lstm {
-                let c_prev = &tr.c[t * hn..(t + 1) * hn];
-                let tanh_c = &tr.aux[t * hn..(t + 1) * hn];
-                lstm_step_backward(gates, c_prev, tanh_c, &dh, &mut dc, da);
-                d_prev.fill(0.0);
-                add_row_dots(&mut d_prev, u, gw, da);
-            } else {
-                // Through h_t = z⊙h_{t−1} + (1 − z)⊙n, then n's recurrent product, which
-                // gives dL/d(r⊙h_{t−1}) and so r's gradient, then z's and r's products.
-                let (z, rest) = gates.split_at(hn);
-                let (r, n) = rest.split_at(hn);
-                let (da_zr, da_n) = da.split_at_mut(2 * hn);
-                for j in 0..hn {
-                    da_zr[j] = dh[j] * (h_prev[j] - n[j]) * z[j] * (1.0 - z[j]);
-                    da_n[j] = dh[j] * (1.0 - z[j]) * (1.0 - n[j] * n[j]);
-                    d_prev[j] = dh[j] * z[j];
-                }
-                d_reset.fill(0.0);
-                add_row_dots(&mut d_reset, &u[2 * hn..], gw, da_n);
-                for j in 0..hn {
-                    da_zr[hn + j] = d_reset[j] * h_prev[j] * r[j] * (1.0 - r[j]);
-                    d_prev[j] += d_reset[j] * r[j];
-                }
-                add_row_dots(&mut d_prev, u, gw, da_zr);
-            }
-            std::mem::swap(&mut dh, &mut d_prev);
-        }
-        // The parameter gradients are sums over the steps: one sweep over each tensor.
-        let mut d_inputs = Vec::new();
-        if tr.steps > 0 {
-            let h_prev = &tr.h[..tr.steps * hn];
-            if lstm {
-                add_outer_products(du, gw, gw, h_prev, hn, &das);
-            } else {
-                add_outer_products(du, gw, 2 * hn, h_prev, hn, &das);
-                // n's recurrent product reads r⊙h_{t−1}.
-                add_outer_products(&mut du[2 * hn..], gw, hn, &tr.aux, hn, &das[2 * hn..]);
-            }
-            for da in das.chunks_exact(gw) {
-                axpy(1.0, da, db);
-            }
-            match &tr.input {
-                Input::Dense(x) => {
-                    add_outer_products(dw, gw, gw, x, ni, &das);
-                    d_inputs = vec![0.0; x.len()];
-                    for (dx, da) in d_inputs.chunks_exact_mut(ni).zip(das.chunks_exact(gw)) {
-                        add_row_dots(dx, w, gw, da);
-                    }
-                }
-                Input::OneHot { active, per_step } => {
-                    for (tokens, da) in active.chunks_exact(*per_step).zip(das.chunks_exact(gw)) {
-                        for &k in tokens {
-                            axpy(1.0, da, &mut dw[k * gw..(k + 1) * gw]);
-                        }
-                    }
-                }
-            }
-        }
-        InputGradients {
-            inputs: d_inputs,
-            initial: State { h: dh, c: dc },
+        recycle(das);
+        InputGradients { inputs, initial }
+    }
+
+    /// [`Layer::backward`] without the dense inputs' gradients; also returns every step's
+    /// dL/d(pre-activations), [B, T, G·H].
+    fn parameter_gradients(
+        &self,
+        isa: Isa,
+        p: &[f64],
+        tr: &Trace,
+        d_h: &[f64],
+        d_final: Option<&State>,
+        grads: &mut [f64],
+    ) -> (State, Vec<f64>) {
+        match isa {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => backward_pass::<Avx512>(self, p, tr, d_h, d_final, grads),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => backward_pass::<Avx2>(self, p, tr, d_h, d_final, grads),
+            Isa::Portable => backward_pass::<Portable>(self, p, tr, d_h, d_final, grads),
         }
     }
 }
 
-/// One LSTM step: `a` holds b + x_t·W on entry and the gate activations i, f, g, o on exit.
-fn lstm_step(
-    a: &mut [f64],
-    u: &[f64],
-    h_prev: &[f64],
-    c_prev: &[f64],
-    h: &mut [f64],
-    c: &mut [f64],
-    tanh_c: &mut [f64],
-) {
-    let n = h.len();
-    add_product(a, h_prev, u, 4 * n);
-    for j in 0..n {
-        let i = sigmoid(a[j]);
-        let f = sigmoid(a[n + j]);
-        let g = a[2 * n + j].tanh();
-        let o = sigmoid(a[3 * n + j]);
-        (a[j], a[n + j], a[2 * n + j], a[3 * n + j]) = (i, f, g, o);
-        c[j] = f * c_prev[j] + i * g;
-        tanh_c[j] = c[j].tanh();
-        h[j] = o * tanh_c[j];
-    }
-}
-
-/// Backward of [`lstm_step`] up to the gates' pre-activations `da`; `dh` is dL/dh_t in
-/// total, `dc` dL/dc_t from the later steps on entry and dL/dc_{t−1} on exit.
-fn lstm_step_backward(
-    gates: &[f64],
-    c_prev: &[f64],
-    tanh_c: &[f64],
-    dh: &[f64],
-    dc: &mut [f64],
-    da: &mut [f64],
-) {
-    let n = dh.len();
-    for j in 0..n {
-        let (i, f, g, o) = (gates[j], gates[n + j], gates[2 * n + j], gates[3 * n + j]);
-        let tc = tanh_c[j];
-        let dc_t = dc[j] + dh[j] * o * (1.0 - tc * tc);
-        da[j] = dc_t * g * i * (1.0 - i);
-        da[n + j] = dc_t * c_prev[j] * f * (1.0 - f);
-        da[2 * n + j] = dc_t * i * (1.0 - g * g);
-        da[3 * n + j] = dh[j] * tc * o * (1.0 - o);
-        dc[j] = dc_t * f;
-    }
-}
-
-/// One GRU step: `a` holds b + x_t·W on entry and the activations z, r, n on exit;
-/// `reset_h` receives r⊙h_{t−1}.
-fn gru_step(a: &mut [f64], u: &[f64], h_prev: &[f64], h: &mut [f64], reset_h: &mut [f64]) {
-    let n = h.len();
-    let (zr, a_n) = a.split_at_mut(2 * n);
-    add_product(zr, h_prev, u, 3 * n);
-    for v in zr.iter_mut() {
-        *v = sigmoid(*v);
-    }
-    for j in 0..n {
-        reset_h[j] = zr[n + j] * h_prev[j];
-    }
-    add_product(a_n, reset_h, &u[2 * n..], 3 * n);
-    for j in 0..n {
-        a_n[j] = a_n[j].tanh();
-        h[j] = zr[j] * h_prev[j] + (1.0 - zr[j]) * a_n[j];
-    }
-}
-
-/// Dense(H→2) on every step's h_t (`hs`, [T, H]), in block layout: x̂_t at t, ŷ_t at T + t.
-fn project(hs: &[f64], k: &[f64], b: &[f64], hidden: usize) -> Vec<f64> {
+/// Dense(H→2) on every step's h_t (`hs`, [T, H]), in block layout: x̂_t at t, ŷ_t at T + t;
+/// appended to `out`.
+fn project(hs: &[f64], k: &[f64], b: &[f64], hidden: usize, out: &mut Vec<f64>) {
     let steps = hs.len() / hidden;
-    let mut out = vec![0.0; 2 * steps];
+    let at = out.len();
+    out.resize(at + 2 * steps, 0.0);
+    let out = &mut out[at..];
     for (t, h) in hs.chunks_exact(hidden).enumerate() {
         let mut xy = [b[0], b[1]];
         add_product(&mut xy, h, k, 2);
         (out[t], out[steps + t]) = (xy[0], xy[1]);
     }
-    out
 }
 
-/// Backward of [`project`]: adds into `dk` and `db` and returns dL/dh_t, [T, H].
+/// Backward of [`project`]: adds into `dk` and `db` and appends dL/dh_t, [T, H], to `d_h`.
 fn project_backward(
     hs: &[f64],
     k: &[f64],
     d_out: &[f64],
-    dk: &mut [f64],
-    db: &mut [f64],
+    [dk, db]: [&mut [f64]; 2],
     hidden: usize,
-) -> Vec<f64> {
+    d_h: &mut Vec<f64>,
+) {
     let steps = hs.len() / hidden;
-    let mut d_h = vec![0.0; hs.len()];
+    let at = d_h.len();
+    d_h.resize(at + hs.len(), 0.0);
+    let (k, dk) = (k.as_chunks::<2>().0, dk.as_chunks_mut::<2>().0);
     for (t, (h, dh)) in hs
         .chunks_exact(hidden)
-        .zip(d_h.chunks_exact_mut(hidden))
+        .zip(d_h[at..].chunks_exact_mut(hidden))
         .enumerate()
     {
         let d = [d_out[t], d_out[steps + t]];
-        axpy(1.0, &d, db);
-        product_backward(&d, h, k, 2, dh, dk);
+        (db[0], db[1]) = (db[0] + d[0], db[1] + d[1]);
+        for (((dh, &h), k), dk) in dh.iter_mut().zip(h).zip(k).zip(dk.iter_mut()) {
+            *dh = k[0] * d[0] + k[1] * d[1];
+            (dk[0], dk[1]) = (dk[0] + h * d[0], dk[1] + h * d[1]);
+        }
     }
-    d_h
 }
 
 /// Token index of a scaled coordinate on a grid of step `q` over [−1, 1], clamped to the
@@ -645,12 +1642,20 @@ pub struct Frontend {
     pub quantisation: f64,
 }
 
-/// A [`Frontend`]'s forward pass.
+/// A [`Frontend`]'s forward pass over a batch of B trajectories (one for
+/// [`Frontend::forward`]).
 #[derive(Clone, Debug)]
 pub struct FrontendTrace {
     recurrent: Trace,
-    /// (x̂_t, ŷ_t) for every step, in block layout.
+    /// (x̂_t, ŷ_t) for every step, in block layout, one sample after another: [B, 2T].
     pub output: Vec<f64>,
+}
+
+impl FrontendTrace {
+    /// Number of trajectories B.
+    pub fn batch(&self) -> usize {
+        self.recurrent.batch()
+    }
 }
 
 impl Frontend {
@@ -721,50 +1726,74 @@ impl Frontend {
     }
 
     /// The front end on one scaled trajectory of T steps (2T values, block layout; T = 50
-    /// in the ballistic task). Panics on an odd length or a wrong parameter count.
+    /// in the ballistic task): the batch of one.
     pub fn forward(&self, p: &[f64], input: &[f64]) -> FrontendTrace {
+        self.forward_batch(p, &[input])
+    }
+
+    /// The front end on a batch of scaled trajectories of one length 2T. Sample b's output
+    /// is the same bits as [`Frontend::forward`] on it alone. Panics on an odd or unequal
+    /// length or a wrong parameter count.
+    pub fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> FrontendTrace {
         assert_eq!(p.len(), self.parameter_count(), "wrong parameter count");
-        assert_eq!(input.len() % 2, 0, "a trajectory has an even length");
+        let len = common_length(inputs);
+        assert_eq!(len % 2, 0, "a trajectory has an even length");
         let (q, levels) = (self.quantisation, self.levels());
-        let (xs, ys) = input.split_at(input.len() / 2);
-        let active = xs
+        let active = inputs
             .iter()
-            .zip(ys)
-            .flat_map(|(&x, &y)| [token(x, q, levels), levels + token(y, q, levels)])
+            .flat_map(|input| {
+                let (xs, ys) = input.split_at(len / 2);
+                xs.iter()
+                    .zip(ys)
+                    .flat_map(|(&x, &y)| [token(x, q, levels), levels + token(y, q, levels)])
+            })
             .collect();
         let [lp, k, b] = split(p, self.sizes());
-        let recurrent = self.layer().forward(
-            lp,
-            Input::OneHot {
-                active,
-                per_step: 2,
-            },
-            None,
-        );
-        let output = project(recurrent.hidden_states(), k, b, self.hidden);
+        let one_hot = Input::OneHot {
+            active,
+            per_step: 2,
+        };
+        let recurrent = self.layer().forward_batch(lp, one_hot, inputs.len(), None);
+        let mut output = Vec::with_capacity(inputs.len() * len);
+        for s in 0..inputs.len() {
+            project(recurrent.hidden_states(s), k, b, self.hidden, &mut output);
+        }
         FrontendTrace { recurrent, output }
     }
 
     /// Adds dL/d(parameters) into `grads`, given `d_output` = dL/d(output) (block layout).
     /// The tokens are not differentiable, so nothing flows back to the input.
     pub fn backward(&self, p: &[f64], tr: &FrontendTrace, d_output: &[f64], grads: &mut [f64]) {
+        self.backward_batch(p, tr, d_output, grads);
+    }
+
+    /// Adds the sum over the batch of dL/d(parameters) into `grads`, given `d_outputs` =
+    /// dL/d(output) laid out like `tr.output` ([B, 2T]). The same bits as
+    /// [`Frontend::backward`] on each sample in turn.
+    pub fn backward_batch(
+        &self,
+        p: &[f64],
+        tr: &FrontendTrace,
+        d_outputs: &[f64],
+        grads: &mut [f64],
+    ) {
         assert_eq!(grads.len(), p.len(), "wrong gradient length");
         assert_eq!(
-            d_output.len(),
+            d_outputs.len(),
             tr.output.len(),
             "wrong output gradient length"
         );
         let [lp, k, _] = split(p, self.sizes());
         let [lg, dk, db] = split_mut(grads, self.sizes());
-        let d_h = project_backward(
-            tr.recurrent.hidden_states(),
-            k,
-            d_output,
-            dk,
-            db,
-            self.hidden,
-        );
+        let per_sample = 2 * tr.recurrent.steps();
+        let mut d_h = buffer(tr.batch() * tr.recurrent.steps() * self.hidden);
+        for s in 0..tr.batch() {
+            let d = &d_outputs[s * per_sample..][..per_sample];
+            let hs = tr.recurrent.hidden_states(s);
+            project_backward(hs, k, d, [&mut *dk, &mut *db], self.hidden, &mut d_h);
+        }
         self.layer().backward(lp, &tr.recurrent, &d_h, None, lg);
+        recycle(d_h);
     }
 }
 
@@ -785,15 +1814,23 @@ pub struct Seq2seq {
     pub latent: usize,
 }
 
-/// A [`Seq2seq`]'s forward pass.
+/// A [`Seq2seq`]'s forward pass over a batch of B trajectories (one for
+/// [`Seq2seq::forward`]).
 #[derive(Clone, Debug)]
 pub struct Seq2seqTrace {
     encoder: Trace,
     decoder: Trace,
-    /// The descriptor.
+    /// The descriptors, one sample after another: [B, latent].
     pub latent: Vec<f64>,
-    /// The reconstruction, in block layout.
+    /// The reconstructions, in block layout, one sample after another: [B, 2T].
     pub output: Vec<f64>,
+}
+
+impl Seq2seqTrace {
+    /// Number of trajectories B.
+    pub fn batch(&self) -> usize {
+        self.encoder.batch()
+    }
 }
 
 impl Seq2seq {
@@ -855,32 +1892,67 @@ impl Seq2seq {
         initial_parameters(&self.tensors(), rng)
     }
 
-    /// The encoder half on one scaled trajectory (2T values, block layout).
-    fn encoder_pass(&self, p: &[f64], input: &[f64]) -> (Trace, Vec<f64>) {
+    /// The encoder half on a batch of scaled trajectories (2T values each, block layout):
+    /// its trace and the latent vectors, [B, latent].
+    fn encoder_pass(&self, p: &[f64], inputs: &[&[f64]]) -> (Trace, Vec<f64>) {
         assert_eq!(p.len(), self.parameter_count(), "wrong parameter count");
-        assert_eq!(input.len() % 2, 0, "a trajectory has an even length");
+        let len = common_length(inputs);
+        assert_eq!(len % 2, 0, "a trajectory has an even length");
         let [ep, k, b, ..] = split(p, self.sizes());
-        let (xs, ys) = input.split_at(input.len() / 2);
-        let steps = xs.iter().zip(ys).flat_map(|(&x, &y)| [x, y]).collect();
-        let encoder = self.encoder().forward(ep, Input::Dense(steps), None);
-        let mut latent = b.to_vec();
-        add_product(&mut latent, encoder.final_c(), k, self.latent);
+        let steps = inputs
+            .iter()
+            .flat_map(|input| {
+                let (xs, ys) = input.split_at(len / 2);
+                xs.iter().zip(ys).flat_map(|(&x, &y)| [x, y])
+            })
+            .collect();
+        let encoder = self
+            .encoder()
+            .forward_batch(ep, Input::Dense(steps), inputs.len(), None);
+        let mut latent = Vec::with_capacity(inputs.len() * self.latent);
+        for s in 0..inputs.len() {
+            let mut code = b.to_vec();
+            add_product(&mut code, encoder.final_c(s), k, self.latent);
+            latent.extend(code);
+        }
         (encoder, latent)
     }
 
     /// The descriptor of one scaled trajectory (the encoder only).
     pub fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        self.encoder_pass(p, input).1
+        self.encode_batch(p, &[input])
     }
 
-    /// The whole autoencoder on one scaled trajectory of T steps (2T values, block layout).
-    /// Panics on an odd length or a wrong parameter count.
+    /// The descriptors of a batch of scaled trajectories of one length (the encoder only),
+    /// one sample after another: [B, latent].
+    pub fn encode_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<f64> {
+        self.encoder_pass(p, inputs).1
+    }
+
+    /// The whole autoencoder on one scaled trajectory of T steps (2T values, block layout):
+    /// the batch of one.
     pub fn forward(&self, p: &[f64], input: &[f64]) -> Seq2seqTrace {
-        let (encoder, latent) = self.encoder_pass(p, input);
+        self.forward_batch(p, &[input])
+    }
+
+    /// The whole autoencoder on a batch of scaled trajectories of one length 2T. Sample b's
+    /// latent and output are the same bits as [`Seq2seq::forward`] on it alone. Panics on
+    /// an odd or unequal length or a wrong parameter count.
+    pub fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Seq2seqTrace {
+        let (encoder, latent) = self.encoder_pass(p, inputs);
         let [.., dp, k, b] = split(p, self.sizes());
-        let repeated = latent.repeat(encoder.steps());
-        let decoder = self.decoder().forward(dp, Input::Dense(repeated), None);
-        let output = project(decoder.hidden_states(), k, b, self.hidden);
+        let steps = encoder.steps();
+        let repeated = latent
+            .chunks_exact(self.latent)
+            .flat_map(|code| code.repeat(steps))
+            .collect();
+        let decoder = self
+            .decoder()
+            .forward_batch(dp, Input::Dense(repeated), inputs.len(), None);
+        let mut output = Vec::with_capacity(inputs.len() * 2 * steps);
+        for s in 0..inputs.len() {
+            project(decoder.hidden_states(s), k, b, self.hidden, &mut output);
+        }
         Seq2seqTrace {
             encoder,
             decoder,
@@ -891,40 +1963,65 @@ impl Seq2seq {
 
     /// Adds dL/d(parameters) into `grads`, given `d_output` = dL/d(output) (block layout).
     pub fn backward(&self, p: &[f64], tr: &Seq2seqTrace, d_output: &[f64], grads: &mut [f64]) {
+        self.backward_batch(p, tr, d_output, grads);
+    }
+
+    /// Adds the sum over the batch of dL/d(parameters) into `grads`, given `d_outputs` =
+    /// dL/d(output) laid out like `tr.output` ([B, 2T]). The same bits as
+    /// [`Seq2seq::backward`] on each sample in turn.
+    pub fn backward_batch(
+        &self,
+        p: &[f64],
+        tr: &Seq2seqTrace,
+        d_outputs: &[f64],
+        grads: &mut [f64],
+    ) {
         assert_eq!(grads.len(), p.len(), "wrong gradient length");
         assert_eq!(
-            d_output.len(),
+            d_outputs.len(),
             tr.output.len(),
             "wrong output gradient length"
         );
-        let hn = self.hidden;
+        let (hn, nl, batch, steps) = (self.hidden, self.latent, tr.batch(), tr.encoder.steps());
         let [ep, lk, _, dp, ok, _] = split(p, self.sizes());
         let [eg, dlk, dlb, dg, dok, dob] = split_mut(grads, self.sizes());
-        let d_h = project_backward(tr.decoder.hidden_states(), ok, d_output, dok, dob, hn);
-        let from_decoder = self.decoder().backward(dp, &tr.decoder, &d_h, None, dg);
-        // The latent vector is every decoder step's input: its gradient is their sum.
-        let mut d_latent = vec![0.0; self.latent];
-        for d in from_decoder.inputs.chunks_exact(self.latent) {
-            axpy(1.0, d, &mut d_latent);
+        let mut d_h = buffer(batch * steps * hn);
+        for s in 0..batch {
+            let d = &d_outputs[s * 2 * steps..][..2 * steps];
+            let hs = tr.decoder.hidden_states(s);
+            project_backward(hs, ok, d, [&mut *dok, &mut *dob], hn, &mut d_h);
         }
-        axpy(1.0, &d_latent, dlb);
-        let mut d_c = vec![0.0; hn];
-        product_backward(
-            &d_latent,
-            tr.encoder.final_c(),
-            lk,
-            self.latent,
-            &mut d_c,
-            dlk,
-        );
+        let from_decoder = self.decoder().backward(dp, &tr.decoder, &d_h, None, dg);
+        recycle(d_h);
+        // The latent vector is every decoder step's input: its gradient is their sum.
+        let mut d_c = vec![0.0; batch * hn];
+        let per_sample = from_decoder.inputs.chunks_exact((steps * nl).max(1));
+        for (s, (d_steps, d_c)) in per_sample.zip(d_c.chunks_exact_mut(hn)).enumerate() {
+            let mut d_latent = vec![0.0; nl];
+            for d in d_steps.chunks_exact(nl) {
+                axpy(1.0, d, &mut d_latent);
+            }
+            axpy(1.0, &d_latent, dlb);
+            product_backward(&d_latent, tr.encoder.final_c(s), lk, nl, d_c, dlk);
+        }
         // Only c_T reaches the latent code; h_T and the per-step outputs are unused.
         let d_final = State {
-            h: vec![0.0; hn],
+            h: vec![0.0; batch * hn],
             c: d_c,
         };
-        let no_outputs = vec![0.0; tr.encoder.steps() * hn];
-        self.encoder()
-            .backward(ep, &tr.encoder, &no_outputs, Some(&d_final), eg);
+        let no_outputs = zeroed(batch * steps * hn);
+        // The trajectories are data: no input gradients.
+        let encoder = self.encoder();
+        let (_, das) = encoder.parameter_gradients(
+            Isa::best(),
+            ep,
+            &tr.encoder,
+            &no_outputs,
+            Some(&d_final),
+            eg,
+        );
+        recycle(das);
+        recycle(no_outputs);
     }
 }
 
@@ -1015,9 +2112,17 @@ mod tests {
             c: vec![4.0 * (ln2 - 0.45)],
         };
         let tr = layer.forward(&p, Input::Dense(vec![1.0]), Some(&initial));
-        assert!((tr.final_c()[0] - ln2).abs() < 1e-14, "{:?}", tr.final_c());
-        assert!((tr.final_h()[0] - 0.3).abs() < 1e-14, "{:?}", tr.final_h());
-        assert_eq!(tr.hidden_states(), tr.final_h());
+        assert!(
+            (tr.final_c(0)[0] - ln2).abs() < 1e-14,
+            "{:?}",
+            tr.final_c(0)
+        );
+        assert!(
+            (tr.final_h(0)[0] - 0.3).abs() < 1e-14,
+            "{:?}",
+            tr.final_h(0)
+        );
+        assert_eq!(tr.hidden_states(0), tr.final_h(0));
     }
 
     #[test]
@@ -1050,11 +2155,11 @@ mod tests {
         };
         let tr = layer.forward(&p, Input::Dense(vec![1.0]), Some(&initial));
         assert!(
-            (tr.final_h()[0] - 0.575).abs() < 1e-14,
+            (tr.final_h(0)[0] - 0.575).abs() < 1e-14,
             "{:?}",
-            tr.final_h()
+            tr.final_h(0)
         );
-        assert!(tr.final_c().is_empty());
+        assert!(tr.final_c(0).is_empty());
     }
 
     /// Checks every parameter, every dense input and the initial state of a layer on a
@@ -1083,8 +2188,8 @@ mod tests {
         let w_final = uniform(&mut rng, initial.len(), 1.0);
         let loss = |p: &[f64], x: &[f64], initial: &[f64]| {
             let tr = layer.forward(p, Input::Dense(x.to_vec()), Some(&state(initial)));
-            let last = [tr.final_h(), tr.final_c()].concat();
-            weighted(&w, tr.hidden_states()) + weighted(&w_final, &last)
+            let last = [tr.final_h(0), tr.final_c(0)].concat();
+            weighted(&w, tr.hidden_states(0)) + weighted(&w_final, &last)
         };
         let tr = layer.forward(&p, Input::Dense(x.clone()), Some(&state(&initial)));
         let mut grads = vec![0.0; p.len()];
@@ -1149,15 +2254,19 @@ mod tests {
             };
             let sparse = layer.forward(&p, one_hot(&active), None);
             let full = layer.forward(&p, Input::Dense(dense), None);
-            for (a, b) in sparse.hidden_states().iter().zip(full.hidden_states()) {
+            for (a, b) in sparse.hidden_states(0).iter().zip(full.hidden_states(0)) {
                 assert!((a - b).abs() < 1e-14, "{cell:?}: {a} vs {b}");
             }
             let w = uniform(&mut rng, 5 * 3, 1.0);
             let mut grads = vec![0.0; p.len()];
             let d = layer.backward(&p, &sparse, &w, None, &mut grads);
             assert!(d.inputs.is_empty());
-            let loss =
-                |p: &[f64]| weighted(&w, layer.forward(p, one_hot(&active), None).hidden_states());
+            let loss = |p: &[f64]| {
+                weighted(
+                    &w,
+                    layer.forward(p, one_hot(&active), None).hidden_states(0),
+                )
+            };
             check_gradient(&format!("{cell:?} one-hot"), loss, &p, &grads, 0..p.len());
         }
     }
@@ -1294,7 +2403,7 @@ mod tests {
                 part(&p, &tensors, "output_bias"),
             );
             let got = frontend.forward(&p, &input).output;
-            for (t, h) in tr.hidden_states().chunks(5).enumerate() {
+            for (t, h) in tr.hidden_states(0).chunks(5).enumerate() {
                 let xy = dense(h, k, b);
                 assert!((got[t] - xy[0]).abs() < 1e-14, "{cell:?} x̂_{t}");
                 assert!((got[4 + t] - xy[1]).abs() < 1e-14, "{cell:?} ŷ_{t}");
@@ -1327,7 +2436,7 @@ mod tests {
         let encoder_p = &p[start..start + encoder.parameter_count()];
         let encoded = encoder.forward(encoder_p, Input::Dense(pairs), None);
         let code = dense(
-            encoded.final_c(),
+            encoded.final_c(0),
             part(&p, &tensors, "latent_kernel"),
             part(&p, &tensors, "latent_bias"),
         );
@@ -1343,7 +2452,7 @@ mod tests {
             part(&p, &tensors, "output_kernel"),
             part(&p, &tensors, "output_bias"),
         );
-        for (t, h) in decoded.hidden_states().chunks(hidden).enumerate() {
+        for (t, h) in decoded.hidden_states(0).chunks(hidden).enumerate() {
             let xy = dense(h, k, b);
             assert!((tr.output[t] - xy[0]).abs() < 1e-14, "x̂_{t}");
             assert!((tr.output[steps + t] - xy[1]).abs() < 1e-14, "ŷ_{t}");
@@ -1482,5 +2591,258 @@ mod tests {
         .validate()
         .is_err());
         assert!(frontend.validate().is_ok());
+    }
+
+    /// `count` sequences of `len` values in ±1.
+    fn batch_of(rng: &mut ChaCha8Rng, count: usize, len: usize) -> Vec<Vec<f64>> {
+        (0..count).map(|_| uniform(rng, len, 1.0)).collect()
+    }
+
+    fn refs(v: &[Vec<f64>]) -> Vec<&[f64]> {
+        v.iter().map(Vec::as_slice).collect()
+    }
+
+    /// Shapes that exercise whole and partial product tiles: H = 6 (G·H below one panel,
+    /// rows in a 4 + 2 tile), H = 40 (whole panels for the LSTM, partial for the GRU), and
+    /// the thesis's full size.
+    const SHAPES: [(usize, usize); 3] = [(6, 7), (40, 7), (HIDDEN, STEPS)];
+
+    #[test]
+    fn frontend_batches_equal_single_samples_bit_for_bit() {
+        for cell in [Cell::Lstm, Cell::Gru] {
+            for (hidden, steps) in SHAPES {
+                let mut rng = ChaCha8Rng::seed_from_u64(20 + hidden as u64);
+                let frontend = Frontend {
+                    cell,
+                    hidden,
+                    quantisation: 0.05,
+                };
+                let p = uniform(&mut rng, frontend.parameter_count(), 0.3);
+                for batch in [1, 3, 17] {
+                    let what = format!("{cell:?} H={hidden} B={batch}");
+                    let inputs = batch_of(&mut rng, batch, 2 * steps);
+                    let d = uniform(&mut rng, batch * 2 * steps, 1.0);
+                    let tr = frontend.forward_batch(&p, &refs(&inputs));
+                    assert_eq!(tr.batch(), batch);
+                    let mut grads = vec![0.0; p.len()];
+                    frontend.backward_batch(&p, &tr, &d, &mut grads);
+                    let mut one_by_one = vec![0.0; p.len()];
+                    for (s, input) in inputs.iter().enumerate() {
+                        let single = frontend.forward(&p, input);
+                        let out = &tr.output[s * 2 * steps..][..2 * steps];
+                        assert_eq!(out, single.output, "{what}: output of sample {s}");
+                        let d = &d[s * 2 * steps..][..2 * steps];
+                        frontend.backward(&p, &single, d, &mut one_by_one);
+                    }
+                    assert_eq!(grads, one_by_one, "{what}: gradients");
+                    assert!(grads.iter().any(|g| *g != 0.0), "{what}: no gradient");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn seq2seq_batches_equal_single_samples_bit_for_bit() {
+        for (hidden, steps) in SHAPES {
+            let mut rng = ChaCha8Rng::seed_from_u64(30 + hidden as u64);
+            let model = Seq2seq { hidden, latent: 3 };
+            let p = uniform(&mut rng, model.parameter_count(), 0.3);
+            for batch in [1, 3, 17] {
+                let what = format!("H={hidden} B={batch}");
+                let inputs = batch_of(&mut rng, batch, 2 * steps);
+                let d = uniform(&mut rng, batch * 2 * steps, 1.0);
+                let tr = model.forward_batch(&p, &refs(&inputs));
+                assert_eq!(tr.latent, model.encode_batch(&p, &refs(&inputs)), "{what}");
+                let mut grads = vec![0.0; p.len()];
+                model.backward_batch(&p, &tr, &d, &mut grads);
+                let mut one_by_one = vec![0.0; p.len()];
+                for (s, input) in inputs.iter().enumerate() {
+                    let single = model.forward(&p, input);
+                    assert_eq!(tr.latent[s * 3..][..3], single.latent, "{what}: latent {s}");
+                    let out = &tr.output[s * 2 * steps..][..2 * steps];
+                    assert_eq!(out, single.output, "{what}: output of sample {s}");
+                    let d = &d[s * 2 * steps..][..2 * steps];
+                    model.backward(&p, &single, d, &mut one_by_one);
+                }
+                assert_eq!(grads, one_by_one, "{what}: gradients");
+            }
+        }
+    }
+
+    /// A layer over a batch of dense sequences from given initial states, and the same
+    /// samples one by one: states, parameter, input and initial-state gradients.
+    #[test]
+    fn layer_batches_with_initial_states_equal_single_samples() {
+        for cell in [Cell::Lstm, Cell::Gru] {
+            let mut rng = ChaCha8Rng::seed_from_u64(40);
+            let (input, hidden, steps, batch) = (5, 6, 4, 3);
+            let layer = Layer {
+                cell,
+                input,
+                hidden,
+            };
+            let lstm = cell == Cell::Lstm;
+            let p = uniform(&mut rng, layer.parameter_count(), 0.5);
+            let x = uniform(&mut rng, batch * steps * input, 1.0);
+            let state = |rng: &mut ChaCha8Rng, n: usize| State {
+                h: uniform(rng, n * hidden, 0.5),
+                c: if lstm {
+                    uniform(rng, n * hidden, 0.5)
+                } else {
+                    Vec::new()
+                },
+            };
+            let initial = state(&mut rng, batch);
+            let d_final = state(&mut rng, batch);
+            let d_h = uniform(&mut rng, batch * steps * hidden, 1.0);
+            let tr = layer.forward_batch(&p, Input::Dense(x.clone()), batch, Some(&initial));
+            let mut grads = vec![0.0; p.len()];
+            let d = layer.backward(&p, &tr, &d_h, Some(&d_final), &mut grads);
+            let mut one_by_one = vec![0.0; p.len()];
+            let part =
+                |v: &[f64], s: usize, n: usize| v.get(s * n..(s + 1) * n).unwrap_or(&[]).to_vec();
+            for s in 0..batch {
+                let pick = |st: &State| State {
+                    h: part(&st.h, s, hidden),
+                    c: part(&st.c, s, hidden),
+                };
+                let xs = Input::Dense(part(&x, s, steps * input));
+                let single = layer.forward(&p, xs, Some(&pick(&initial)));
+                assert_eq!(tr.hidden_states(s), single.hidden_states(0), "{cell:?} {s}");
+                assert_eq!(tr.final_h(s), single.final_h(0));
+                assert_eq!(tr.final_c(s), single.final_c(0));
+                let d_h = part(&d_h, s, steps * hidden);
+                let ds = layer.backward(&p, &single, &d_h, Some(&pick(&d_final)), &mut one_by_one);
+                assert_eq!(part(&d.inputs, s, steps * input), ds.inputs, "{cell:?} {s}");
+                assert_eq!(pick(&d.initial), ds.initial, "{cell:?} {s}");
+            }
+            assert_eq!(grads, one_by_one, "{cell:?}: gradients");
+        }
+    }
+
+    /// Every compiled version of the heavy loops gives the same bits as the build target's.
+    #[test]
+    fn instruction_sets_agree_bit_for_bit() {
+        for (cell, dense) in [(Cell::Lstm, false), (Cell::Gru, false), (Cell::Lstm, true)] {
+            let mut rng = ChaCha8Rng::seed_from_u64(50);
+            let (hidden, steps, batch) = (40, 6, 5);
+            let layer = Layer {
+                cell,
+                input: 9,
+                hidden,
+            };
+            let p = uniform(&mut rng, layer.parameter_count(), 0.3);
+            let input = if dense {
+                Input::Dense(uniform(&mut rng, batch * steps * 9, 1.0))
+            } else {
+                let active = (0..batch * steps * 2)
+                    .map(|_| rng.random_range(0..9))
+                    .collect();
+                Input::OneHot {
+                    active,
+                    per_step: 2,
+                }
+            };
+            let d_h = uniform(&mut rng, batch * steps * hidden, 1.0);
+            let run = |isa: Isa| {
+                let tr = layer.forward_on(isa, &p, input.clone(), batch, None);
+                let mut grads = vec![0.0; p.len()];
+                let d = layer.backward_on(isa, &p, &tr, &d_h, None, &mut grads);
+                (tr.h.clone(), grads, d)
+            };
+            let portable = run(Isa::Portable);
+            for isa in runnable() {
+                assert!(run(isa) == portable, "{cell:?}, dense {dense}: {isa:?}");
+            }
+        }
+    }
+
+    /// The instruction sets this CPU can run.
+    fn runnable() -> Vec<Isa> {
+        #[allow(unused_mut)]
+        let mut isas = vec![Isa::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            let fma = is_x86_feature_detected!("fma");
+            if fma && is_x86_feature_detected!("avx2") {
+                isas.push(Isa::Avx2);
+            }
+            if fma && is_x86_feature_detected!("avx512f") {
+                isas.push(Isa::Avx512);
+            }
+        }
+        isas
+    }
+
+    /// Spare buffers come back with old contents: a pass must write every value it reads.
+    #[test]
+    fn stale_spare_buffers_do_not_leak_into_results() {
+        let mut rng = ChaCha8Rng::seed_from_u64(60);
+        for cell in [Cell::Lstm, Cell::Gru] {
+            // Big enough that every buffer of the pass is a spare (≥ SPARE_MIN values).
+            let frontend = Frontend {
+                cell,
+                hidden: HIDDEN,
+                quantisation: 0.05,
+            };
+            let p = uniform(&mut rng, frontend.parameter_count(), 0.3);
+            let inputs = batch_of(&mut rng, 9, 2 * STEPS);
+            let d = uniform(&mut rng, 9 * 2 * STEPS, 1.0);
+            let run = || {
+                let tr = frontend.forward_batch(&p, &refs(&inputs));
+                let mut grads = vec![0.0; p.len()];
+                frontend.backward_batch(&p, &tr, &d, &mut grads);
+                (tr.output.clone(), grads)
+            };
+            let clean = run();
+            for _ in 0..SPARES {
+                recycle(vec![f64::NAN; 1 << 19]);
+            }
+            assert_eq!(run(), clean, "{cell:?}");
+            assert!(clean.1.iter().all(|g| g.is_finite()));
+        }
+    }
+
+    #[test]
+    fn an_empty_batch_gives_nothing() {
+        let frontend = Frontend {
+            cell: Cell::Gru,
+            hidden: 5,
+            quantisation: 0.5,
+        };
+        let p = vec![0.1; frontend.parameter_count()];
+        let tr = frontend.forward_batch(&p, &[]);
+        assert_eq!((tr.batch(), tr.output.len()), (0, 0));
+        let mut grads = vec![0.0; p.len()];
+        frontend.backward_batch(&p, &tr, &[], &mut grads);
+        assert!(grads.iter().all(|g| *g == 0.0));
+        let model = Seq2seq {
+            hidden: 4,
+            latent: 2,
+        };
+        let p = vec![0.1; model.parameter_count()];
+        assert!(model.encode_batch(&p, &[]).is_empty());
+    }
+
+    #[test]
+    fn exp_sigmoid_and_tanh_are_accurate() {
+        let mut worst = [0.0f64; 3];
+        for i in -40_000..=40_000 {
+            let x = i as f64 * 1.7e-3;
+            worst[0] = worst[0].max((exp(x) / x.exp() - 1.0).abs());
+            worst[1] = worst[1].max((sigmoid(x) - 1.0 / (1.0 + (-x).exp())).abs());
+            worst[2] = worst[2].max((tanh(x) - x.tanh()).abs());
+        }
+        // 2 ulp relative for exp; absolute for σ and tanh, whose values are at most 1.
+        assert!(worst[0] <= 4.5e-16, "exp: {:e}", worst[0]);
+        assert!(worst[1] <= 3e-16 && worst[2] <= 5e-16, "σ, tanh: {worst:?}");
+        assert_eq!((exp(0.0), tanh(0.0), sigmoid(0.0)), (1.0, 0.0, 0.5));
+        assert_eq!((tanh(800.0), tanh(-800.0)), (1.0, -1.0));
+        assert_eq!(
+            (sigmoid(800.0), sigmoid(-800.0)),
+            (1.0, 1.0 / (1.0 + 709f64.exp()))
+        );
+        assert!(exp(1e4).is_finite() && exp(-1e4) > 0.0);
+        assert!(exp(f64::NAN).is_nan() && tanh(f64::NAN).is_nan());
     }
 }

@@ -7,14 +7,20 @@
 //!   compared with the true scaled trajectory. The whole stack trains end to end.
 //! - `seq2seq` ([`Seq2seqAe`]): an LSTM encoder whose final cell state is projected to the
 //!   latent, and an LSTM decoder fed the latent at every step.
+//! - `lstm-thesis-code` ([`ThesisCodeAe`]): the thesis code's pipeline, defect included: a
+//!   frozen random LSTM over scalar token ids and an argmax decode ([`Frozen`]) in front of
+//!   the section-9 autoencoder, which alone trains.
 //!
 //! Parameters are the front end's (see [`super::recurrent::Frontend::tensors`]) followed by
 //! the autoencoder's for `lstm` / `gru`, and [`super::recurrent::Seq2seq`]'s for `seq2seq`.
+
+use std::sync::{Arc, Mutex};
 
 use rand::RngCore;
 
 use super::network::{self, squared_error, squared_error_gradient, Trace, INPUT, LATENT};
 use super::recurrent::{Frontend, Seq2seq};
+use super::thesis_code::{Frozen, ThesisCode};
 use super::Network;
 
 /// A recurrent front end under the section-9 autoencoder (`lstm`, `gru`).
@@ -65,6 +71,50 @@ impl Network for RecurrentAe {
         network::encode(pa, &front.output).to_vec()
     }
 
+    fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
+        let (pf, pa) = self.split(p);
+        let front = self.frontend.forward_batch(pf, inputs);
+        front
+            .output
+            .chunks_exact(INPUT)
+            .map(|values| {
+                let mut tr = Trace::default();
+                network::forward(pa, values, &mut tr);
+                (tr.latent, tr.output)
+            })
+            .collect()
+    }
+
+    /// The front end over the whole batch at once, the autoencoder sample by sample.
+    fn gradient_batch(
+        &self,
+        p: &[f64],
+        inputs: &[&[f64]],
+        targets: &[&[f64]],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64 {
+        let (pf, pa) = self.split(p);
+        let front = self.frontend.forward_batch(pf, inputs);
+        let (gf, ga) = grads.split_at_mut(pf.len());
+        let mut d_front = vec![0.0; front.output.len()];
+        let mut loss = 0.0;
+        for ((values, target), d) in front
+            .output
+            .chunks_exact(INPUT)
+            .zip(targets)
+            .zip(d_front.chunks_exact_mut(INPUT))
+        {
+            let mut tr = Trace::default();
+            network::forward(pa, values, &mut tr);
+            let d_out = squared_error_gradient(&tr.output, target, weight);
+            network::backward_output(pa, &tr, &d_out, ga, Some(d));
+            loss += squared_error(&tr.output, target);
+        }
+        self.frontend.backward_batch(pf, &front, &d_front, gf);
+        loss
+    }
+
     fn gradient(
         &self,
         p: &[f64],
@@ -113,6 +163,34 @@ impl Network for Seq2seqAe {
         self.net.encode(p, input)
     }
 
+    fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
+        let tr = self.net.forward_batch(p, inputs);
+        tr.latent
+            .chunks_exact(self.net.latent)
+            .zip(tr.output.chunks_exact(INPUT))
+            .map(|(z, y)| (z.to_vec(), y.to_vec()))
+            .collect()
+    }
+
+    fn gradient_batch(
+        &self,
+        p: &[f64],
+        inputs: &[&[f64]],
+        targets: &[&[f64]],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64 {
+        let tr = self.net.forward_batch(p, inputs);
+        let mut d_out = Vec::with_capacity(tr.output.len());
+        let mut loss = 0.0;
+        for (y, t) in tr.output.chunks_exact(INPUT).zip(targets) {
+            d_out.extend(squared_error_gradient(y, t, weight));
+            loss += squared_error(y, t);
+        }
+        self.net.backward_batch(p, &tr, &d_out, grads);
+        loss
+    }
+
     fn gradient(
         &self,
         p: &[f64],
@@ -125,6 +203,71 @@ impl Network for Seq2seqAe {
         let d_out = squared_error_gradient(&tr.output, target, weight);
         self.net.backward(p, &tr, &d_out, grads);
         squared_error(&tr.output, target)
+    }
+}
+
+/// `lstm-thesis-code`: the frozen front end of the thesis code under the section-9
+/// autoencoder. The parameters are the autoencoder's; the front end's weights are
+/// regenerated from the model's seed, since no gradient ever reaches them.
+#[derive(Clone)]
+pub struct ThesisCodeAe {
+    pub frozen: Arc<Frozen>,
+}
+
+impl ThesisCodeAe {
+    /// The front end of `spec` drawn from `seed`, shared by every model of this process
+    /// with the same two: it is 9.1 million weights and the cache of decoded prefixes, so
+    /// it is built once, not every time a model is used.
+    pub fn shared(spec: &ThesisCode, seed: u64) -> Self {
+        static BUILT: Mutex<Vec<(ThesisCode, u64, Arc<Frozen>)>> = Mutex::new(Vec::new());
+        let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
+        let frozen = match built.iter().find(|(s, k, _)| s == spec && *k == seed) {
+            Some((_, _, f)) => Arc::clone(f),
+            None => {
+                let f = Arc::new(Frozen::new(spec, seed));
+                built.push((spec.clone(), seed, Arc::clone(&f)));
+                f
+            }
+        };
+        Self { frozen }
+    }
+}
+
+impl Network for ThesisCodeAe {
+    fn parameter_count(&self) -> usize {
+        network::PARAMETERS
+    }
+
+    fn latent_dim(&self) -> usize {
+        LATENT
+    }
+
+    fn initial_parameters(&self, mut rng: &mut dyn RngCore) -> Vec<f64> {
+        network::initial_parameters(&mut rng)
+    }
+
+    /// The argmax-decoded trajectories: the autoencoder's input.
+    fn prepare(&self, _p: &[f64], trajectories: &[&[f64]]) -> Vec<Vec<f64>> {
+        self.frozen.decode_batch(trajectories)
+    }
+
+    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        network::Autoencoder.forward(p, input)
+    }
+
+    fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+        network::encode(p, input).to_vec()
+    }
+
+    fn gradient(
+        &self,
+        p: &[f64],
+        input: &[f64],
+        target: &[f64],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64 {
+        network::Autoencoder.gradient(p, input, target, weight, grads)
     }
 }
 

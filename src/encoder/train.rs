@@ -161,10 +161,9 @@ fn batch_gradient(
     grads.iter_mut().for_each(|g| *g = 0.0);
     let w = 1.0 / batch.len() as f64;
     let chunk_gradient = |chunk: &[usize], grads: &mut [f64]| -> f64 {
-        chunk
-            .iter()
-            .map(|&i| network.gradient(params, &data.inputs[i], &data.targets[i], w, grads))
-            .sum::<f64>()
+        let inputs: Vec<&[f64]> = chunk.iter().map(|&i| data.inputs[i].as_slice()).collect();
+        let targets: Vec<&[f64]> = chunk.iter().map(|&i| data.targets[i].as_slice()).collect();
+        network.gradient_batch(params, &inputs, &targets, w, grads)
     };
     if batch.len() <= GRADIENT_CHUNK {
         return chunk_gradient(batch, grads) * w;
@@ -190,11 +189,13 @@ fn validation_loss(network: &dyn Network, params: &[f64], data: &Samples, set: &
     let parts: Vec<f64> = set
         .par_chunks(GRADIENT_CHUNK)
         .map(|chunk| {
-            chunk
+            let inputs: Vec<&[f64]> = chunk.iter().map(|&i| data.inputs[i].as_slice()).collect();
+            network
+                .forward_batch(params, &inputs)
                 .iter()
-                .map(|&i| {
-                    let (_, output) = network.forward(params, &data.inputs[i]);
-                    super::network::squared_error(&output, &data.targets[i]) / INPUT as f64
+                .zip(chunk)
+                .map(|((_, output), &i)| {
+                    super::network::squared_error(output, &data.targets[i]) / INPUT as f64
                 })
                 .sum::<f64>()
         })

@@ -170,6 +170,7 @@ impl Config {
         });
         if let Some(kind) = encoder {
             training.epochs = kind.default_epochs();
+            training.batch_size = kind.default_batch_size();
         }
         Self {
             task,
