@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Result;
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
 
 use aurora::archive::threshold::ThresholdRule;
 use aurora::archive::{Batch, Rule};
@@ -106,12 +106,21 @@ struct ReproduceArgs {
     /// Seeds per variant (seeds 1..=N).
     #[arg(long, value_name = "N", default_value_t = 5)]
     seeds: u64,
-    /// Output directory; runs go to DIR/runs/<variant>-s<seed>.
+    /// Output directory; runs go to DIR/runs/<variant, encoder and seed>.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Runs at once [default: one per core].
     #[arg(long, value_name = "N", default_value_t = 0)]
     jobs: usize,
+    /// Encoders of the learned variants, each run `incremental` and `pretrained`: the
+    /// thesis's `ae` and `lstm-thesis-code`, and `lstm` (its question as the text meant it).
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "ae,lstm-thesis-code,lstm"
+    )]
+    encoders: Vec<EncoderKind>,
     #[command(flatten)]
     settings: SettingsArgs,
     #[command(flatten)]
@@ -444,9 +453,12 @@ fn dispatch(cli: Cli) -> Result<()> {
                 None => toml::Table::new(),
             };
             merge(&mut base, s.flag_table()?);
-            if base.contains_key("variant") || base.contains_key("seed") {
+            if ["variant", "seed", "encoder"]
+                .iter()
+                .any(|k| base.contains_key(*k))
+            {
                 return Err(UsageError(
-                    "reproduce runs every variant over seeds 1..=N: leave out --variant and --seed"
+                    "reproduce runs every variant over seeds 1..=N: leave out --variant, --seed and --encoder (use --encoders)"
                         .into(),
                 )
                 .into());
@@ -457,13 +469,25 @@ fn dispatch(cli: Cli) -> Result<()> {
             );
             let mut sweep = toml::Table::new();
             sweep.insert("base".into(), toml::Value::Table(base));
-            let variants = Variant::value_variants()
-                .iter()
-                .map(|v| toml::Value::String(enum_name(v)))
-                .collect();
-            let mut grid = toml::Table::new();
-            grid.insert("variant".into(), toml::Value::Array(variants));
-            sweep.insert("grid".into(), toml::Value::Table(grid));
+            // The thesis's runs: the two fixed variants, then both learned variants of
+            // every encoder asked for.
+            let case = |variant: Variant, encoder: Option<EncoderKind>| {
+                let mut t = toml::Table::new();
+                t.insert("variant".into(), toml::Value::String(enum_name(&variant)));
+                if let Some(e) = encoder {
+                    t.insert("encoder".into(), toml::Value::String(enum_name(&e)));
+                }
+                toml::Value::Table(t)
+            };
+            let mut cases = vec![
+                case(Variant::Handcoded, None),
+                case(Variant::Genotype, None),
+            ];
+            for e in &args.encoders {
+                cases.push(case(Variant::Incremental, Some(*e)));
+                cases.push(case(Variant::Pretrained, Some(*e)));
+            }
+            sweep.insert("cases".into(), toml::Value::Array(cases));
             sweep.insert("seeds".into(), toml::Value::Integer(args.seeds as i64));
             let sweep = Sweep::from_table(sweep)?;
             install_interrupt_handler()?;

@@ -284,16 +284,26 @@ fn reproduce_runs_every_variant_for_each_seed() {
         "3",
         "--set",
         "pretrain_grid=10",
+        "--encoders",
+        "ae,lstm-thesis-code",
+        "--set",
+        "network.hidden=4",
         "--out",
         o,
         "-q",
     ];
     let printed = run_ok(&args);
-    for variant in ["handcoded", "genotype", "incremental", "pretrained"] {
+    let names = [
+        "variant=handcoded",
+        "variant=genotype",
+        "encoder=ae_variant=incremental",
+        "encoder=ae_variant=pretrained",
+        "encoder=lstm-thesis-code_variant=incremental",
+        "encoder=lstm-thesis-code_variant=pretrained",
+    ];
+    for name in names {
         for seed in [1, 2] {
-            let dir = out
-                .join("runs")
-                .join(format!("variant={variant}_seed={seed}"));
+            let dir = out.join("runs").join(format!("{name}_seed={seed}"));
             let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
             assert!(
                 config.contains("generations = 15") && config.contains(&format!("seed = {seed}"))
@@ -307,9 +317,14 @@ fn reproduce_runs_every_variant_for_each_seed() {
             );
         }
     }
-    // The comparison of the figures issue: one summary row per variant, each over 2 seeds.
+    // The comparison of the figures issue: one summary row per (variant, encoder), each
+    // over 2 seeds.
     let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
-    assert_eq!(summary.lines().count(), 1 + 4, "{summary}");
+    assert_eq!(summary.lines().count(), 1 + names.len(), "{summary}");
+    assert!(
+        summary.contains("\npretrained,lstm-thesis-code,2,"),
+        "{summary}"
+    );
     assert!(
         summary
             .lines()

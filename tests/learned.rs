@@ -208,7 +208,7 @@ fn recurrent(dir: &Path, encoder: &str, extra: &[&str]) {
 #[test]
 fn recurrent_encoders_repeat_exactly_and_encode_their_archives() {
     let t = tempfile::tempdir().unwrap();
-    for encoder in ["lstm", "gru", "seq2seq"] {
+    for encoder in ["lstm", "gru", "seq2seq", "lstm-thesis-code"] {
         let one = t.path().join(format!("{encoder}-1"));
         let two = t.path().join(format!("{encoder}-2"));
         recurrent(&one, encoder, &["--threads", "1"]);

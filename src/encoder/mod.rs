@@ -137,7 +137,7 @@ impl Shape {
 
     /// `lstm-thesis-code`'s front end: its logits are every (x, y) pair of the decode grid
     /// but the last, as the thesis code's 71 288 = 267² − 1.
-    fn thesis_code(&self) -> thesis_code::ThesisCode {
+    pub(crate) fn thesis_code(&self) -> thesis_code::ThesisCode {
         let decode_levels = (2.0 / self.quantisation + 1e-9).floor() as usize + 1;
         thesis_code::ThesisCode {
             hidden: self.hidden,
@@ -147,7 +147,7 @@ impl Shape {
         }
     }
 
-    fn frontend(&self, kind: EncoderKind) -> Frontend {
+    pub(crate) fn frontend(&self, kind: EncoderKind) -> Frontend {
         Frontend {
             cell: if kind == EncoderKind::Gru {
                 Cell::Gru

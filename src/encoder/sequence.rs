@@ -34,15 +34,6 @@ impl RecurrentAe {
     fn split<'p>(&self, p: &'p [f64]) -> (&'p [f64], &'p [f64]) {
         p.split_at(self.frontend.parameter_count())
     }
-
-    /// The front end's output and the autoencoder's trace over it.
-    fn run(&self, p: &[f64], input: &[f64]) -> (super::recurrent::FrontendTrace, Trace) {
-        let (pf, pa) = self.split(p);
-        let front = self.frontend.forward(pf, input);
-        let mut tr = Trace::default();
-        network::forward(pa, &front.output, &mut tr);
-        (front, tr)
-    }
 }
 
 impl Network for RecurrentAe {
@@ -61,8 +52,8 @@ impl Network for RecurrentAe {
     }
 
     fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let (_, tr) = self.run(p, input);
-        (tr.latent.clone(), tr.output.clone())
+        let mut one = self.forward_batch(p, &[input]);
+        one.pop().expect("one result per input")
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
@@ -123,15 +114,7 @@ impl Network for RecurrentAe {
         weight: f64,
         grads: &mut [f64],
     ) -> f64 {
-        let (front, tr) = self.run(p, input);
-        let (pf, pa) = self.split(p);
-        let (gf, ga) = grads.split_at_mut(pf.len());
-        // The autoencoder reconstructs the true trajectory from the front end's values.
-        let d_out = squared_error_gradient(&tr.output, target, weight);
-        let mut d_front = vec![0.0; INPUT];
-        network::backward_output(pa, &tr, &d_out, ga, Some(&mut d_front));
-        self.frontend.backward(pf, &front, &d_front, gf);
-        squared_error(&tr.output, target)
+        self.gradient_batch(p, &[input], &[target], weight, grads)
     }
 }
 
@@ -155,8 +138,8 @@ impl Network for Seq2seqAe {
     }
 
     fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let tr = self.net.forward(p, input);
-        (tr.latent.clone(), tr.output.clone())
+        let mut one = self.forward_batch(p, &[input]);
+        one.pop().expect("one result per input")
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
@@ -199,10 +182,7 @@ impl Network for Seq2seqAe {
         weight: f64,
         grads: &mut [f64],
     ) -> f64 {
-        let tr = self.net.forward(p, input);
-        let d_out = squared_error_gradient(&tr.output, target, weight);
-        self.net.backward(p, &tr, &d_out, grads);
-        squared_error(&tr.output, target)
+        self.gradient_batch(p, &[input], &[target], weight, grads)
     }
 }
 
@@ -326,6 +306,65 @@ mod tests {
         assert_eq!(
             net.forward(&p, &trajectory(0.4, 0.6)).0,
             net.encode(&p, &trajectory(0.4, 0.6))
+        );
+    }
+
+    #[test]
+    fn training_changes_the_lstm_front_end_but_never_the_thesis_codes() {
+        use crate::encoder::model::Model;
+        use crate::encoder::train::{train, Procedure, TrainingConfig};
+        use crate::encoder::{EncoderKind, Shape};
+        use crate::task::Layout;
+        let raw: Vec<Vec<f64>> = (0..40)
+            .map(|i| trajectory(0.2 + 0.02 * i as f64, 0.9 - 0.015 * i as f64))
+            .collect();
+        let data: Vec<&[f64]> = raw.iter().map(Vec::as_slice).collect();
+        let shape = Shape {
+            hidden: 8,
+            ..Shape::default()
+        };
+        let config = TrainingConfig {
+            epochs: 3,
+            batch_size: 4,
+            ..TrainingConfig::preset(Procedure::Thesis)
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let model = |kind, rng: &mut ChaCha8Rng| {
+            Model::initial(kind, &shape, Layout::Blocks, rng, data.iter().copied())
+        };
+
+        // `lstm`: the gradient reaches the LSTM, whose weights move.
+        let mut lstm = model(EncoderKind::Lstm, &mut rng);
+        let before = lstm.parameters.clone();
+        let report = train(&mut lstm, &data, &config, false, &mut rng);
+        assert!(report.abandoned.is_none());
+        let front = shape.frontend(EncoderKind::Lstm).parameter_count();
+        let moved = (0..front)
+            .filter(|&i| lstm.parameters[i] != before[i])
+            .count();
+        assert!(moved > front / 2, "{moved} of {front} LSTM weights moved");
+
+        // `lstm-thesis-code`: the autoencoder learns, the LSTM behind the argmax does not.
+        let mut thesis = model(EncoderKind::LstmThesisCode, &mut rng);
+        let net = ThesisCodeAe::shared(&shape.thesis_code(), thesis.frozen_seed);
+        let lstm_before = net.frozen.lstm_parameters().to_vec();
+        let scaled: Vec<Vec<f64>> = data.iter().map(|t| thesis.scaler.scale(t)).collect();
+        let refs: Vec<&[f64]> = scaled.iter().map(Vec::as_slice).collect();
+        let decoded_before = net.prepare(&thesis.parameters, &refs);
+        let ae_before = thesis.parameters.clone();
+        train(&mut thesis, &data, &config, false, &mut rng);
+        assert_eq!(thesis.parameters.len(), network::PARAMETERS);
+        assert_ne!(thesis.parameters, ae_before);
+        let after = ThesisCodeAe::shared(&shape.thesis_code(), thesis.frozen_seed);
+        assert_eq!(after.frozen.lstm_parameters(), lstm_before.as_slice());
+        // The front end still computes the same function: same decoded inputs.
+        assert_eq!(after.prepare(&thesis.parameters, &refs), decoded_before);
+        // A training of the thesis code cannot move its LSTM, whatever the data: the
+        // decoded values are piecewise constant in the trajectory (tokens, argmax).
+        let nudged: Vec<f64> = refs[0].iter().map(|v| v + 1e-9).collect();
+        assert_eq!(
+            after.prepare(&thesis.parameters, &[&nudged]),
+            vec![decoded_before[0].clone()]
         );
     }
 }
