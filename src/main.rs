@@ -167,7 +167,7 @@ struct SettingsArgs {
     /// preset).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Task to search.
+    /// Task to search [default: ballistic; air-hockey defaults to 1000 generations of 128].
     #[arg(long)]
     task: Option<TaskName>,
     /// How behaviour descriptors are obtained [default: handcoded].
@@ -204,13 +204,13 @@ struct SettingsArgs {
     /// Curiosity wheel weights [default: the preset's].
     #[arg(long)]
     curiosity: Option<Weights>,
-    /// Encoder of the learned variants [default: ae].
+    /// Encoder of the learned variants [default: ae for ballistic, mlp for air-hockey].
     #[arg(long)]
     encoder: Option<EncoderKind>,
-    /// Encoder training epoch cap E [default: 500].
+    /// Encoder training epoch cap E [default: 500; 100 for the recurrent encoders].
     #[arg(long, value_name = "E")]
     epochs: Option<i64>,
-    /// Samples per optimiser step of the thesis training procedure [default: 1].
+    /// Samples per optimiser step of the thesis training procedure [default: 1; 32 for lstm, gru, seq2seq].
     #[arg(long, value_name = "B")]
     batch_size: Option<i64>,
     /// Any other setting, as KEY=VALUE in TOML syntax (repeatable), e.g.

@@ -319,7 +319,13 @@ fn a_killed_learned_run_resumes_to_identical_files() {
     }
     let _ = child.kill();
     child.wait().unwrap();
-    run_ok(&["resume", dir.to_str().unwrap(), "-q"]);
+    let resumed = run_ok(&["resume", dir.to_str().unwrap(), "-q"]);
+    // It continued from a checkpoint (with the model in it), not from scratch.
+    let stderr = String::from_utf8_lossy(&resumed.stderr);
+    assert!(
+        !stderr.contains("no usable checkpoint") && !stderr.contains("warning"),
+        "{stderr}"
+    );
     for name in [
         "archive.csv",
         "model-20.json",

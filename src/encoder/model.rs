@@ -73,13 +73,10 @@ pub struct Model {
     pub shape: Shape,
     pub parameters: Vec<f64>,
     pub scaler: Scaler,
-    /// Seed of the frozen weights of `lstm-thesis-code` (0 and absent for the others).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    /// Seed of the frozen weights of `lstm-thesis-code` (0 for the others; absent in
+    /// files of earlier versions).
+    #[serde(default)]
     pub frozen_seed: u64,
-}
-
-fn is_zero(v: &u64) -> bool {
-    *v == 0
 }
 
 /// The descriptor of a trajectory and how well it was reconstructed.
