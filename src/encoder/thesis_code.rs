@@ -44,6 +44,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::network::dot;
+
 /// Hidden units of the thesis code's LSTM.
 pub const HIDDEN: usize = 128;
 /// Grid step of the tokens fed to the LSTM (the thesis code's 0.075, spec section 11).
@@ -191,24 +193,6 @@ impl ThesisCode {
     pub fn lstm_parameter_count(&self) -> usize {
         4 * self.hidden * (self.hidden + 2)
     }
-}
-
-/// The dot product in the one fixed order every `f64` logit uses: four interleaved partial
-/// sums, combined as (s0 + s1) + (s2 + s3), then the tail in order.
-pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut s = [0.0; 4];
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .fold(0.0, |acc, (x, y)| acc + x * y);
-    for (x, y) in ca.zip(cb) {
-        for k in 0..4 {
-            s[k] += x[k] * y[k];
-        }
-    }
-    (s[0] + s[1]) + (s[2] + s[3]) + tail
 }
 
 /// Adds `bias` to `logits` and returns their maximum, in 16 independent lanes so that it

@@ -68,6 +68,15 @@ fn time_run(config: &Config, options: &BenchOptions) -> Result<(f64, usize)> {
     Ok((median(times), size))
 }
 
+/// One timed run of a configuration (the long runs are not repeated).
+fn time_once(config: &Config, options: &BenchOptions) -> Result<(f64, usize)> {
+    let once = BenchOptions {
+        repeats: 1,
+        ..options.clone()
+    };
+    time_run(config, &once)
+}
+
 /// Nearest-two queries per second through the index and by brute force, over `n` points.
 fn index_throughput(n: usize) -> (f64, f64) {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -235,13 +244,7 @@ fn air_hockey(options: &BenchOptions) -> Result<()> {
         parallel / single
     );
     reference_points(&config)?;
-    let (secs, size) = time_run(
-        &config,
-        &BenchOptions {
-            repeats: 1,
-            ..options.clone()
-        },
-    )?;
+    let (secs, size) = time_once(&config, options)?;
     println!(
         "hand-coded air-hockey run, {} generations x {} offspring: {secs:.1} s, final archive {size}",
         config.generations, config.offspring
@@ -255,13 +258,7 @@ fn learned_run(options: &BenchOptions) -> Result<()> {
         generations: options.generations,
         ..Config::preset(Preset::Thesis, Variant::Incremental)
     };
-    let (secs, size) = time_run(
-        &config,
-        &BenchOptions {
-            repeats: 1,
-            ..options.clone()
-        },
-    )?;
+    let (secs, size) = time_once(&config, options)?;
     println!(
         "incremental thesis run, {} generations x {} offspring, default settings: {secs:.1} s, final archive {size}",
         config.generations, config.offspring
