@@ -172,6 +172,47 @@ fn sigint_saves_and_says_how_to_resume() {
 }
 
 #[test]
+fn a_live_run_directory_is_refused_to_a_second_process() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("live");
+    let d = dir.to_str().unwrap();
+    // Far more generations than the test lasts: the run is live until it is killed.
+    let mut child = spawn(&[
+        "run",
+        "--generations",
+        "10000000",
+        "--checkpoint-every",
+        "10000000",
+        "-q",
+        "--out",
+        d,
+    ]);
+    wait_for_checkpoints(&mut child, &dir, 1);
+    assert!(child.try_wait().unwrap().is_none(), "the run ended early");
+    let before = checkpoints(&dir);
+    let expected = format!(
+        "error: run directory {d} is in use by another aurora process (pid {}); wait for it to finish or stop it, then try again",
+        child.id()
+    );
+    for args in [
+        vec!["resume", d, "-q"],
+        vec!["run", "--force", "-q", "--out", d],
+    ] {
+        let out = command(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "aurora {args:?}");
+        assert_eq!(String::from_utf8_lossy(&out.stderr).trim(), expected);
+    }
+    // Nothing of the live run was touched.
+    assert_eq!(checkpoints(&dir), before);
+    assert!(common::read(&dir, "config.toml").contains("generations = 10000000"));
+    let _ = child.kill(); // SIGKILL: the lock goes with the process.
+    child.wait().unwrap();
+    run_ok(&["run", "--force", "-q", "--generations", "20", "--out", d]);
+    assert!(common::read(&dir, "config.toml").contains("generations = 20"));
+    assert!(dir.join("archive.csv").exists());
+}
+
+#[test]
 fn corrupt_checkpoints_fall_back_and_foreign_versions_are_refused() {
     let t = tempfile::tempdir().unwrap();
     let expected = fingerprint(&reference_run(t.path()));

@@ -7,6 +7,7 @@ pub mod output;
 pub mod sweep;
 
 pub mod checkpoint;
+pub mod lock;
 
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
@@ -21,6 +22,7 @@ use crate::search::{GenerationStats, Search, TrainingEvent};
 use crate::UsageError;
 use checkpoint::Checkpoint;
 use config::Config;
+use lock::{RunLock, LOCK_FILE};
 use output::{archive_csv, atomic_write, metrics_csv, training_csv, GenerationRecord};
 
 /// How a run is carried out (none of it changes the results).
@@ -116,9 +118,11 @@ pub fn enum_name<T: serde::Serialize>(v: &T) -> String {
         .unwrap_or_default()
 }
 
-/// Makes `dir` ready to hold a new run, refusing to touch existing results unless `force`
-/// is given, and even then only a directory that holds a run.
-fn prepare_run_dir(dir: &Path, force: bool) -> Result<()> {
+/// Makes `dir` ready to hold a new run and locks it, refusing to touch existing results
+/// unless `force` is given, and even then only a directory that holds a run and that no live
+/// process is writing.
+fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
+    let mut holds_files = false;
     if dir.exists() {
         anyhow::ensure!(
             dir.is_dir(),
@@ -127,8 +131,9 @@ fn prepare_run_dir(dir: &Path, force: bool) -> Result<()> {
                 dir.display()
             ))
         );
-        let empty = std::fs::read_dir(dir)?.next().is_none();
-        if !empty {
+        // A lock file alone is what a run killed before writing its config leaves.
+        holds_files = entries_but_lock(dir)?.next().is_some();
+        if holds_files {
             if !force {
                 return Err(UsageError(format!(
                     "run directory {} already exists; pass --force to overwrite it or choose another --out",
@@ -143,11 +148,32 @@ fn prepare_run_dir(dir: &Path, force: bool) -> Result<()> {
                 ))
                 .into());
             }
-            std::fs::remove_dir_all(dir)
-                .with_context(|| format!("cannot clear {}", dir.display()))?;
         }
     }
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let lock = RunLock::acquire(dir)?;
+    if holds_files {
+        // The lock file stays: removing it would let a later process lock a new file
+        // while this one still holds the old.
+        for entry in entries_but_lock(dir)? {
+            let path = entry.path();
+            if path.is_dir() {
+                std::fs::remove_dir_all(&path)
+            } else {
+                std::fs::remove_file(&path)
+            }
+            .with_context(|| format!("cannot clear {}", path.display()))?;
+        }
+    }
+    Ok(lock)
+}
+
+/// The entries of `dir` other than its lock file.
+fn entries_but_lock(dir: &Path) -> Result<impl Iterator<Item = std::fs::DirEntry>> {
+    let entries: Vec<_> = std::fs::read_dir(dir)
+        .and_then(|d| d.collect::<std::io::Result<Vec<_>>>())
+        .with_context(|| format!("cannot list {}", dir.display()))?;
+    Ok(entries.into_iter().filter(|e| e.file_name() != LOCK_FILE))
 }
 
 /// The reference distribution of a configuration, from the cache when possible.
@@ -223,7 +249,7 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
         .out
         .clone()
         .unwrap_or_else(|| default_run_dir(config));
-    prepare_run_dir(&dir, options.force)?;
+    let _lock = prepare_run_dir(&dir, options.force)?;
     atomic_write(&dir.join("config.toml"), config.to_toml().as_bytes())?;
     let reference = reference_histogram(config, &dir)?;
     let pool = worker_pool(options.threads)?;
@@ -250,6 +276,7 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
         ))
         .into());
     }
+    let _lock = RunLock::acquire(dir)?;
     if is_complete(dir) {
         return Ok(None);
     }
