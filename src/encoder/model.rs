@@ -123,16 +123,26 @@ impl Model {
         self.encode(trajectory).latent
     }
 
-    /// Latent code and reconstruction error of a raw trajectory, in one forward pass.
+    /// Latent code and reconstruction error of a raw trajectory, in one forward pass. Builds
+    /// the network on each call: for many trajectories use [`Model::encoder`].
     pub fn encode(&self, trajectory: &[f64]) -> Encoding {
+        self.encoder()(trajectory)
+    }
+
+    /// [`Model::encode`] with the network built once, for many trajectories (in parallel if
+    /// wanted). For `lstm-thesis-code` the network holds the frozen front end and its
+    /// prefix cache, which live as long as some network uses them.
+    pub fn encoder(&self) -> impl Fn(&[f64]) -> Encoding + Sync + '_ {
         let network = self.network();
-        let mut codes = Self::encode_with(
-            network.as_ref(),
-            &self.parameters,
-            &self.scaler,
-            &[trajectory],
-        );
-        codes.pop().expect("one encoding per trajectory")
+        move |trajectory| {
+            let mut codes = Self::encode_with(
+                network.as_ref(),
+                &self.parameters,
+                &self.scaler,
+                &[trajectory],
+            );
+            codes.pop().expect("one encoding per trajectory")
+        }
     }
 
     /// [`Model::encode`] of many trajectories with the network already built; each result

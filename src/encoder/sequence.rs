@@ -14,7 +14,7 @@
 //! Parameters are the front end's (see [`super::recurrent::Frontend::tensors`]) followed by
 //! the autoencoder's for `lstm` / `gru`, and [`super::recurrent::Seq2seq`]'s for `seq2seq`.
 
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, Weak};
 
 use rand::RngCore;
 
@@ -195,20 +195,25 @@ pub struct ThesisCodeAe {
 }
 
 impl ThesisCodeAe {
-    /// The front end of `spec` drawn from `seed`, shared by every model of this process
-    /// with the same two: it is 9.1 million weights and the cache of decoded prefixes, so
-    /// it is built once, not every time a model is used.
+    /// The front end of `spec` drawn from `seed`, shared by every network of this process
+    /// with the same two that is still alive: it is 9.1 million weights and the cache of
+    /// decoded prefixes, so a run builds it once and keeps a network for as long as it
+    /// lasts. The registry holds only weak references, so a front end is freed with the last
+    /// network that uses it (a sweep of many seeds holds one per live run, not one per
+    /// seed).
     pub fn shared(spec: &ThesisCode, seed: u64) -> Self {
-        static BUILT: Mutex<Vec<(ThesisCode, u64, Arc<Frozen>)>> = Mutex::new(Vec::new());
+        static BUILT: Mutex<Vec<(ThesisCode, u64, Weak<Frozen>)>> = Mutex::new(Vec::new());
         let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
-        let frozen = match built.iter().find(|(s, k, _)| s == spec && *k == seed) {
-            Some((_, _, f)) => Arc::clone(f),
-            None => {
-                let f = Arc::new(Frozen::new(spec, seed));
-                built.push((spec.clone(), seed, Arc::clone(&f)));
-                f
-            }
-        };
+        built.retain(|(_, _, f)| f.strong_count() > 0);
+        let live = built
+            .iter()
+            .find(|(s, k, _)| s == spec && *k == seed)
+            .and_then(|(_, _, f)| f.upgrade());
+        let frozen = live.unwrap_or_else(|| {
+            let f = Arc::new(Frozen::new(spec, seed));
+            built.push((spec.clone(), seed, Arc::downgrade(&f)));
+            f
+        });
         Self { frozen }
     }
 }
@@ -306,6 +311,36 @@ mod tests {
         assert_eq!(
             net.forward(&p, &trajectory(0.4, 0.6)).0,
             net.encode(&p, &trajectory(0.4, 0.6))
+        );
+    }
+
+    #[test]
+    fn a_front_end_is_shared_while_in_use_and_freed_after() {
+        let spec = crate::encoder::Shape {
+            hidden: 8,
+            ..Default::default()
+        }
+        .thesis_code();
+        // Seeds no other test draws (frozen seeds are odd).
+        let seed = 0x5eed_0001;
+        let a = ThesisCodeAe::shared(&spec, seed);
+        let b = ThesisCodeAe::shared(&spec, seed);
+        assert!(Arc::ptr_eq(&a.frozen, &b.frozen));
+        let other = ThesisCodeAe::shared(&spec, seed + 2);
+        assert!(!Arc::ptr_eq(&a.frozen, &other.frozen));
+        let weak = Arc::downgrade(&a.frozen);
+        drop(b);
+        assert!(
+            weak.upgrade().is_some(),
+            "freed while a network still uses it"
+        );
+        drop(a);
+        assert!(weak.upgrade().is_none(), "kept after its last network went");
+        // Built again on demand: the same weights, from the seed.
+        let again = ThesisCodeAe::shared(&spec, seed);
+        assert_eq!(
+            again.frozen.lstm_parameters(),
+            Frozen::new(&spec, seed).lstm_parameters()
         );
     }
 

@@ -188,11 +188,11 @@ pub fn latent_fill(dir: &Path, per_gene: usize) -> Result<LatentFill> {
         per_gene * per_gene
     };
     let grid = task.design(size, run.config.seed);
-    let model = &run.model;
+    let encode = run.model.encoder();
     let codes: Vec<[f64; 2]> = grid
         .par_iter()
         .filter_map(|genes| task.evaluate(genes))
-        .map(|evaluation| plane(&model.describe(&evaluation.sensory)))
+        .map(|evaluation| plane(&encode(&evaluation.sensory).latent))
         .collect();
     let bounding_box = BoundingBox::of(&codes).with_context(|| {
         format!(
@@ -372,11 +372,11 @@ pub fn shuffle_test(dir: &Path, samples: usize, seed: u64) -> Result<ShuffleTest
             Ok((member, evaluation.sensory))
         })
         .collect::<Result<Vec<_>>>()?;
-    let model = &run.model;
+    let encode = run.model.encoder();
     let mut test = shuffle_with(
         &trajectories,
         &archive.descriptor,
-        |t| plane(&model.describe(t)),
+        |t| plane(&encode(t).latent),
         &mut rng,
     )
     .with_context(|| format!("shuffle test of {}", dir.display()))?;

@@ -16,6 +16,7 @@ use crate::archive::{Archive, Batch, Individual, Outcome};
 use crate::descriptor::{describer, Describer, Variant};
 use crate::encoder::model::Model;
 use crate::encoder::train::{train, TrainingReport};
+use crate::encoder::Network;
 use crate::experiment::config::{Config, Initialisation};
 use crate::metrics::{Coverage, GroundTruthHistogram};
 use crate::task::Task;
@@ -61,6 +62,10 @@ pub struct Search<'a> {
     /// The fixed describer, or `None` for a learned variant (which describes with `model`).
     describer: Option<Box<dyn Describer + 'a>>,
     model: Option<Model>,
+    /// The network of `model`, built once for the run: for `lstm-thesis-code` it keeps the
+    /// frozen front end and its prefix cache alive from one generation (and training) to
+    /// the next.
+    network: Option<Box<dyn Network>>,
     /// Trainings not yet handed to the run directory.
     trainings: Vec<TrainingEvent>,
     pool: &'a rayon::ThreadPool,
@@ -122,6 +127,7 @@ impl<'a> Search<'a> {
         search.rng = state.rng;
         search.archive.threshold = state.threshold;
         search.model = state.model.map(Cow::into_owned);
+        search.network = search.model.as_ref().map(Model::network);
         for member in state.members.into_owned() {
             search.archive.push_unchecked(member);
         }
@@ -173,6 +179,7 @@ impl<'a> Search<'a> {
             task,
             describer,
             model: None,
+            network: None,
             trainings: Vec::new(),
             pool,
             reference,
@@ -269,7 +276,8 @@ impl<'a> Search<'a> {
         self.record_training(report, None);
     }
 
-    /// A freshly initialised encoder with its scaler fitted on `data`.
+    /// A freshly initialised encoder with its scaler fitted on `data`; builds the run's
+    /// network for it.
     fn initial_model(&mut self, data: &[&[f64]]) -> Model {
         let kind = self
             .config
@@ -277,7 +285,9 @@ impl<'a> Search<'a> {
             .expect("a learned variant has an encoder");
         let layout = self.task.sensory_layout();
         let shape = &self.config.network;
-        Model::initial(kind, shape, layout, &mut self.rng, data.iter().copied())
+        let model = Model::initial(kind, shape, layout, &mut self.rng, data.iter().copied());
+        self.network = Some(model.network());
+        model
     }
 
     /// Queues a training (just finished, its model in place) for the run directory.
@@ -300,8 +310,10 @@ impl<'a> Search<'a> {
                 None
             }
             (None, Some(model)) => {
-                let network = model.network();
-                let network = network.as_ref();
+                let network = self
+                    .network
+                    .as_deref()
+                    .expect("a learned variant has its network with its model");
                 // Fixed chunks (a network may batch within one); each encoding depends only
                 // on its own trajectory, so neither the chunks nor the threads change it.
                 let encodings: Vec<_> = self.pool.install(|| {
