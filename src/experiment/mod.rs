@@ -157,7 +157,8 @@ fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
         // while this one still holds the old.
         for entry in entries_but_lock(dir)? {
             let path = entry.path();
-            if path.is_dir() {
+            // A link is removed, never followed.
+            if entry.file_type().is_ok_and(|t| t.is_dir()) {
                 std::fs::remove_dir_all(&path)
             } else {
                 std::fs::remove_file(&path)
@@ -275,6 +276,11 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
             dir.display()
         ))
         .into());
+    }
+    // Checked before locking too, so that a complete run in a read-only folder needs no
+    // lock file, and again after, since a live run may have just completed.
+    if is_complete(dir) {
+        return Ok(None);
     }
     let _lock = RunLock::acquire(dir)?;
     if is_complete(dir) {
