@@ -97,6 +97,19 @@ impl Model {
         rng: &mut dyn RngCore,
         data: impl IntoIterator<Item = &'a [f64]>,
     ) -> Self {
+        Self::initial_with_network(kind, shape, layout, rng, data).0
+    }
+
+    /// [`Model::initial`] and the network it was drawn for ([`Model::network`]), built once:
+    /// for a caller that keeps the network, `lstm-thesis-code`'s front end is not built
+    /// twice.
+    pub fn initial_with_network<'a>(
+        kind: EncoderKind,
+        shape: &Shape,
+        layout: Layout,
+        rng: &mut dyn RngCore,
+        data: impl IntoIterator<Item = &'a [f64]>,
+    ) -> (Self, Box<dyn Network>) {
         // Only the thesis-code front end draws a seed, so the other encoders' random
         // streams are what they were before it existed.
         let frozen_seed = if kind == EncoderKind::LstmThesisCode {
@@ -104,13 +117,15 @@ impl Model {
         } else {
             0
         };
-        Self {
+        let network = shape.build(kind, frozen_seed);
+        let model = Self {
             network: kind,
             shape: shape.clone(),
-            parameters: shape.build(kind, frozen_seed).initial_parameters(rng),
+            parameters: network.initial_parameters(rng),
             scaler: Scaler::fit(layout, data),
             frozen_seed,
-        }
+        };
+        (model, network)
     }
 
     /// The network these parameters belong to.

@@ -285,8 +285,9 @@ impl<'a> Search<'a> {
             .expect("a learned variant has an encoder");
         let layout = self.task.sensory_layout();
         let shape = &self.config.network;
-        let model = Model::initial(kind, shape, layout, &mut self.rng, data.iter().copied());
-        self.network = Some(model.network());
+        let (model, network) =
+            Model::initial_with_network(kind, shape, layout, &mut self.rng, data.iter().copied());
+        self.network = Some(network);
         model
     }
 
