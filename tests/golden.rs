@@ -1,0 +1,229 @@
+//! Golden runs: short runs of every variant and encoder whose `archive.csv` and `metrics.csv`
+//! (less the wall-clock `seconds` column) must stay byte-identical to the files in
+//! `tests/golden/`, which the binary of commit 66c449f wrote, before the search became an
+//! ask/tell library core. A change that alters any result fails here.
+//!
+//! `AURORA_BLESS=1 cargo test --release --test golden` rewrites the files from the current
+//! binary; do that only for a change of results an issue asks for, and say so in its note.
+
+use std::path::{Path, PathBuf};
+
+mod common;
+use common::{read, run_ok, without_seconds};
+
+/// Each case: its folder under `tests/golden/` and the flags of `aurora run`.
+const CASES: &[(&str, &[&str])] = &[
+    ("handcoded-thesis", &["--generations", "60"]),
+    (
+        "genotype-cully2019",
+        &[
+            "--variant",
+            "genotype",
+            "--preset",
+            "cully2019",
+            "--generations",
+            "40",
+        ],
+    ),
+    (
+        "csc-handcoded",
+        &[
+            "--generations",
+            "40",
+            "--threshold-rule",
+            "csc",
+            "--set",
+            "csc_target=150",
+        ],
+    ),
+    (
+        "incremental-ae-thesis",
+        &[
+            "--variant",
+            "incremental",
+            "--generations",
+            "30",
+            "--epochs",
+            "20",
+            "--set",
+            "retrain_after=[10, 20]",
+        ],
+    ),
+    (
+        "incremental-ae-cully2019",
+        &[
+            "--variant",
+            "incremental",
+            "--preset",
+            "cully2019",
+            "--generations",
+            "12",
+            "--set",
+            "retrain_after=[1, 6]",
+            "--set",
+            "training.max_epochs=30",
+        ],
+    ),
+    (
+        "pretrained-mlp",
+        &[
+            "--variant",
+            "pretrained",
+            "--encoder",
+            "mlp",
+            "--generations",
+            "20",
+            "--epochs",
+            "10",
+            "--set",
+            "pretrain_grid=20",
+        ],
+    ),
+    (
+        "incremental-lstm",
+        &[
+            "--variant",
+            "incremental",
+            "--encoder",
+            "lstm",
+            "--generations",
+            "12",
+            "--epochs",
+            "3",
+            "--set",
+            "retrain_after=[6]",
+            "--set",
+            "network.hidden=6",
+        ],
+    ),
+    (
+        "incremental-gru",
+        &[
+            "--variant",
+            "incremental",
+            "--encoder",
+            "gru",
+            "--generations",
+            "12",
+            "--epochs",
+            "3",
+            "--set",
+            "retrain_after=[6]",
+            "--set",
+            "network.hidden=6",
+        ],
+    ),
+    (
+        "pretrained-seq2seq",
+        &[
+            "--variant",
+            "pretrained",
+            "--encoder",
+            "seq2seq",
+            "--generations",
+            "10",
+            "--epochs",
+            "3",
+            "--set",
+            "pretrain_grid=12",
+            "--set",
+            "network.hidden=6",
+            "--set",
+            "network.latent=3",
+        ],
+    ),
+    (
+        "incremental-lstm-thesis-code",
+        &[
+            "--variant",
+            "incremental",
+            "--encoder",
+            "lstm-thesis-code",
+            "--generations",
+            "8",
+            "--epochs",
+            "3",
+            "--set",
+            "retrain_after=[4]",
+            "--set",
+            "network.hidden=6",
+        ],
+    ),
+    (
+        "air-hockey-handcoded",
+        &[
+            "--task",
+            "air-hockey",
+            "--generations",
+            "15",
+            "--set",
+            "reference_grid=400",
+        ],
+    ),
+    (
+        "air-hockey-incremental-mlp",
+        &[
+            "--task",
+            "air-hockey",
+            "--variant",
+            "incremental",
+            "--generations",
+            "8",
+            "--epochs",
+            "10",
+            "--set",
+            "retrain_after=[4]",
+            "--set",
+            "reference_grid=400",
+        ],
+    ),
+];
+
+fn golden_dir(case: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/golden")
+        .join(case)
+}
+
+/// `metrics.csv` without its `seconds` column.
+fn metrics_without_seconds(dir: &Path) -> String {
+    read(dir, "metrics.csv")
+        .lines()
+        .map(|l| without_seconds(l) + "\n")
+        .collect()
+}
+
+#[test]
+fn every_variant_and_encoder_matches_its_golden_run() {
+    let bless = std::env::var_os("AURORA_BLESS").is_some();
+    let t = tempfile::tempdir().unwrap();
+    for (case, flags) in CASES {
+        let out = t.path().join(case);
+        let mut args = vec![
+            "run",
+            "-q",
+            "--threads",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(flags);
+        run_ok(&args);
+        let got = [
+            ("archive.csv", read(&out, "archive.csv")),
+            ("metrics.csv", metrics_without_seconds(&out)),
+        ];
+        let golden = golden_dir(case);
+        for (name, text) in got {
+            if bless {
+                std::fs::create_dir_all(&golden).unwrap();
+                std::fs::write(golden.join(name), &text).unwrap();
+            } else {
+                assert!(
+                    read(&golden, name) == text,
+                    "{case}: {name} differs from tests/golden/{case}/{name}"
+                );
+            }
+        }
+    }
+}
