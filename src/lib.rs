@@ -10,6 +10,7 @@ pub mod archive;
 pub mod descriptor;
 pub mod encoder;
 pub mod experiment;
+pub mod files;
 pub mod metrics;
 pub mod plot;
 pub mod search;

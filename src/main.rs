@@ -1,22 +1,23 @@
 //! The `aurora` command line: a thin layer over the library's experiment runner.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 
 use aurora::archive::threshold::ThresholdRule;
 use aurora::archive::{Batch, Rule};
-use aurora::descriptor::{EncoderKind, Variant};
+use aurora::descriptor::Variant;
 use aurora::encoder::model::Model;
+use aurora::encoder::EncoderKind;
 use aurora::experiment::bench::{bench, BenchOptions, Suite};
-use aurora::experiment::config::{merge, one_line, read_table, Config, Preset, TaskName};
-use aurora::experiment::output::atomic_write;
+use aurora::experiment::config::{merge, read_table, Config, Preset, TaskName};
 use aurora::experiment::sweep::Sweep;
 use aurora::experiment::{
-    enum_name, install_interrupt_handler, reference_points, resume, run, Interrupted, RunOptions,
+    install_interrupt_handler, reference_points, resume, run, Interrupted, RunOptions,
 };
+use aurora::files::{atomic_write, enum_name, one_line};
 use aurora::metrics::reference;
 use aurora::search::curiosity::Weights;
 use aurora::UsageError;
@@ -154,9 +155,18 @@ impl ExecArgs {
             threads: self.threads,
             checkpoint_every: self.checkpoint_every,
             keep_checkpoints: self.keep_checkpoints,
-            figures: !self.no_figures,
             ..RunOptions::default()
         }
+    }
+
+    /// Draws a completed run's figures unless `--no-figures` was given.
+    fn figures(&self, dir: &Path) -> Result<()> {
+        if !self.no_figures {
+            aurora::plot::draw_run(dir).context(
+                "the run is complete, but its figures failed (redraw them with `aurora plot`)",
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -416,7 +426,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             let s = &args.settings;
             let config = Config::resolve(s.config.as_deref(), s.flag_table()?)?;
             install_interrupt_handler()?;
-            run(
+            let summary = run(
                 &config,
                 &RunOptions {
                     out: args.out,
@@ -424,14 +434,16 @@ fn dispatch(cli: Cli) -> Result<()> {
                     ..args.exec.options()
                 },
             )?;
+            args.exec.figures(&summary.dir)?;
         }
         Command::Resume(args) => {
             install_interrupt_handler()?;
-            if resume(&args.dir, &args.exec.options())?.is_none() {
-                println!(
+            match resume(&args.dir, &args.exec.options())? {
+                Some(summary) => args.exec.figures(&summary.dir)?,
+                None => println!(
                     "{} is already complete; nothing to resume",
                     args.dir.display()
-                );
+                ),
             }
         }
         Command::Sweep(args) => {
@@ -439,7 +451,9 @@ fn dispatch(cli: Cli) -> Result<()> {
             install_interrupt_handler()?;
             std::fs::create_dir_all(&args.out)?;
             atomic_write(&args.out.join("sweep.toml"), &std::fs::read(&args.config)?)?;
-            let dirs = sweep.execute(&args.out, args.jobs, &args.exec.options())?;
+            let dirs = sweep.execute(&args.out, args.jobs, &args.exec.options(), &|dir| {
+                args.exec.figures(dir)
+            })?;
             println!(
                 "{} runs complete in {}; `aurora compare` draws any set of them",
                 dirs.len(),
@@ -497,7 +511,9 @@ fn dispatch(cli: Cli) -> Result<()> {
                     reference_points(&sweep.runs[0].config)?.len()
                 );
             }
-            let dirs = sweep.execute(&args.out, args.jobs, &args.exec.options())?;
+            let dirs = sweep.execute(&args.out, args.jobs, &args.exec.options(), &|dir| {
+                args.exec.figures(dir)
+            })?;
             print!("{}", aurora::plot::compare(&dirs, &args.out)?);
             println!(
                 "comparison figures and summary.csv written to {}",

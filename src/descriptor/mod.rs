@@ -1,12 +1,19 @@
 //! Behaviour-descriptor variants (spec section 3): how an evaluated individual gets the
-//! descriptor the archive works on. The fixed ones implement [`Describer`]; the learned
-//! variants (`incremental`, `pretrained`) describe through an encoder model
-//! ([`crate::encoder`]) that the search trains.
+//! descriptor the archive works on. Every variant is a [`Describer`]: the fixed ones
+//! ([`Handcoded`], [`Genotype`]) only describe; the learned ones ([`learned::Learned`])
+//! also train their encoder, through the hooks the search calls at its fixed moments
+//! (before the initial population, on it, and after every generation).
 
+pub mod learned;
+
+use std::sync::Arc;
+
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::archive::Individual;
-pub use crate::encoder::EncoderKind;
+use crate::encoder::model::Model;
+use crate::encoder::train::TrainingReport;
 use crate::task::Task;
 
 /// How descriptors are obtained.
@@ -30,13 +37,57 @@ impl Variant {
     }
 }
 
+/// What a describer's training hooks may use: the search's random stream (so that a run
+/// is one stream whatever trains in it) and its worker pool.
+pub struct Context<'a> {
+    pub rng: &'a mut ChaCha8Rng,
+    pub pool: &'a rayon::ThreadPool,
+}
+
 /// Computes descriptors for a batch of evaluated individuals (all offspring of a generation
-/// in one call, so a network can batch them).
-pub trait Describer: Sync {
+/// in one call, so a network can batch them), and, for the learned variants, trains the
+/// encoder at the moments the search gives it.
+pub trait Describer: Send + Sync {
     /// Length of a descriptor.
     fn dimension(&self) -> usize;
-    /// Fills `descriptor` of every individual in `batch`.
-    fn describe(&self, batch: &mut [Individual]);
+    /// Fills `descriptor` of every individual in `batch`; returns the batch's mean
+    /// reconstruction RMSE when an encoder described it (`None` for an empty batch).
+    fn describe(&self, batch: &mut [Individual], pool: &rayon::ThreadPool) -> Option<f64>;
+    /// Genotypes to evaluate before the initial population is drawn (the `pretrained`
+    /// encoder's dataset); `None` when there are none.
+    fn dataset(&self, _task: &dyn Task) -> Option<Vec<Vec<f64>>> {
+        None
+    }
+    /// Learns from the live throws of [`Describer::dataset`] (their sensory data).
+    fn learn_dataset(&mut self, _data: &[&[f64]], _ctx: Context) -> Option<TrainingReport> {
+        None
+    }
+    /// Sees the initial population's sensory data before describing it.
+    fn learn_initial(&mut self, _data: &[&[f64]], _ctx: Context) -> Option<TrainingReport> {
+        None
+    }
+    /// Whether the initial descriptors are the ones the run keeps (so an adaptive
+    /// threshold may be set from them); `false` when the first retraining replaces them.
+    fn initial_descriptors_last(&self) -> bool {
+        true
+    }
+    /// After generation `generation`: retrains on the members' sensory data when it is
+    /// due. `Some(report)`: a training ran; unless it was abandoned, every member must be
+    /// described again and re-inserted.
+    fn after_generation(
+        &mut self,
+        _generation: u64,
+        _members: &[Individual],
+        _ctx: Context,
+    ) -> Option<TrainingReport> {
+        None
+    }
+    /// The encoder's weights and scaler (learned variants).
+    fn model(&self) -> Option<&Model> {
+        None
+    }
+    /// Continues with a saved model (a restored search).
+    fn restore(&mut self, _model: Model) {}
 }
 
 /// The ground truth as descriptor.
@@ -47,35 +98,28 @@ impl Describer for Handcoded {
         2
     }
 
-    fn describe(&self, batch: &mut [Individual]) {
+    fn describe(&self, batch: &mut [Individual], _pool: &rayon::ThreadPool) -> Option<f64> {
         for ind in batch {
             ind.descriptor = ind.evaluation.ground_truth.to_vec();
         }
+        None
     }
 }
 
 /// The genotype as descriptor, as the task defines it.
-pub struct Genotype<'a> {
-    pub task: &'a dyn Task,
+pub struct Genotype {
+    pub task: Arc<dyn Task>,
 }
 
-impl Describer for Genotype<'_> {
+impl Describer for Genotype {
     fn dimension(&self) -> usize {
         self.task.genotype_len()
     }
 
-    fn describe(&self, batch: &mut [Individual]) {
+    fn describe(&self, batch: &mut [Individual], _pool: &rayon::ThreadPool) -> Option<f64> {
         for ind in batch {
             ind.descriptor = self.task.genotype_descriptor(&ind.genes);
         }
-    }
-}
-
-/// The describer of a fixed variant; `None` for the learned ones.
-pub fn describer<'a>(variant: Variant, task: &'a dyn Task) -> Option<Box<dyn Describer + 'a>> {
-    match variant {
-        Variant::Handcoded => Some(Box::new(Handcoded)),
-        Variant::Genotype => Some(Box::new(Genotype { task })),
-        Variant::Incremental | Variant::Pretrained => None,
+        None
     }
 }

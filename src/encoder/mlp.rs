@@ -5,15 +5,17 @@
 
 use rand::{Rng, RngCore};
 
-use super::network::{dense, dense_backward, squared_error, squared_error_gradient, INPUT};
+use super::network::{dense, dense_backward, squared_error, squared_error_gradient};
 use super::Network;
 
 /// Widths of the encoder's layers before the latent; the decoder mirrors them.
 const HIDDEN: [usize; 2] = [32, 8];
 
-/// The MLP autoencoder with latent dimension `latent`.
+/// The MLP autoencoder of trajectories of `input` values (100 for the built-in tasks, any
+/// size for a caller's task) with latent dimension `latent`.
 #[derive(Clone, Copy, Debug)]
 pub struct Mlp {
+    pub input: usize,
     pub latent: usize,
 }
 
@@ -23,12 +25,12 @@ impl Mlp {
         let [a, b] = HIDDEN;
         let d = self.latent;
         [
-            (INPUT, a, true),
+            (self.input, a, true),
             (a, b, true),
             (b, d, false),
             (d, b, true),
             (b, a, true),
-            (a, INPUT, false),
+            (a, self.input, false),
         ]
     }
 
@@ -125,21 +127,38 @@ mod tests {
     fn parameter_count_by_hand() {
         // 100·32+32, 32·8+8, 8·3+3, 3·8+8, 8·32+32, 32·100+100.
         let by_hand = 3232 + 264 + 27 + 32 + 288 + 3300;
-        assert_eq!(Mlp { latent: 3 }.parameter_count(), by_hand);
+        assert_eq!(
+            Mlp {
+                input: 100,
+                latent: 3
+            }
+            .parameter_count(),
+            by_hand
+        );
+        // 75 inputs (25 steps of 3 channels): 75·32+32 and 32·75+75 at the ends.
+        let other = 2432 + 264 + 27 + 32 + 288 + 2475;
+        let net = Mlp {
+            input: 75,
+            latent: 3,
+        };
+        assert_eq!(net.parameter_count(), other);
     }
 
     #[test]
     fn a_hand_set_network_computes_relu_layers() {
         // Every kernel 0 except identity-like paths: then the output is the output bias
         // and the latent is the latent bias.
-        let net = Mlp { latent: 2 };
+        let net = Mlp {
+            input: 100,
+            latent: 2,
+        };
         let mut p = vec![0.0; net.parameter_count()];
         let latent_bias = 3232 + 264 + 16;
         p[latent_bias] = 0.7;
         p[latent_bias + 1] = -0.4;
-        let out_bias = net.parameter_count() - INPUT;
+        let out_bias = net.parameter_count() - 100;
         p[out_bias + 5] = 2.0;
-        let (z, y) = net.forward(&p, &[1.0; INPUT]);
+        let (z, y) = net.forward(&p, &[1.0; 100]);
         assert_eq!(z, vec![0.7, -0.4]);
         assert_eq!(y[5], 2.0);
         assert_eq!(y.iter().filter(|v| **v != 0.0).count(), 1);
@@ -148,9 +167,11 @@ mod tests {
     #[test]
     fn gradients_match_finite_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
-        let net = Mlp { latent: 3 };
-        let p = crate::encoder::testing::perturbed(&net, &mut rng);
-        let input: Vec<f64> = (0..INPUT).map(|_| rng.random_range(-1.0..1.0)).collect();
-        crate::encoder::testing::check_gradient(&net, &p, &input, 200);
+        for input in [100, 21] {
+            let net = Mlp { input, latent: 3 };
+            let p = crate::encoder::testing::perturbed(&net, &mut rng);
+            let input: Vec<f64> = (0..input).map(|_| rng.random_range(-1.0..1.0)).collect();
+            crate::encoder::testing::check_gradient(&net, &p, &input, 200);
+        }
     }
 }

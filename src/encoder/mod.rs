@@ -19,6 +19,8 @@ use rand::RngCore;
 use recurrent::{Cell, Frontend, Seq2seq};
 use serde::{Deserialize, Serialize};
 
+use crate::task::{SensoryShape, STEPS};
+
 /// Values in a trajectory (the networks' input and output).
 pub const INPUT: usize = network::INPUT;
 
@@ -115,7 +117,7 @@ impl Shape {
         );
         if on_ae && self.latent != network::LATENT {
             return Err(format!(
-                "the `ae` network of spec section 9 (under `ae`, `lstm` and `gru`) has a 2-D latent (network.latent = {}); use --encoder mlp or seq2seq for other dimensions",
+                "the `ae` network of spec section 9 (under `ae`, `lstm` and `gru`) has a 2-D latent (network.latent = {}); the `mlp` and `seq2seq` encoders take other dimensions",
                 self.latent
             ));
         }
@@ -166,12 +168,42 @@ impl Shape {
         }
     }
 
-    /// The network of `kind` with this shape; `frozen_seed` draws `lstm-thesis-code`'s
-    /// front end.
-    pub fn build(&self, kind: EncoderKind, frozen_seed: u64) -> Box<dyn Network> {
+    /// Whether `kind` can read trajectories of `sensory`'s shape, naming what fits when it
+    /// cannot. `mlp` sizes itself from any shape and `seq2seq` from any number of steps of
+    /// 2 channels; the section-9 network (`ae`, and `lstm`, `gru` and `lstm-thesis-code`
+    /// on top of it) is defined for the built-in tasks' 50 steps of (x, y) only.
+    pub fn fits(kind: EncoderKind, sensory: SensoryShape) -> Result<(), String> {
+        let fits = match kind {
+            EncoderKind::Mlp => !sensory.is_empty(),
+            EncoderKind::Seq2seq => sensory.channels == 2 && sensory.steps > 0,
+            EncoderKind::Ae
+            | EncoderKind::Lstm
+            | EncoderKind::Gru
+            | EncoderKind::LstmThesisCode => sensory.channels == 2 && sensory.steps == STEPS,
+        };
+        if fits {
+            return Ok(());
+        }
+        Err(format!(
+            "the `{}` encoder reads {}; this task's sensory data has {} steps of {} channels (the `mlp` encoder fits any shape)",
+            crate::files::enum_name(&kind),
+            match kind {
+                EncoderKind::Seq2seq => "steps of 2 channels",
+                _ => "50 steps of 2 channels (the section-9 network)",
+            },
+            sensory.steps,
+            sensory.channels
+        ))
+    }
+
+    /// The network of `kind` with this shape for trajectories of `input` values;
+    /// `frozen_seed` draws `lstm-thesis-code`'s front end. [`Shape::fits`] says which
+    /// `input` sizes a kind can read.
+    pub fn build(&self, kind: EncoderKind, frozen_seed: u64, input: usize) -> Box<dyn Network> {
         match kind {
             EncoderKind::Ae => Box::new(network::Autoencoder),
             EncoderKind::Mlp => Box::new(mlp::Mlp {
+                input,
                 latent: self.latent,
             }),
             EncoderKind::Lstm | EncoderKind::Gru => Box::new(sequence::RecurrentAe {

@@ -7,35 +7,46 @@ use anyhow::{Context, Result};
 use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
-use super::{EncoderKind, Network, Shape, INPUT};
-use crate::experiment::output::{atomic_write, format_f64};
-use crate::task::{Layout, STEPS};
+use super::{EncoderKind, Network, Shape};
+use crate::files::{atomic_write, enum_name, format_f64};
+use crate::task::{Layout, SensoryShape, STEPS};
 use crate::UsageError;
 
-/// Min-max scaling to [-1, 1] with one range for all the x's and one for all the y's,
-/// fitted once per training and kept until the next (spec section 2). It also reorders a
-/// trajectory from the task's layout into the block layout the networks read.
+/// Min-max scaling to [-1, 1] with one range per channel (for the built-in tasks one for
+/// all the x's and one for all the y's), fitted once per training and kept until the next
+/// (spec section 2). It also reorders a trajectory from the task's layout into the block
+/// layout the networks read (channel after channel).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scaler {
-    pub min: [f64; 2],
-    pub max: [f64; 2],
+    /// Each channel's minimum.
+    pub min: Vec<f64>,
+    /// Each channel's maximum.
+    pub max: Vec<f64>,
     /// The layout of the raw trajectories (absent in files of earlier versions: blocks).
     #[serde(default)]
     pub layout: Layout,
+    /// Steps per trajectory (absent in files of earlier versions: 50).
+    #[serde(default = "default_steps")]
+    pub steps: usize,
+}
+
+fn default_steps() -> usize {
+    STEPS
 }
 
 impl Scaler {
-    /// Fits the two ranges on a dataset of trajectories laid out as `layout`.
-    pub fn fit<'a>(layout: Layout, data: impl IntoIterator<Item = &'a [f64]>) -> Self {
+    /// Fits the channels' ranges on a dataset of trajectories of `shape`.
+    pub fn fit<'a>(shape: SensoryShape, data: impl IntoIterator<Item = &'a [f64]>) -> Self {
         let mut s = Self {
-            min: [f64::INFINITY; 2],
-            max: [f64::NEG_INFINITY; 2],
-            layout,
+            min: vec![f64::INFINITY; shape.channels],
+            max: vec![f64::NEG_INFINITY; shape.channels],
+            layout: shape.layout,
+            steps: shape.steps,
         };
         for t in data {
-            for c in 0..2 {
-                for step in 0..STEPS {
-                    let v = t[layout.index(step, c)];
+            for c in 0..shape.channels {
+                for step in 0..shape.steps {
+                    let v = t[shape.index(step, c)];
                     s.min[c] = s.min[c].min(v);
                     s.max[c] = s.max[c].max(v);
                 }
@@ -44,14 +55,24 @@ impl Scaler {
         s
     }
 
-    /// `2·(d − min)/(max − min) − 1` in block layout; a coordinate whose range is empty
+    /// The shape of the trajectories it scales.
+    pub fn shape(&self) -> SensoryShape {
+        SensoryShape {
+            steps: self.steps,
+            channels: self.min.len(),
+            layout: self.layout,
+        }
+    }
+
+    /// `2·(d − min)/(max − min) − 1` in block layout; a channel whose range is empty
     /// scales to 0.
     pub fn scale(&self, trajectory: &[f64]) -> Vec<f64> {
-        (0..2)
+        let shape = self.shape();
+        (0..shape.channels)
             .flat_map(|c| {
                 let span = self.max[c] - self.min[c];
-                (0..STEPS).map(move |step| {
-                    let v = trajectory[self.layout.index(step, c)];
+                (0..shape.steps).map(move |step| {
+                    let v = trajectory[shape.index(step, c)];
                     if span > 0.0 {
                         2.0 * (v - self.min[c]) / span - 1.0
                     } else {
@@ -88,16 +109,16 @@ pub struct Encoding {
 }
 
 impl Model {
-    /// A freshly initialised `kind` network and a scaler fitted on `data` (laid out as
-    /// `layout`).
+    /// A freshly initialised `kind` network and a scaler fitted on `data` (trajectories of
+    /// `sensory`).
     pub fn initial<'a>(
         kind: EncoderKind,
         shape: &Shape,
-        layout: Layout,
+        sensory: SensoryShape,
         rng: &mut dyn RngCore,
         data: impl IntoIterator<Item = &'a [f64]>,
     ) -> Self {
-        Self::initial_with_network(kind, shape, layout, rng, data).0
+        Self::initial_with_network(kind, shape, sensory, rng, data).0
     }
 
     /// [`Model::initial`] and the network it was drawn for ([`Model::network`]), built once:
@@ -106,7 +127,7 @@ impl Model {
     pub fn initial_with_network<'a>(
         kind: EncoderKind,
         shape: &Shape,
-        layout: Layout,
+        sensory: SensoryShape,
         rng: &mut dyn RngCore,
         data: impl IntoIterator<Item = &'a [f64]>,
     ) -> (Self, Box<dyn Network>) {
@@ -117,12 +138,12 @@ impl Model {
         } else {
             0
         };
-        let network = shape.build(kind, frozen_seed);
+        let network = shape.build(kind, frozen_seed, sensory.len());
         let model = Self {
             network: kind,
             shape: shape.clone(),
             parameters: network.initial_parameters(rng),
-            scaler: Scaler::fit(layout, data),
+            scaler: Scaler::fit(sensory, data),
             frozen_seed,
         };
         (model, network)
@@ -130,7 +151,8 @@ impl Model {
 
     /// The network these parameters belong to.
     pub fn network(&self) -> Box<dyn Network> {
-        self.shape.build(self.network, self.frozen_seed)
+        self.shape
+            .build(self.network, self.frozen_seed, self.scaler.shape().len())
     }
 
     /// The latent code of a raw trajectory.
@@ -177,7 +199,7 @@ impl Model {
             .into_iter()
             .zip(&scaled)
             .map(|((latent, output), target)| {
-                let mse = super::network::squared_error(&output, target) / INPUT as f64;
+                let mse = super::network::squared_error(&output, target) / target.len() as f64;
                 Encoding {
                     latent,
                     rmse: mse.sqrt(),
@@ -187,7 +209,8 @@ impl Model {
     }
 
     /// `aurora encode`: the descriptors (`bd0,bd1`) of the trajectories in a CSV file, one
-    /// per row of 100 values; a header row is skipped.
+    /// per row of a trajectory's values (100 for the built-in tasks); a header row is
+    /// skipped.
     pub fn encode_csv(&self, input: &Path) -> Result<String> {
         let text = std::fs::read_to_string(input)
             .map_err(|e| UsageError(format!("cannot read {}: {e}", input.display())))?;
@@ -215,13 +238,14 @@ impl Model {
                     .into())
                 }
             };
-            if values.len() != INPUT {
+            let expected = self.scaler.shape().len();
+            if values.len() != expected {
                 return Err(UsageError(format!(
                     "{} line {}: {} values, a trajectory has {}",
                     input.display(),
                     i + 1,
                     values.len(),
-                    INPUT
+                    expected
                 ))
                 .into());
             }
@@ -256,7 +280,7 @@ impl Model {
                 "{} holds {} parameters, but a `{}` network of this shape has {expected}; the file is damaged",
                 path.display(),
                 model.parameters.len(),
-                crate::experiment::enum_name(&model.network),
+                enum_name(&model.network),
             ))
             .into());
         }
@@ -278,8 +302,14 @@ mod tests {
         let b: Vec<f64> = (0..100)
             .map(|i| if i < 50 { 2.0 * i as f64 } else { 7.0 })
             .collect();
-        let s = Scaler::fit(Layout::Blocks, [a.as_slice(), b.as_slice()]);
-        assert_eq!((s.min, s.max), ([0.0, 7.0], [98.0, 7.0]));
+        let s = Scaler::fit(
+            SensoryShape::points(Layout::Blocks),
+            [a.as_slice(), b.as_slice()],
+        );
+        assert_eq!(
+            (&s.min[..], &s.max[..]),
+            (&[0.0, 7.0][..], &[98.0, 7.0][..])
+        );
         let scaled = s.scale(&b);
         assert_eq!(scaled[0], -1.0);
         assert_eq!(scaled[49], 1.0);
@@ -294,8 +324,11 @@ mod tests {
         let t: Vec<f64> = (0..50)
             .flat_map(|i| [i as f64, 10.0 + 2.0 * i as f64])
             .collect();
-        let s = Scaler::fit(Layout::Interleaved, [t.as_slice()]);
-        assert_eq!((s.min, s.max), ([0.0, 10.0], [49.0, 108.0]));
+        let s = Scaler::fit(SensoryShape::points(Layout::Interleaved), [t.as_slice()]);
+        assert_eq!(
+            (&s.min[..], &s.max[..]),
+            (&[0.0, 10.0][..], &[49.0, 108.0][..])
+        );
         let v = s.scale(&t);
         assert_eq!((v[0], v[49], v[50], v[99]), (-1.0, 1.0, -1.0, 1.0));
         assert_eq!(v[1], 2.0 / 49.0 - 1.0);
@@ -311,7 +344,7 @@ mod tests {
         let model = Model::initial(
             EncoderKind::Ae,
             &Shape::default(),
-            Layout::Blocks,
+            SensoryShape::points(Layout::Blocks),
             &mut rng,
             data.iter().map(|d| d.as_slice()),
         );

@@ -349,7 +349,7 @@ mod tests {
         use crate::encoder::model::Model;
         use crate::encoder::train::{train, Procedure, TrainingConfig};
         use crate::encoder::{EncoderKind, Shape};
-        use crate::task::Layout;
+        use crate::task::{Layout, SensoryShape};
         let raw: Vec<Vec<f64>> = (0..40)
             .map(|i| trajectory(0.2 + 0.02 * i as f64, 0.9 - 0.015 * i as f64))
             .collect();
@@ -365,7 +365,13 @@ mod tests {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let model = |kind, rng: &mut ChaCha8Rng| {
-            Model::initial(kind, &shape, Layout::Blocks, rng, data.iter().copied())
+            Model::initial(
+                kind,
+                &shape,
+                SensoryShape::points(Layout::Blocks),
+                rng,
+                data.iter().copied(),
+            )
         };
 
         // `lstm`: the gradient reaches the LSTM, whose weights move.

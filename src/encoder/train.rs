@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::model::{Model, Scaler};
 use super::network::dot;
-use super::{Network, INPUT};
+use super::Network;
 
 /// Which training procedure.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -195,7 +195,7 @@ fn validation_loss(network: &dyn Network, params: &[f64], data: &Samples, set: &
                 .iter()
                 .zip(chunk)
                 .map(|((_, output), &i)| {
-                    super::network::squared_error(output, &data.targets[i]) / INPUT as f64
+                    super::network::squared_error(output, &data.targets[i]) / output.len() as f64
                 })
                 .sum::<f64>()
         })
@@ -214,7 +214,7 @@ pub fn train<R: Rng>(
 ) -> TrainingReport {
     let before = model.clone();
     let network = model.network();
-    model.scaler = Scaler::fit(model.scaler.layout, trajectories.iter().copied());
+    model.scaler = Scaler::fit(model.scaler.shape(), trajectories.iter().copied());
     let targets: Vec<Vec<f64>> = trajectories.iter().map(|t| model.scaler.scale(t)).collect();
     let scaled: Vec<&[f64]> = targets.iter().map(Vec::as_slice).collect();
     let data = {
@@ -470,7 +470,7 @@ mod tests {
 
     fn initial_model(rng: &mut ChaCha8Rng, data: &[&[f64]]) -> Model {
         use crate::encoder::{EncoderKind, Shape};
-        let layout = crate::task::Layout::Blocks;
+        let layout = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
         Model::initial(
             EncoderKind::Ae,
             &Shape::default(),

@@ -154,7 +154,7 @@ fn encoder(options: &BenchOptions) {
     );
     for kind in EncoderKind::value_variants() {
         let shape = Shape::default();
-        let layout = crate::task::Layout::Blocks;
+        let layout = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
         let initial = Model::initial(*kind, &shape, layout, &mut rng, data.iter().copied());
         // The recurrent encoders time their epoch on 500 samples and scale it to 5000.
         let n = if kind.is_recurrent() { 500 } else { 5000 };
@@ -175,7 +175,7 @@ fn encoder(options: &BenchOptions) {
             let secs = median(times) * 5000.0 / n as f64;
             println!(
                 "  {:8} one epoch over 5000 samples, batch {batch_size:>3}: {:9.1} ms ({:.1} µs per sample)",
-                super::enum_name(kind),
+                crate::files::enum_name(kind),
                 secs * 1e3,
                 secs * 1e6 / 5000.0
             );
@@ -193,7 +193,7 @@ fn encoder(options: &BenchOptions) {
             .collect();
         println!(
             "  {:8} descriptors and reconstruction errors of 200 offspring: {:9.1} µs",
-            super::enum_name(kind),
+            crate::files::enum_name(kind),
             median(times) * 1e6
         );
     }
@@ -247,7 +247,7 @@ fn air_hockey(options: &BenchOptions) -> Result<()> {
     let (secs, size) = time_once(&config, options)?;
     println!(
         "hand-coded air-hockey run, {} generations x {} offspring: {secs:.1} s, final archive {size}",
-        config.generations, config.offspring
+        config.generations, config.search.offspring
     );
     Ok(())
 }
@@ -261,7 +261,7 @@ fn learned_run(options: &BenchOptions) -> Result<()> {
     let (secs, size) = time_once(&config, options)?;
     println!(
         "incremental thesis run, {} generations x {} offspring, default settings: {secs:.1} s, final archive {size}",
-        config.generations, config.offspring
+        config.generations, config.search.offspring
     );
     Ok(())
 }
@@ -311,7 +311,7 @@ fn core(options: &BenchOptions) -> Result<()> {
         base.get_or_insert(secs);
         println!(
             "  {name:34} {generations:>6} gens x {:>3} offspring: {secs:8.3} s, final archive {size}{ratio}",
-            c.offspring
+            c.search.offspring
         );
     }
     println!("neighbour index, 2-nearest queries per second:");

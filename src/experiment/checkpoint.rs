@@ -24,12 +24,13 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 
-use super::output::{atomic_write, GenerationRecord};
+use super::output::GenerationRecord;
+use crate::files::atomic_write;
 use crate::search::SearchState;
 use crate::UsageError;
 
 /// Version of the checkpoint layout; bumped whenever the payload changes shape.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 const MAGIC: &[u8; 8] = b"AURORACK";
 const HEADER: usize = 8 + 4 + 8 + 4;
 /// Checkpoints kept on disk.

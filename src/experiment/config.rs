@@ -8,17 +8,22 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use std::sync::Arc;
+
 use crate::archive::threshold::ThresholdRule;
-use crate::archive::{Batch, Rule, RuleParams};
-use crate::descriptor::{EncoderKind, Variant};
+use crate::archive::{Batch, Rule};
+use crate::descriptor::Variant;
 use crate::encoder::train::{Procedure, TrainingConfig};
-use crate::encoder::Shape;
+use crate::encoder::{EncoderKind, Shape};
+use crate::files::one_line;
 use crate::metrics::reference::ReferenceSpec;
 use crate::search::curiosity::Weights;
-use crate::search::mutation::{Bounding, Mutation};
+use crate::search::mutation::Bounding;
+use crate::search::{Initialisation, Settings};
 use crate::task::air_hockey::AirHockey;
-use crate::task::ballistic::{Ballistic, GenotypeDescriptor};
+use crate::task::ballistic::Ballistic;
 use crate::task::Task;
+pub use crate::task::TaskName;
 use crate::UsageError;
 
 /// A named bundle of defaults (spec: `thesis` reproduces the thesis's system, `cully2019`
@@ -32,99 +37,23 @@ pub enum Preset {
     Cully2019,
 }
 
-/// The task a run searches.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum TaskName {
-    /// The ballistic task of spec section 1 (the thesis's).
-    Ballistic,
-    /// The air-hockey task of spec section 10 (the original AURORA's second).
-    AirHockey,
-}
-
-impl TaskName {
-    /// The task's default encoder.
-    pub fn default_encoder(self) -> EncoderKind {
-        match self {
-            TaskName::Ballistic => EncoderKind::Ae,
-            TaskName::AirHockey => EncoderKind::Mlp,
-        }
-    }
-}
-
-/// How the initial population enters the archive (spec section 7).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Initialisation {
-    /// Taken as drawn, without the novelty test (the thesis).
-    AsIs,
-    /// Inserted through the archive rule, batch after batch (sferes2).
-    ArchiveRule,
-}
-
-/// Everything that determines a run's results. Field docs give units and meaning; the
-/// presets give the defaults.
+/// Everything that determines a run's results: the task, the search's settings (at the top
+/// level of `config.toml`), the budget and the reference distribution. Field docs give units
+/// and meaning; the presets give the defaults.
+///
+/// Unknown keys are refused by [`Config::resolve_tables`] (serde cannot deny them through a
+/// flattened struct).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Config {
     /// The task.
     pub task: TaskName,
-    /// How behaviour descriptors are obtained (spec section 3).
-    pub variant: Variant,
     /// The preset the defaults came from (recorded; changing it here changes nothing else).
     pub preset: Preset,
-    /// Seed of the run's random number generator.
-    pub seed: u64,
+    /// What the search reads.
+    #[serde(flatten)]
+    pub search: Settings,
     /// Number of generations.
     pub generations: u64,
-    /// Offspring drawn per generation ("QD iterations").
-    pub offspring: usize,
-    /// Live individuals per initial batch.
-    pub initial_population: usize,
-    /// Number of initial batches.
-    pub initial_batches: usize,
-    pub initialisation: Initialisation,
-    /// Archive insertion rule (spec section 4).
-    pub rule: Rule,
-    /// What the offspring of one generation are compared against.
-    pub batch: Batch,
-    /// ε of the replacement tests.
-    pub epsilon: f64,
-    /// k nearest neighbours that define novelty in the `cully2019` rule.
-    pub novelty_neighbours: usize,
-    /// Novelty threshold l: fixed value, or the starting value of an adaptive rule.
-    pub threshold: f64,
-    pub threshold_rule: ThresholdRule,
-    /// K of the volume-adaptive threshold maxdist/√K.
-    pub vat_k: f64,
-    /// α of container-size control.
-    pub csc_alpha: f64,
-    /// Generations between container-size control steps.
-    pub csc_period: u64,
-    /// Target archive size of container-size control.
-    pub csc_target: usize,
-    /// Curiosity wheel weights (spec section 5).
-    pub curiosity: Weights,
-    /// Mutation bounding (spec section 6).
-    pub mutation: Bounding,
-    /// Distribution index η_m of polynomial mutation.
-    pub mutation_eta: f64,
-    /// Probability that each gene mutates.
-    pub mutation_rate: f64,
-    /// Drop children identical to their parent before evaluation (the thesis).
-    pub discard_clones: bool,
-    /// The encoder of a learned variant (absent for the others).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub encoder: Option<EncoderKind>,
-    /// `incremental`: train the encoder on the initial population before generation 0
-    /// (the thesis; Cully's code starts with the untrained encoder).
-    pub train_initial: bool,
-    /// `incremental`: generations after which the encoder is retrained and the archive
-    /// re-inserted (spec section 7).
-    pub retrain_after: Vec<u64>,
-    /// `pretrained`: size of its training set's genotype design: grid points per gene
-    /// (ballistic), or uniform random genotypes (air-hockey, whose 8 genes allow no grid).
-    pub pretrain_grid: usize,
     /// Size of the reference distribution's genotype design, as for `pretrain_grid`.
     pub reference_grid: usize,
     /// Threshold l of the reference distribution's archive.
@@ -136,11 +65,14 @@ pub struct Config {
     /// The air-hockey task's simulation settings (spec section 10).
     #[serde(default)]
     pub air_hockey: AirHockey,
-    /// The encoder's sizes that are options.
-    #[serde(default)]
-    pub network: Shape,
-    /// How the encoder is trained (spec section 9).
-    pub training: TrainingConfig,
+}
+
+/// The default encoder of a built-in task.
+fn default_encoder(task: TaskName) -> EncoderKind {
+    match task {
+        TaskName::Ballistic => EncoderKind::Ae,
+        TaskName::AirHockey => EncoderKind::Mlp,
+    }
 }
 
 impl Config {
@@ -151,7 +83,8 @@ impl Config {
     }
 
     /// The defaults of a preset for a task, a variant and (for a learned variant) an
-    /// encoder, the task's default when `None`.
+    /// encoder, the task's default when `None`. The budget and the design sizes are the
+    /// task's own ([`Task::budget`]).
     pub fn defaults(
         preset: Preset,
         task: TaskName,
@@ -159,10 +92,9 @@ impl Config {
         encoder: Option<EncoderKind>,
     ) -> Self {
         let thesis = preset == Preset::Thesis;
-        let hockey = task == TaskName::AirHockey;
         let encoder = variant
             .is_learned()
-            .then(|| encoder.unwrap_or(task.default_encoder()));
+            .then(|| encoder.unwrap_or(default_encoder(task)));
         let mut training = TrainingConfig::preset(if thesis {
             Procedure::Thesis
         } else {
@@ -172,14 +104,11 @@ impl Config {
             training.epochs = kind.default_epochs();
             training.batch_size = kind.default_batch_size();
         }
-        Self {
-            task,
+        let budget = task.with_defaults().budget();
+        let search = Settings {
             variant,
-            preset,
             seed: 1,
-            // The original AURORA's budget for air-hockey: 1000 generations of 128.
-            generations: if hockey { 1000 } else { 5000 },
-            offspring: if hockey { 128 } else { 200 },
+            offspring: budget.offspring,
             initial_population: 200,
             initial_batches: if thesis { 1 } else { 2 },
             initialisation: if thesis {
@@ -230,32 +159,24 @@ impl Config {
             } else {
                 vec![1, 51, 151, 351, 751, 1551, 3151]
             },
-            // Air-hockey: 10 000 random genotypes (as many as the ballistic 100×100 grid) to
-            // pretrain on, 50 000 for the reference.
-            pretrain_grid: if hockey { 10_000 } else { 100 },
-            reference_grid: if hockey { 50_000 } else { 300 },
+            pretrain_grid: budget.pretrain_design,
+            network: Shape::default(),
+            training,
+        };
+        Self {
+            task,
+            preset,
+            search,
+            generations: budget.generations,
+            reference_grid: budget.reference_design,
             reference_threshold: 0.01,
             reference_seed: 0,
             ballistic: if thesis {
-                Ballistic {
-                    gene_min: 0.001,
-                    gene_max: 0.999,
-                    gene_offset: 0.0,
-                    gene_scale: 1.0,
-                    genotype_descriptor: GenotypeDescriptor::Raw,
-                }
+                Ballistic::thesis()
             } else {
-                Ballistic {
-                    gene_min: 0.0,
-                    gene_max: 1.0,
-                    gene_offset: 0.1,
-                    gene_scale: 0.8,
-                    genotype_descriptor: GenotypeDescriptor::Phenotype,
-                }
+                Ballistic::cully2019()
             },
             air_hockey: AirHockey::default(),
-            network: Shape::default(),
-            training,
         }
     }
 
@@ -301,6 +222,8 @@ impl Config {
         };
         let mut table = toml::Table::try_from(Self::defaults(preset, task, variant, encoder))
             .expect("a config serialises to a table");
+        check_keys(&table, &file_table, "")?;
+        check_keys(&table, &flags, "")?;
         merge(&mut table, file_table);
         merge(&mut table, flags);
         // Counts are unsigned: name a negative one plainly rather than as a type error.
@@ -327,70 +250,76 @@ impl Config {
         let fail = |msg: String| Err(UsageError(msg));
         let counts = [
             self.generations,
-            self.offspring as u64,
-            self.initial_population as u64,
-            self.initial_batches as u64,
-            self.novelty_neighbours as u64,
-            self.csc_period,
+            self.search.offspring as u64,
+            self.search.initial_population as u64,
+            self.search.initial_batches as u64,
+            self.search.novelty_neighbours as u64,
+            self.search.csc_period,
         ];
         for (name, v) in COUNT_KEYS.iter().zip(counts) {
             if v < 1 {
                 return fail(format!("{name} must be at least 1 (got {v})"));
             }
         }
-        if !(self.threshold > 0.0 && self.threshold.is_finite()) {
+        if !(self.search.threshold > 0.0 && self.search.threshold.is_finite()) {
             return fail(format!(
                 "threshold must be a number > 0 (got {})",
-                self.threshold
+                self.search.threshold
             ));
         }
-        if !(0.0..1.0).contains(&self.epsilon) {
-            return fail(format!("epsilon must be in [0, 1) (got {})", self.epsilon));
+        if !(0.0..1.0).contains(&self.search.epsilon) {
+            return fail(format!(
+                "epsilon must be in [0, 1) (got {})",
+                self.search.epsilon
+            ));
         }
-        if !(self.vat_k > 0.0 && self.vat_k.is_finite()) {
-            return fail(format!("vat_k must be a number > 0 (got {})", self.vat_k));
+        if !(self.search.vat_k > 0.0 && self.search.vat_k.is_finite()) {
+            return fail(format!(
+                "vat_k must be a number > 0 (got {})",
+                self.search.vat_k
+            ));
         }
-        if !(self.csc_alpha >= 0.0 && self.csc_alpha.is_finite()) {
+        if !(self.search.csc_alpha >= 0.0 && self.search.csc_alpha.is_finite()) {
             return fail(format!(
                 "csc_alpha must be a number ≥ 0 (got {})",
-                self.csc_alpha
+                self.search.csc_alpha
             ));
         }
-        if !(self.mutation_eta >= 0.0 && self.mutation_eta.is_finite()) {
+        if !(self.search.mutation_eta >= 0.0 && self.search.mutation_eta.is_finite()) {
             return fail(format!(
                 "mutation_eta must be a number ≥ 0 (got {})",
-                self.mutation_eta
+                self.search.mutation_eta
             ));
         }
-        if !(self.mutation_rate > 0.0 && self.mutation_rate <= 1.0) {
+        if !(self.search.mutation_rate > 0.0 && self.search.mutation_rate <= 1.0) {
             return fail(format!(
                 "mutation_rate must be in (0, 1] (got {})",
-                self.mutation_rate
+                self.search.mutation_rate
             ));
         }
-        if self.retrain_after.windows(2).any(|w| w[0] >= w[1]) {
+        if self.search.retrain_after.windows(2).any(|w| w[0] >= w[1]) {
             return fail("retrain_after must be strictly increasing".into());
         }
-        if self.variant.is_learned() != self.encoder.is_some() {
-            return fail(match self.encoder {
+        if self.search.variant.is_learned() != self.search.encoder.is_some() {
+            return fail(match self.search.encoder {
                 Some(_) => format!(
                     "encoder is set but variant `{}` has no encoder; remove it or use --variant incremental|pretrained",
-                    crate::experiment::enum_name(&self.variant)
+                    crate::files::enum_name(&self.search.variant)
                 ),
                 None => "a learned variant needs an encoder (--encoder ae)".into(),
             });
         }
-        if let Some(kind) = self.encoder {
-            self.network.validate(kind).map_err(UsageError)?;
+        if let Some(kind) = self.search.encoder {
+            self.search.network.validate(kind).map_err(UsageError)?;
         }
         self.air_hockey.validate().map_err(UsageError)?;
-        if self.pretrain_grid < 2 {
+        if self.search.pretrain_grid < 2 {
             return fail(format!(
                 "pretrain_grid must be at least 2 (got {})",
-                self.pretrain_grid
+                self.search.pretrain_grid
             ));
         }
-        let t = &self.training;
+        let t = &self.search.training;
         if t.epochs < 1 || t.batch_size < 1 || t.splits < 1 || t.early_stop_window < 1 {
             return fail("training.epochs, training.batch_size, training.splits and training.early_stop_window must be at least 1".into());
         }
@@ -437,26 +366,10 @@ impl Config {
     }
 
     /// The configured task.
-    pub fn task(&self) -> &dyn Task {
+    pub fn task(&self) -> Arc<dyn Task> {
         match self.task {
-            TaskName::Ballistic => &self.ballistic,
-            TaskName::AirHockey => &self.air_hockey,
-        }
-    }
-
-    pub fn rule_params(&self) -> RuleParams {
-        RuleParams {
-            rule: self.rule,
-            epsilon: self.epsilon,
-            novelty_neighbours: self.novelty_neighbours,
-        }
-    }
-
-    pub fn mutation(&self) -> Mutation {
-        Mutation {
-            eta: self.mutation_eta,
-            rate: self.mutation_rate,
-            bounding: self.mutation,
+            TaskName::Ballistic => Arc::new(self.ballistic.clone()),
+            TaskName::AirHockey => Arc::new(self.air_hockey.clone()),
         }
     }
 
@@ -465,34 +378,16 @@ impl Config {
             grid: self.reference_grid,
             threshold: self.reference_threshold,
             seed: self.reference_seed,
-            epsilon: self.epsilon,
+            epsilon: self.search.epsilon,
         }
     }
 
     /// A file-name-safe key naming the task and everything its reference depends on.
     pub fn reference_key(&self) -> String {
-        let b = &self.ballistic;
         let s = self.reference_spec();
-        if self.task == TaskName::AirHockey {
-            let h = &self.air_hockey;
-            return format!(
-                "air-hockey-dt{}_{}-k{}-c{}-n{}-l{}-e{}-s{}",
-                h.time_step,
-                h.phase1_time_step,
-                h.motor_stiffness,
-                h.motor_damping,
-                s.grid,
-                s.threshold,
-                s.epsilon,
-                s.seed
-            );
-        }
         format!(
-            "ballistic-g{}_{}-p{}_{}-n{}-l{}-e{}-s{}",
-            b.gene_min,
-            b.gene_max,
-            b.gene_offset,
-            b.gene_scale,
+            "{}-n{}-l{}-e{}-s{}",
+            self.task().key(),
             s.grid,
             s.threshold,
             s.epsilon,
@@ -549,6 +444,36 @@ fn parse_value<T: serde::de::DeserializeOwned>(key: &str, v: toml::Value) -> Res
         .map_err(|e: toml::de::Error| UsageError(format!("{key}: {}", one_line(&e.to_string()))))
 }
 
+/// Refuses a key of `given` that the configuration does not have; `known` is a whole
+/// configuration's table (whose only optional key is `encoder`).
+fn check_keys(known: &toml::Table, given: &toml::Table, prefix: &str) -> Result<(), UsageError> {
+    for (key, value) in given {
+        let path = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        match (known.get(key), value) {
+            (Some(toml::Value::Table(k)), toml::Value::Table(g)) => check_keys(k, g, &path)?,
+            (Some(_), _) => {}
+            (None, _) if prefix.is_empty() && key == "encoder" => {}
+            (None, _) => {
+                let names: Vec<&str> = known.keys().map(String::as_str).collect();
+                let place = if prefix.is_empty() {
+                    "at the top level".to_string()
+                } else {
+                    format!("in [{prefix}]")
+                };
+                return Err(UsageError(format!(
+                    "unknown setting `{path}`; the settings {place} are: {}",
+                    names.join(", ")
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Overlays `top` onto `base`, table by table.
 pub fn merge(base: &mut toml::Table, top: toml::Table) {
     for (key, value) in top {
@@ -559,15 +484,6 @@ pub fn merge(base: &mut toml::Table, top: toml::Table) {
             }
         }
     }
-}
-
-/// Joins a multi-line message into one line.
-pub fn one_line(s: &str) -> String {
-    s.split('\n')
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect::<Vec<_>>()
-        .join(" ")
 }
 
 #[cfg(test)]
@@ -585,26 +501,41 @@ mod tests {
     fn presets_differ_where_the_spec_says() {
         let t = Config::preset(Preset::Thesis, Variant::Handcoded);
         let c = Config::preset(Preset::Cully2019, Variant::Handcoded);
-        assert_eq!((t.rule, c.rule), (Rule::Thesis, Rule::Cully2019));
-        assert_eq!((t.batch, c.batch), (Batch::Snapshot, Batch::Sequential));
         assert_eq!(
-            (t.curiosity, c.curiosity),
+            (t.search.rule, c.search.rule),
+            (Rule::Thesis, Rule::Cully2019)
+        );
+        assert_eq!(
+            (t.search.batch, c.search.batch),
+            (Batch::Snapshot, Batch::Sequential)
+        );
+        assert_eq!(
+            (t.search.curiosity, c.search.curiosity),
             (Weights::Thesis, Weights::Cully2019)
         );
         assert_eq!(
-            (t.mutation, c.mutation),
+            (t.search.mutation, c.search.mutation),
             (Bounding::Bounded, Bounding::Clip)
         );
-        assert_eq!((t.discard_clones, c.discard_clones), (true, false));
-        assert_eq!((t.initial_batches, c.initial_batches), (1, 2));
-        assert_eq!((t.retrain_after[0], t.train_initial), (50, true));
-        assert_eq!((c.retrain_after[0], c.train_initial), (1, false));
-        assert_eq!(t.training.procedure, Procedure::Thesis);
-        assert_eq!(c.training.procedure, Procedure::Cully2019);
-        assert_eq!(t.encoder, None);
+        assert_eq!(
+            (t.search.discard_clones, c.search.discard_clones),
+            (true, false)
+        );
+        assert_eq!((t.search.initial_batches, c.search.initial_batches), (1, 2));
+        assert_eq!(
+            (t.search.retrain_after[0], t.search.train_initial),
+            (50, true)
+        );
+        assert_eq!(
+            (c.search.retrain_after[0], c.search.train_initial),
+            (1, false)
+        );
+        assert_eq!(t.search.training.procedure, Procedure::Thesis);
+        assert_eq!(c.search.training.procedure, Procedure::Cully2019);
+        assert_eq!(t.search.encoder, None);
         let i = Config::preset(Preset::Thesis, Variant::Incremental);
         assert_eq!(
-            (i.encoder, i.threshold_rule),
+            (i.search.encoder, i.search.threshold_rule),
             (Some(EncoderKind::Ae), ThresholdRule::Vat)
         );
         assert_eq!(
@@ -612,8 +543,8 @@ mod tests {
             (0.1, 0.8)
         );
         let g = Config::preset(Preset::Thesis, Variant::Genotype);
-        assert_eq!(g.threshold_rule, ThresholdRule::Vat);
-        assert_eq!(t.threshold_rule, ThresholdRule::Fixed);
+        assert_eq!(g.search.threshold_rule, ThresholdRule::Vat);
+        assert_eq!(t.search.threshold_rule, ThresholdRule::Fixed);
     }
 
     #[test]
@@ -627,17 +558,44 @@ mod tests {
         .unwrap();
         let c = Config::resolve(Some(&path), flags(&[("seed", 9.into())])).unwrap();
         assert_eq!(c.preset, Preset::Cully2019);
-        assert_eq!(c.rule, Rule::Cully2019); // from the file's preset
+        assert_eq!(c.search.rule, Rule::Cully2019); // from the file's preset
         assert_eq!(c.generations, 7); // file over preset
-        assert_eq!(c.seed, 9); // flag over file
+        assert_eq!(c.search.seed, 9); // flag over file
         assert_eq!(c.ballistic.gene_min, 0.05); // nested key merged
         assert_eq!(c.ballistic.gene_scale, 0.8); // its siblings kept
                                                  // A flag's preset beats the file's.
         let c = Config::resolve(Some(&path), flags(&[("preset", "thesis".into())])).unwrap();
-        assert_eq!(c.rule, Rule::Thesis);
+        assert_eq!(c.search.rule, Rule::Thesis);
         // The written config resolves back to itself.
         std::fs::write(&path, c.to_toml()).unwrap();
         assert_eq!(Config::resolve(Some(&path), toml::Table::new()).unwrap(), c);
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_at_every_level() {
+        let err =
+            |pairs: &[(&str, toml::Value)]| Config::resolve(None, flags(pairs)).unwrap_err().0;
+        let mut ballistic = toml::Table::new();
+        ballistic.insert("gene_mn".into(), 0.05.into());
+        let msg = err(&[("ballistic", ballistic.into())]);
+        assert!(
+            msg.starts_with("unknown setting `ballistic.gene_mn`"),
+            "{msg}"
+        );
+        assert!(msg.contains("gene_min"), "{msg}");
+        let mut nested = toml::Table::new();
+        nested.insert("foo".into(), toml::Table::new().into());
+        let msg = err(&[("ballistic", nested.into())]);
+        assert!(msg.starts_with("unknown setting `ballistic.foo`"), "{msg}");
+        let msg = err(&[("seeed", 3.into())]);
+        assert!(msg.starts_with("unknown setting `seeed`"), "{msg}");
+        // The keys a config writes are all accepted, `encoder` too.
+        let c = Config::preset(Preset::Thesis, Variant::Incremental);
+        let table = toml::Table::try_from(&c).unwrap();
+        assert_eq!(
+            Config::resolve_tables(table, toml::Table::new()).unwrap(),
+            c
+        );
     }
 
     #[test]

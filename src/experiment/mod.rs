@@ -12,18 +12,20 @@ pub mod lock;
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::metrics::{reference, GroundTruthHistogram};
-use crate::search::{GenerationStats, Search, TrainingEvent};
+use crate::files::{atomic_write, enum_name};
+use crate::metrics::reference;
+use crate::search::{GenerationStats, Search, SearchState, TrainingEvent};
 use crate::UsageError;
 use checkpoint::Checkpoint;
 use config::Config;
 use lock::{RunLock, LOCK_FILE};
-use output::{archive_csv, atomic_write, metrics_csv, training_csv, GenerationRecord};
+use output::{archive_csv, metrics_csv, training_csv, GenerationRecord};
 
 /// How a run is carried out (none of it changes the results).
 #[derive(Clone, Debug)]
@@ -40,8 +42,6 @@ pub struct RunOptions {
     pub checkpoint_every: u64,
     /// Keep the checkpoints of a completed run (they are removed by default).
     pub keep_checkpoints: bool,
-    /// Draw the run's figures into `DIR/figures/` when it completes.
-    pub figures: bool,
 }
 
 impl Default for RunOptions {
@@ -53,7 +53,6 @@ impl Default for RunOptions {
             threads: 0,
             checkpoint_every: 100,
             keep_checkpoints: false,
-            figures: true,
         }
     }
 }
@@ -95,9 +94,9 @@ const METRICS_FLUSH_EVERY: u64 = 100;
 pub fn default_run_dir(config: &Config) -> PathBuf {
     let name = format!(
         "{}-{}-s{}-{}",
-        enum_name(&config.variant),
+        enum_name(&config.search.variant),
         enum_name(&config.preset),
-        config.seed,
+        config.search.seed,
         chrono::Local::now().format("%Y%m%d-%H%M%S")
     );
     let base = Path::new("runs").join(&name);
@@ -108,14 +107,6 @@ pub fn default_run_dir(config: &Config) -> PathBuf {
         n += 1;
     }
     dir
-}
-
-/// The serialised name of a config enum value.
-pub fn enum_name<T: serde::Serialize>(v: &T) -> String {
-    toml::Value::try_from(v)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_default()
 }
 
 /// Makes `dir` ready to hold a new run and locks it, refusing to touch existing results
@@ -180,22 +171,23 @@ fn entries_but_lock(dir: &Path) -> Result<impl Iterator<Item = std::fs::DirEntry
 /// The reference distribution of a configuration, from the cache when possible.
 pub fn reference_points(config: &Config) -> Result<Vec<[f64; 2]>> {
     reference::cached(
-        config.task(),
+        config.task().as_ref(),
         &config.reference_key(),
         &config.reference_spec(),
     )
 }
 
 fn record(stats: &GenerationStats, seconds: f64) -> GenerationRecord {
+    let coverage = stats.coverage.expect("a run's search tracks its reference");
     GenerationRecord {
         generation: stats.generation,
         size: stats.size,
         threshold: stats.threshold,
-        klc_x: stats.coverage.klc_x,
-        klc_y: stats.coverage.klc_y,
-        klc_mean: stats.coverage.klc_mean,
-        klc_joint: stats.coverage.klc_joint,
-        coverage: stats.coverage.coverage,
+        klc_x: coverage.klc_x,
+        klc_y: coverage.klc_y,
+        klc_mean: coverage.klc_mean,
+        klc_joint: coverage.klc_joint,
+        coverage: coverage.coverage,
         offspring_evaluated: stats.offspring_evaluated,
         added: stats.added,
         replaced: stats.replaced,
@@ -225,22 +217,37 @@ pub fn is_complete(dir: &Path) -> bool {
     dir.join("archive.csv").exists()
 }
 
-/// Loads the reference of a configuration, writes it into the run directory and returns its
-/// histogram.
-fn reference_histogram(config: &Config, dir: &Path) -> Result<GroundTruthHistogram> {
+/// Loads the reference of a configuration and writes it into the run directory.
+fn write_reference(config: &Config, dir: &Path) -> Result<Vec<[f64; 2]>> {
     let points = reference_points(config)?;
     atomic_write(
         &dir.join("reference.csv"),
         reference::to_csv(&points).as_bytes(),
     )?;
-    Ok(GroundTruthHistogram::from_points(&points))
+    Ok(points)
 }
 
-pub(crate) fn worker_pool(threads: usize) -> Result<rayon::ThreadPool> {
+pub(crate) fn worker_pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
+        .map(Arc::new)
         .context("cannot start the worker threads")
+}
+
+/// The search of a configuration, tracking its reference: new, or restored from `state`.
+fn search(
+    config: &Config,
+    reference: &[[f64; 2]],
+    threads: usize,
+    state: Option<SearchState>,
+) -> Result<Search> {
+    let (settings, task, pool) = (config.search.clone(), config.task(), worker_pool(threads)?);
+    let search = match state {
+        Some(state) => Search::restore(settings, task, pool, state),
+        None => Search::new(settings, task, pool),
+    };
+    Ok(search.and_then(|s| s.with_reference(reference))?)
 }
 
 /// Runs a configuration to the end and writes its run directory.
@@ -252,9 +259,8 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
         .unwrap_or_else(|| default_run_dir(config));
     let _lock = prepare_run_dir(&dir, options.force)?;
     atomic_write(&dir.join("config.toml"), config.to_toml().as_bytes())?;
-    let reference = reference_histogram(config, &dir)?;
-    let pool = worker_pool(options.threads)?;
-    let search = Search::new(config, &pool, &reference);
+    let reference = write_reference(config, &dir)?;
+    let search = search(config, &reference, options.threads, None)?;
     drive(&dir, config, search, Progress::default(), start, options)
 }
 
@@ -309,12 +315,8 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
             )
         }
     };
-    let reference = reference_histogram(&config, dir)?;
-    let pool = worker_pool(options.threads)?;
-    let search = match state {
-        Some(state) => Search::restore(&config, &pool, &reference, state),
-        None => Search::new(&config, &pool, &reference),
-    };
+    let reference = write_reference(&config, dir)?;
+    let search = search(&config, &reference, options.threads, state)?;
     drive(dir, &config, search, progress, start, options).map(Some)
 }
 
@@ -354,14 +356,17 @@ fn drive(
     let bar = progress_bar(config.generations, options.quiet);
     bar.set_position(search.generation);
     let mut generations = || -> Result<()> {
-        if search.generation == 0 {
+        if !search.is_initialised() {
+            search.initialise();
             for event in search.take_trainings() {
                 record_training(dir, &event, &mut log, &bar)?;
             }
             save(&search, &records, &log)?;
         }
         while search.generation < config.generations {
-            let stats = search.step();
+            let stats = search
+                .step()
+                .expect("an initialised search runs generations");
             let rec = record(&stats, offset + start.elapsed().as_secs_f64());
             bar.set_message(format!("archive {} | KLC {:.4}", rec.size, rec.klc_mean));
             bar.inc(1);
@@ -415,11 +420,6 @@ fn drive(
     )?;
     if !options.keep_checkpoints {
         checkpoint::remove_all(dir)?;
-    }
-    if options.figures {
-        crate::plot::draw_run(dir).context(
-            "the run is complete, but its figures failed (redraw them with `aurora plot`)",
-        )?;
     }
     let last = records.pop().expect("at least one generation");
     if !options.quiet {

@@ -28,8 +28,9 @@ use std::sync::Mutex;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::config::{one_line, read_toml_file, Config};
+use super::config::{read_toml_file, Config};
 use super::{is_complete, resume, run, RunOptions, RunSummary, STOP};
+use crate::files::one_line;
 use crate::UsageError;
 
 /// One run of a sweep: its directory name and its settings (as flags over `base`).
@@ -221,8 +222,15 @@ impl Sweep {
 
     /// Runs every run not yet complete, `jobs` at a time (0: one per core), each into
     /// `out/runs/<name>`; complete ones are skipped and stopped ones resumed. Returns the
-    /// run directories in sweep order.
-    pub fn execute(&self, out: &Path, jobs: usize, options: &RunOptions) -> Result<Vec<PathBuf>> {
+    /// run directories in sweep order. `finished` is called on each run this call completes
+    /// (the CLI draws its figures there).
+    pub fn execute(
+        &self,
+        out: &Path,
+        jobs: usize,
+        options: &RunOptions,
+        finished: &(dyn Fn(&Path) -> Result<()> + Sync),
+    ) -> Result<Vec<PathBuf>> {
         let runs_dir = out.join("runs");
         std::fs::create_dir_all(&runs_dir)
             .with_context(|| format!("cannot create {}", runs_dir.display()))?;
@@ -295,7 +303,11 @@ impl Sweep {
                 resume(&dir, &run_options)
             } else {
                 run(&r.config, &run_options).map(Some)
-            };
+            }
+            .and_then(|s| match s {
+                Some(s) => finished(&s.dir).map(|()| Some(s)),
+                None => Ok(None),
+            });
             match result {
                 Ok(Some(s)) => bar.println(format!(
                     "done {}: archive {}, KLC mean {:.4}, {:.1} s",
@@ -359,7 +371,7 @@ mod tests {
         assert_eq!(names[7], "ballistic.gene_min=0.05_rule=cully2019_seed=2");
         let last = &s.runs[7].config;
         assert_eq!(
-            (last.ballistic.gene_min, last.rule, last.seed),
+            (last.ballistic.gene_min, last.search.rule, last.search.seed),
             (0.05, Rule::Cully2019, 2)
         );
         // Names are unique.
@@ -382,15 +394,16 @@ mod tests {
             names[7],
             "encoder=gru_variant=incremental_rule=cully2019_seed=2"
         );
-        use crate::descriptor::{EncoderKind, Variant};
+        use crate::descriptor::Variant;
+        use crate::encoder::EncoderKind;
         let last = &s.runs[7].config;
         assert_eq!(
-            (last.variant, last.encoder),
+            (last.search.variant, last.search.encoder),
             (Variant::Incremental, Some(EncoderKind::Gru))
         );
         // The recurrent encoder's epoch cap came with it.
-        assert_eq!(last.training.epochs, 100);
-        assert_eq!(s.runs[0].config.encoder, None);
+        assert_eq!(last.search.training.epochs, 100);
+        assert_eq!(s.runs[0].config.search.encoder, None);
         assert!(sweep("cases = [1]\n").unwrap_err().0.contains("cases"));
         assert!(sweep("cases = []\n").unwrap_err().0.contains("cases"));
     }

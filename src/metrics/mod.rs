@@ -11,32 +11,35 @@ pub const EMPTY_BIN: f64 = 1e-8;
 /// Counts of ground-truth points in 30 bins per dimension and in the 30×30 joint grid, kept
 /// up to date point by point so that a generation's metrics cost O(bins), not O(archive).
 ///
-/// A value outside [-1, 1] falls in no bin of its dimension (as `numpy.histogram` with a
-/// range drops it); the top edge 1 belongs to the last bin. Normalising divides by the
-/// points that fell in range.
+/// The bins span the task's declared ground-truth bounds ([-1, 1]² for both built-in
+/// tasks), which is the metrics' [-1, 1]² grid mapped onto the task's units. A value outside
+/// the bounds falls in no bin of its dimension (as `numpy.histogram` with a range drops it);
+/// the top edge belongs to the last bin. Normalising divides by the points that fell in
+/// range.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GroundTruthHistogram {
+    bounds: [(f64, f64); 2],
     x: [u64; BINS],
     y: [u64; BINS],
     joint: Vec<u64>,
 }
 
+/// The bounds of the built-in tasks' ground truth.
+pub const UNIT_BOUNDS: [(f64, f64); 2] = [(-1.0, 1.0); 2];
+
 impl Default for GroundTruthHistogram {
     fn default() -> Self {
-        Self {
-            x: [0; BINS],
-            y: [0; BINS],
-            joint: vec![0; BINS * BINS],
-        }
+        Self::new(UNIT_BOUNDS)
     }
 }
 
-/// The bin of a value on [-1, 1], if it lies there.
-fn bin(v: f64) -> Option<usize> {
-    if !(-1.0..=1.0).contains(&v) {
+/// The bin of a value on `[lo, hi]`, if it lies there. With the bounds (-1, 1) this is
+/// `(v + 1)/2·30` to the bit.
+fn bin(v: f64, (lo, hi): (f64, f64)) -> Option<usize> {
+    if !(lo..=hi).contains(&v) {
         return None;
     }
-    Some((((v + 1.0) / 2.0 * BINS as f64) as usize).min(BINS - 1))
+    Some((((v - lo) / (hi - lo) * BINS as f64) as usize).min(BINS - 1))
 }
 
 /// The metrics of one archive against the reference.
@@ -50,8 +53,24 @@ pub struct Coverage {
 }
 
 impl GroundTruthHistogram {
+    /// An empty histogram over `bounds`.
+    pub fn new(bounds: [(f64, f64); 2]) -> Self {
+        Self {
+            bounds,
+            x: [0; BINS],
+            y: [0; BINS],
+            joint: vec![0; BINS * BINS],
+        }
+    }
+
+    /// The histogram of `points` on [-1, 1]².
     pub fn from_points<'a>(points: impl IntoIterator<Item = &'a [f64; 2]>) -> Self {
-        let mut h = Self::default();
+        Self::of(UNIT_BOUNDS, points)
+    }
+
+    /// The histogram of `points` over `bounds`.
+    pub fn of<'a>(bounds: [(f64, f64); 2], points: impl IntoIterator<Item = &'a [f64; 2]>) -> Self {
+        let mut h = Self::new(bounds);
         for p in points {
             h.add(p);
         }
@@ -67,7 +86,7 @@ impl GroundTruthHistogram {
     }
 
     fn shift(&mut self, p: &[f64; 2], by: i64) {
-        let (bx, by_) = (bin(p[0]), bin(p[1]));
+        let (bx, by_) = (bin(p[0], self.bounds[0]), bin(p[1], self.bounds[1]));
         let bump = |c: &mut u64| *c = c.checked_add_signed(by).expect("histogram count");
         if let Some(i) = bx {
             bump(&mut self.x[i]);
@@ -102,6 +121,50 @@ impl GroundTruthHistogram {
                 covered as f64 / occupied as f64
             },
         }
+    }
+}
+
+/// The metrics as an observer of an archive (QDax's metrics function): the archive's
+/// ground-truth histogram, kept in step with the members that enter and leave it, against a
+/// reference distribution's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tracker {
+    reference: GroundTruthHistogram,
+    archive: GroundTruthHistogram,
+}
+
+impl Tracker {
+    /// Tracks archives against the `reference` points, both binned over `bounds`.
+    pub fn new(bounds: [(f64, f64); 2], reference: &[[f64; 2]]) -> Self {
+        Self {
+            reference: GroundTruthHistogram::of(bounds, reference),
+            archive: GroundTruthHistogram::new(bounds),
+        }
+    }
+
+    /// Starts again from these members' ground truths.
+    pub fn reset<'a>(&mut self, members: impl IntoIterator<Item = &'a [f64; 2]>) {
+        self.archive = GroundTruthHistogram::of(self.archive.bounds, members);
+    }
+
+    /// A member entered the archive.
+    pub fn entered(&mut self, ground_truth: &[f64; 2]) {
+        self.archive.add(ground_truth);
+    }
+
+    /// A member left it (replaced).
+    pub fn left(&mut self, ground_truth: &[f64; 2]) {
+        self.archive.remove(ground_truth);
+    }
+
+    /// The archive's histogram as tracked.
+    pub fn archive(&self) -> &GroundTruthHistogram {
+        &self.archive
+    }
+
+    /// KLC and coverage of the archive as it stands.
+    pub fn coverage(&self) -> Coverage {
+        self.archive.compare(&self.reference)
     }
 }
 
@@ -169,12 +232,23 @@ mod tests {
 
     #[test]
     fn bins_edges_and_out_of_range() {
-        assert_eq!(bin(-1.0), Some(0));
-        assert_eq!(bin(1.0), Some(BINS - 1));
-        assert_eq!(bin(-1.0 + 3.0 / 30.0), Some(1));
-        assert_eq!(bin(0.99), Some(BINS - 1));
-        assert_eq!(bin(1.0000001), None);
-        assert_eq!(bin(f64::NAN), None);
+        let unit = |v| bin(v, (-1.0, 1.0));
+        assert_eq!(unit(-1.0), Some(0));
+        assert_eq!(unit(1.0), Some(BINS - 1));
+        assert_eq!(unit(-1.0 + 3.0 / 30.0), Some(1));
+        assert_eq!(unit(0.99), Some(BINS - 1));
+        assert_eq!(unit(1.0000001), None);
+        assert_eq!(unit(f64::NAN), None);
+        // Other bounds map onto the same 30 bins: [0, 3] has bins of 0.1.
+        assert_eq!(bin(0.25, (0.0, 3.0)), Some(2));
+        assert_eq!(bin(3.0, (0.0, 3.0)), Some(BINS - 1));
+        assert_eq!(bin(-0.01, (0.0, 3.0)), None);
+        // Identical bins for the unit bounds, bit for bit, on a fine sweep.
+        for i in 0..=20_000 {
+            let v = -1.0 + i as f64 / 10_000.0;
+            let old = (((v + 1.0) / 2.0 * BINS as f64) as usize).min(BINS - 1);
+            assert_eq!(unit(v), Some(old), "{v}");
+        }
     }
 
     #[test]

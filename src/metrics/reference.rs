@@ -9,7 +9,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::archive::{Archive, Individual, Rule, RuleParams};
-use crate::experiment::output::{atomic_write, format_f64};
+use crate::files::{atomic_write, format_f64};
 use crate::task::Task;
 
 /// How the reference is built: the task's genotype design of size `grid` (a `grid`×`grid`

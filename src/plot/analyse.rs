@@ -187,7 +187,7 @@ pub fn latent_fill(dir: &Path, per_gene: usize) -> Result<LatentFill> {
     } else {
         per_gene * per_gene
     };
-    let grid = task.design(size, run.config.seed);
+    let grid = task.design(size, run.config.search.seed);
     let encode = run.model.encoder();
     let codes: Vec<[f64; 2]> = grid
         .par_iter()

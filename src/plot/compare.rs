@@ -10,7 +10,7 @@ use super::figure::{decimal, line_colour, save, Curves, Line};
 use super::run::xy;
 use super::run_dir::{Metric, Metrics, RunIdentity};
 use super::stats::{trailing_mean, Quartiles, MOVING_AVERAGE_GENERATIONS};
-use crate::experiment::output::{atomic_write, format_f64};
+use crate::files::{atomic_write, format_f64};
 
 /// Header of `summary.csv`.
 pub(crate) const SUMMARY_HEADER: &str = "variant,encoder,seeds,final_size_median,final_size_q1,final_size_q3,klc_mean_median,klc_mean_q1,klc_mean_q3,coverage_median,coverage_q1,coverage_q3,rmse_median,rmse_q1,rmse_q3,wall_seconds_median";

@@ -13,7 +13,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::glyphs::GlyphText;
-use crate::experiment::output::atomic_write;
+use crate::files::atomic_write;
 
 /// Pixel size of a scatter figure (square-ish, like the thesis's archive plots).
 pub(crate) const SCATTER_SIZE: (u32, u32) = (900, 800);

@@ -1,26 +1,37 @@
 //! The search itself: curiosity selection, mutation, and the generation loop that composes
-//! them with a task, a describer and an archive (spec section 7).
+//! them with a task, a describer and an archive (spec section 7), driven by ask/tell.
+//!
+//! A [`Search`] owns its whole state. [`Search::ask`] gives the next genotypes to evaluate
+//! and [`Search::tell`] takes one `Option<Evaluation>` per genotype (`None`: dead), so any
+//! caller can evaluate with its own simulator; [`Search::step`] does both with the search's
+//! task on its worker pool. The batches come in a fixed order: the `pretrained` encoder's
+//! dataset (if any), the initial population (then replacements for its dead draws, until it
+//! has every live individual it needs), then one batch of offspring per generation.
+//! Training, re-encoding and the threshold rule all happen inside `tell`.
 
 pub mod curiosity;
 pub mod mutation;
+pub mod settings;
 
 use std::borrow::Cow;
+use std::sync::Arc;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::archive::threshold::{container_size_control, volume_adaptive, ThresholdRule};
+use crate::archive::threshold::{Moment, Schedule};
 use crate::archive::{Archive, Batch, Individual, Outcome};
-use crate::descriptor::{describer, Describer, Variant};
+use crate::descriptor::learned::{self, Learned};
+use crate::descriptor::{Context, Describer, Genotype, Handcoded, Variant};
 use crate::encoder::model::Model;
-use crate::encoder::train::{train, TrainingReport};
-use crate::encoder::Network;
-use crate::experiment::config::{Config, Initialisation};
-use crate::metrics::{Coverage, GroundTruthHistogram};
-use crate::task::Task;
+use crate::encoder::train::TrainingReport;
+use crate::encoder::Shape;
+use crate::metrics::{Coverage, Tracker};
+use crate::task::{Evaluation, Task};
 use curiosity::{Wheel, PENALTY, REWARD};
+pub use settings::{Initialisation, Settings};
 
 /// What one generation did.
 #[derive(Clone, Debug, PartialEq)]
@@ -28,7 +39,8 @@ pub struct GenerationStats {
     pub generation: u64,
     pub size: usize,
     pub threshold: f64,
-    pub coverage: Coverage,
+    /// The archive's metrics against the reference (when the search has one).
+    pub coverage: Option<Coverage>,
     pub offspring_evaluated: usize,
     pub added: usize,
     pub replaced: usize,
@@ -39,9 +51,6 @@ pub struct GenerationStats {
     /// Members dropped by the re-insertion after a retraining in this generation.
     pub dropped: Option<usize>,
 }
-
-/// Trajectories a thread encodes together.
-const DESCRIBE_CHUNK: usize = 25;
 
 /// A training of the encoder, for the run directory to record.
 #[derive(Clone, Debug, PartialEq)]
@@ -55,33 +64,122 @@ pub struct TrainingEvent {
     pub model: Model,
 }
 
-/// A running search: the state of one run between generations.
-pub struct Search<'a> {
-    config: &'a Config,
-    task: &'a dyn Task,
-    /// The fixed describer, or `None` for a learned variant (which describes with `model`).
-    describer: Option<Box<dyn Describer + 'a>>,
-    model: Option<Model>,
-    /// The network of `model`, built once for the run: for `lstm-thesis-code` it keeps the
-    /// frozen front end and its prefix cache alive from one generation (and training) to
-    /// the next.
-    network: Option<Box<dyn Network>>,
-    /// Trainings not yet handed to the run directory.
+/// A mistake in driving a search, or in what it was given.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum Error {
+    #[error("ask was called twice without a tell in between; tell the evaluations of the {0} genotypes asked first")]
+    AskedTwice(usize),
+    #[error("tell was called without an ask; ask for the genotypes to evaluate first")]
+    NotAsked,
+    #[error("{got} evaluations were told for the {expected} genotypes asked")]
+    WrongCount { expected: usize, got: usize },
+    #[error("evaluation {index}: its sensory data holds {got} values, the task's shape has {expected} (steps × channels)")]
+    WrongShape {
+        index: usize,
+        expected: usize,
+        got: usize,
+    },
+    #[error(
+        "evaluation {index}: its sensory data holds a value that is not finite (NaN or infinite)"
+    )]
+    NotFinite { index: usize },
+    #[error(
+        "the `handcoded` variant needs a task with a ground truth, and this one declares none"
+    )]
+    NoGroundTruth,
+    #[error("a learned variant needs an encoder")]
+    NoEncoder,
+    #[error("{0}")]
+    Encoder(String),
+    #[error(
+        "the reference distribution needs a task with a ground truth, and this one declares none"
+    )]
+    NoReferenceSpace,
+}
+
+/// The describer of `settings`' variant for `task`.
+pub fn describer(settings: &Settings, task: &Arc<dyn Task>) -> Result<Box<dyn Describer>, Error> {
+    Ok(match settings.variant {
+        Variant::Handcoded => {
+            task.ground_truth().ok_or(Error::NoGroundTruth)?;
+            Box::new(Handcoded)
+        }
+        Variant::Genotype => Box::new(Genotype { task: task.clone() }),
+        Variant::Incremental | Variant::Pretrained => {
+            let schedule = if settings.variant == Variant::Pretrained {
+                learned::Schedule::Pretrained {
+                    design: settings.pretrain_grid,
+                    seed: settings.seed,
+                }
+            } else {
+                learned::Schedule::Incremental {
+                    train_initial: settings.train_initial,
+                    retrain_after: settings.retrain_after.clone(),
+                }
+            };
+            let kind = settings.encoder.ok_or(Error::NoEncoder)?;
+            Shape::fits(kind, task.sensory_shape()).map_err(Error::Encoder)?;
+            Box::new(Learned::new(
+                kind,
+                settings.network.clone(),
+                task.sensory_shape(),
+                settings.training.clone(),
+                schedule,
+            ))
+        }
+    })
+}
+
+/// A running search: the state of one run between two calls.
+pub struct Search {
+    settings: Settings,
+    task: Arc<dyn Task>,
+    describer: Box<dyn Describer>,
+    schedule: Schedule,
+    pool: Arc<rayon::ThreadPool>,
+    /// The metrics observer, when a reference distribution was given.
+    tracker: Option<Tracker>,
+    /// Trainings not yet handed to the caller.
     trainings: Vec<TrainingEvent>,
-    pool: &'a rayon::ThreadPool,
-    reference: &'a GroundTruthHistogram,
     pub archive: Archive,
-    /// Ground-truth histogram of the archive, kept in step with it.
-    histogram: GroundTruthHistogram,
     rng: ChaCha8Rng,
     next_id: u64,
     /// The next generation to run.
     pub generation: u64,
+    stage: Stage,
+    /// What the last `ask` handed out, until its `tell`.
+    asked: Option<Asked>,
 }
 
-/// Everything a search needs to continue exactly where it stopped; the rest of [`Search`]
-/// is rebuilt from the configuration (the neighbour index and the histogram from the
-/// members, with results that do not depend on how they were built).
+/// Where a search is in its fixed order of batches.
+enum Stage {
+    /// The describer's dataset is still to be evaluated.
+    Dataset,
+    /// Drawing the initial population: the live draws so far, in draw order.
+    Initial(Vec<(Vec<f64>, Evaluation)>),
+    Generations,
+}
+
+/// An asked batch waiting for its evaluations.
+enum Asked {
+    Dataset(usize),
+    Initial(Vec<Vec<f64>>),
+    Offspring(Vec<Child>),
+}
+
+impl Asked {
+    fn len(&self) -> usize {
+        match self {
+            Asked::Dataset(n) => *n,
+            Asked::Initial(g) => g.len(),
+            Asked::Offspring(c) => c.len(),
+        }
+    }
+}
+
+/// Everything a search needs to continue exactly where it stopped (between generations);
+/// the rest of [`Search`] is rebuilt from the settings (the neighbour index and the
+/// histogram from the members, with results that do not depend on how they were built).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SearchState<'a> {
     /// The next generation to run.
@@ -102,46 +200,75 @@ struct Child {
     genes: Vec<f64>,
 }
 
-impl<'a> Search<'a> {
-    /// Draws the initial population and sets the threshold (spec section 7).
+impl Search {
+    /// A search of `task` with `settings`, evaluating on `pool` (the results do not depend
+    /// on its size). Nothing is drawn yet: the first [`Search::ask`] starts it.
     pub fn new(
-        config: &'a Config,
-        pool: &'a rayon::ThreadPool,
-        reference: &'a GroundTruthHistogram,
-    ) -> Self {
-        let mut search = Self::empty(config, pool, reference);
-        search.initialise();
-        search
+        settings: Settings,
+        task: Arc<dyn Task>,
+        pool: Arc<rayon::ThreadPool>,
+    ) -> Result<Self, Error> {
+        let describer = describer(&settings, &task)?;
+        let archive = Archive::new(
+            describer.dimension(),
+            settings.rule_params(),
+            settings.threshold,
+        );
+        Ok(Self {
+            schedule: settings.threshold_schedule(),
+            rng: ChaCha8Rng::seed_from_u64(settings.seed),
+            settings,
+            task,
+            describer,
+            pool,
+            tracker: None,
+            trainings: Vec::new(),
+            archive,
+            next_id: 0,
+            generation: 0,
+            stage: Stage::Dataset,
+            asked: None,
+        })
     }
 
-    /// A search continuing from a saved state.
+    /// Tracks KLC and coverage against the `reference` ground truths (spec section 12),
+    /// binned over the task's declared ground-truth bounds.
+    pub fn with_reference(mut self, reference: &[[f64; 2]]) -> Result<Self, Error> {
+        let bounds = self
+            .task
+            .ground_truth()
+            .ok_or(Error::NoReferenceSpace)?
+            .bounds;
+        let mut tracker = Tracker::new(bounds, reference);
+        tracker.reset(self.ground_truths());
+        self.tracker = Some(tracker);
+        Ok(self)
+    }
+
+    /// A search continuing from a saved state, between two generations.
     pub fn restore(
-        config: &'a Config,
-        pool: &'a rayon::ThreadPool,
-        reference: &'a GroundTruthHistogram,
+        settings: Settings,
+        task: Arc<dyn Task>,
+        pool: Arc<rayon::ThreadPool>,
         state: SearchState<'_>,
-    ) -> Self {
-        let mut search = Self::empty(config, pool, reference);
+    ) -> Result<Self, Error> {
+        let mut search = Self::new(settings, task, pool)?;
+        search.stage = Stage::Generations;
         search.generation = state.generation;
         search.next_id = state.next_id;
         search.rng = state.rng;
         search.archive.threshold = state.threshold;
-        search.model = state.model.map(Cow::into_owned);
-        search.network = search.model.as_ref().map(Model::network);
+        if let Some(model) = state.model {
+            search.describer.restore(model.into_owned());
+        }
         for member in state.members.into_owned() {
             search.archive.push_unchecked(member);
         }
-        search.histogram = GroundTruthHistogram::from_points(
-            search
-                .archive
-                .members()
-                .iter()
-                .map(|m| &m.evaluation.ground_truth),
-        );
-        search
+        Ok(search)
     }
 
-    /// The state to save, borrowing the archive.
+    /// The state to save, borrowing the archive. Only meaningful between generations
+    /// ([`Search::is_initialised`]).
     pub fn state(&self) -> SearchState<'_> {
         SearchState {
             generation: self.generation,
@@ -149,8 +276,24 @@ impl<'a> Search<'a> {
             rng: self.rng.clone(),
             threshold: self.archive.threshold,
             members: Cow::Borrowed(self.archive.members()),
-            model: self.model.as_ref().map(Cow::Borrowed),
+            model: self.describer.model().map(Cow::Borrowed),
         }
+    }
+
+    /// The settings it runs with.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// The task it searches.
+    pub fn task(&self) -> &Arc<dyn Task> {
+        &self.task
+    }
+
+    /// Whether the initial population is in the archive (the next batch is a generation's
+    /// offspring).
+    pub fn is_initialised(&self) -> bool {
+        matches!(self.stage, Stage::Generations)
     }
 
     /// Trainings since the last call, oldest first.
@@ -160,82 +303,194 @@ impl<'a> Search<'a> {
 
     /// The encoder of a learned variant.
     pub fn model(&self) -> Option<&Model> {
-        self.model.as_ref()
+        self.describer.model()
     }
 
-    fn empty(
-        config: &'a Config,
-        pool: &'a rayon::ThreadPool,
-        reference: &'a GroundTruthHistogram,
-    ) -> Self {
-        let task = config.task();
-        let describer = describer(config.variant, task);
-        let dimension = describer
-            .as_ref()
-            .map_or(config.network.latent, |d| d.dimension());
-        let archive = Archive::new(dimension, config.rule_params(), config.threshold);
-        Self {
-            config,
-            task,
-            describer,
-            model: None,
-            network: None,
-            trainings: Vec::new(),
-            pool,
-            reference,
-            archive,
-            histogram: GroundTruthHistogram::default(),
-            rng: ChaCha8Rng::seed_from_u64(config.seed),
-            next_id: 0,
-            generation: 0,
-        }
+    /// The archive's metrics against the reference, if one was given.
+    pub fn coverage(&self) -> Option<Coverage> {
+        self.tracker.as_ref().map(Tracker::coverage)
     }
 
-    fn initialise(&mut self) {
-        let config = self.config;
-        if config.variant == Variant::Pretrained {
-            self.pretrain();
+    /// The metrics observer, if a reference was given.
+    pub fn tracker(&self) -> Option<&Tracker> {
+        self.tracker.as_ref()
+    }
+
+    /// The next genotypes to evaluate (see the module docs for their order). Each must be
+    /// told back, in order, by the next [`Search::tell`].
+    pub fn ask(&mut self) -> Result<Vec<Vec<f64>>, Error> {
+        if let Some(asked) = &self.asked {
+            return Err(Error::AskedTwice(asked.len()));
         }
-        let mut batches: Vec<Vec<Individual>> = (0..config.initial_batches)
-            .map(|_| {
-                (0..config.initial_population)
-                    .map(|_| self.random_live_individual())
-                    .collect()
-            })
-            .collect();
-        if config.variant == Variant::Incremental {
-            let data: Vec<&[f64]> = batches
-                .iter()
-                .flatten()
-                .map(|i| i.evaluation.sensory.as_slice())
-                .collect();
-            let mut model = self.initial_model(&data);
-            let report = config.train_initial.then(|| {
-                let rng = &mut self.rng;
-                self.pool
-                    .install(|| train(&mut model, &data, &config.training, true, rng))
-            });
-            self.model = Some(model);
-            if let Some(report) = report {
-                self.record_training(report, None);
+        if matches!(self.stage, Stage::Dataset) {
+            match self.describer.dataset(self.task.as_ref()) {
+                Some(design) => {
+                    self.asked = Some(Asked::Dataset(design.len()));
+                    return Ok(design);
+                }
+                None => self.stage = Stage::Initial(Vec::new()),
             }
         }
-        for batch in &mut batches {
-            self.describe(batch);
+        let (genotypes, asked) = match &self.stage {
+            Stage::Dataset => unreachable!("the dataset stage ends above"),
+            Stage::Initial(live) => {
+                // Exactly as many draws as live individuals are missing, so the population
+                // is the first live draws of the stream, whatever dies.
+                let needed = self.initial_size() - live.len();
+                let draws: Vec<Vec<f64>> = (0..needed).map(|_| self.random_genes()).collect();
+                (draws.clone(), Asked::Initial(draws))
+            }
+            Stage::Generations => {
+                let children = self.offspring();
+                let genes = children.iter().map(|c| c.genes.clone()).collect();
+                (genes, Asked::Offspring(children))
+            }
+        };
+        self.asked = Some(asked);
+        Ok(genotypes)
+    }
+
+    /// The evaluations of the genotypes of the last [`Search::ask`], one per genotype in
+    /// its order (`None`: dead). Returns the generation's statistics when the batch was a
+    /// generation's offspring, `None` for the batches before the first generation.
+    pub fn tell(
+        &mut self,
+        evaluations: Vec<Option<Evaluation>>,
+    ) -> Result<Option<GenerationStats>, Error> {
+        let asked = self.asked.as_ref().ok_or(Error::NotAsked)?;
+        if evaluations.len() != asked.len() {
+            return Err(Error::WrongCount {
+                expected: asked.len(),
+                got: evaluations.len(),
+            });
         }
-        // The incremental variant keeps l = `threshold` until its first retraining.
-        if config.threshold_rule == ThresholdRule::Vat && config.variant != Variant::Incremental {
-            // Set once from the initial population; with `archive-rule` initialisation, from
-            // all drawn candidates, since the rule needs l before they can enter.
+        let expected = self.task.sensory_shape().len();
+        for (index, e) in evaluations.iter().enumerate() {
+            let Some(e) = e else { continue };
+            if e.sensory.len() != expected {
+                return Err(Error::WrongShape {
+                    index,
+                    expected,
+                    got: e.sensory.len(),
+                });
+            }
+            if !e.sensory.iter().all(|v| v.is_finite()) {
+                return Err(Error::NotFinite { index });
+            }
+        }
+        Ok(match self.asked.take().expect("checked above") {
+            Asked::Dataset(_) => {
+                self.learn_dataset(evaluations);
+                None
+            }
+            Asked::Initial(draws) => {
+                self.collect_initial(draws, evaluations);
+                None
+            }
+            Asked::Offspring(children) => Some(self.generation_done(children, evaluations)),
+        })
+    }
+
+    /// Evaluates genotypes with the search's task, in parallel on its pool.
+    pub fn evaluate(&self, genotypes: &[Vec<f64>]) -> Vec<Option<Evaluation>> {
+        let task = self.task.as_ref();
+        self.pool
+            .install(|| genotypes.par_iter().map(|g| task.evaluate(g)).collect())
+    }
+
+    /// One round of ask, evaluation with the search's task, and tell: a generation's
+    /// statistics, or `None` for a batch before the first generation.
+    pub fn step(&mut self) -> Option<GenerationStats> {
+        let genotypes = self.ask().expect("step asks after its own tell");
+        let evaluations = self.evaluate(&genotypes);
+        self.tell(evaluations)
+            .expect("the search's own task evaluates what it asks")
+    }
+
+    /// Steps until the initial population is in the archive (the pretrained encoder
+    /// trained, the initial one too where the settings say so).
+    pub fn initialise(&mut self) {
+        while !self.is_initialised() {
+            self.step();
+        }
+    }
+
+    fn initial_size(&self) -> usize {
+        self.settings.initial_batches * self.settings.initial_population
+    }
+
+    /// `pretrained`: trains the encoder on the dataset's live throws.
+    fn learn_dataset(&mut self, evaluations: Vec<Option<Evaluation>>) {
+        let data: Vec<&[f64]> = evaluations
+            .iter()
+            .flatten()
+            .map(|e| e.sensory.as_slice())
+            .collect();
+        let ctx = Context {
+            rng: &mut self.rng,
+            pool: &self.pool,
+        };
+        if let Some(report) = self.describer.learn_dataset(&data, ctx) {
+            self.record_training(report, None);
+        }
+        self.stage = Stage::Initial(Vec::new());
+    }
+
+    /// Keeps the live draws; once the initial population is complete, describes it, sets
+    /// l and fills the archive (spec section 7).
+    fn collect_initial(&mut self, draws: Vec<Vec<f64>>, evaluations: Vec<Option<Evaluation>>) {
+        let size = self.initial_size();
+        let Stage::Initial(live) = &mut self.stage else {
+            unreachable!("initial draws are asked only while drawing the initial population")
+        };
+        live.extend(
+            draws
+                .into_iter()
+                .zip(evaluations)
+                .filter_map(|(g, e)| e.map(|e| (g, e))),
+        );
+        if live.len() < size {
+            return;
+        }
+        let live = std::mem::take(live);
+        let population: Vec<Individual> = live
+            .into_iter()
+            .map(|(genes, evaluation)| self.newborn(genes, evaluation))
+            .collect();
+        let data: Vec<&[f64]> = population
+            .iter()
+            .map(|i| i.evaluation.sensory.as_slice())
+            .collect();
+        let ctx = Context {
+            rng: &mut self.rng,
+            pool: &self.pool,
+        };
+        let report = self.describer.learn_initial(&data, ctx);
+        if let Some(report) = report {
+            self.record_training(report, None);
+        }
+        let mut batches: Vec<Vec<Individual>> = Vec::new();
+        let mut population = population.into_iter();
+        for _ in 0..self.settings.initial_batches {
+            let mut batch: Vec<Individual> = population
+                .by_ref()
+                .take(self.settings.initial_population)
+                .collect();
+            self.describer.describe(&mut batch, &self.pool);
+            batches.push(batch);
+        }
+        if self.describer.initial_descriptors_last() {
             let descriptors: Vec<&[f64]> = batches
                 .iter()
                 .flatten()
                 .map(|i| i.descriptor.as_slice())
                 .collect();
-            self.archive.threshold = volume_adaptive(&descriptors, config.vat_k);
+            self.archive.threshold = self
+                .schedule
+                .next(self.archive.threshold, Moment::Initial(&descriptors));
         }
         for batch in batches {
-            match config.initialisation {
+            match self.settings.initialisation {
                 Initialisation::AsIs => batch
                     .into_iter()
                     .for_each(|i| self.archive.push_unchecked(i)),
@@ -244,150 +499,47 @@ impl<'a> Search<'a> {
                 }
             }
         }
-        self.rebuild_histogram();
+        self.reset_tracker();
+        self.stage = Stage::Generations;
     }
 
-    fn rebuild_histogram(&mut self) {
-        self.histogram = GroundTruthHistogram::from_points(
-            self.archive
-                .members()
-                .iter()
-                .map(|m| &m.evaluation.ground_truth),
-        );
+    /// The tracker starts again from the archive as it stands.
+    fn reset_tracker(&mut self) {
+        if let Some(mut tracker) = self.tracker.take() {
+            tracker.reset(self.ground_truths());
+            self.tracker = Some(tracker);
+        }
     }
 
-    /// `pretrained`: trains a fresh encoder for E epochs on the live throws of a uniform
-    /// genotype grid, without validation (spec section 9).
-    fn pretrain(&mut self) {
-        let grid = self
-            .task
-            .design(self.config.pretrain_grid, self.config.seed);
-        let task = self.task;
-        let evaluations: Vec<_> = self
-            .pool
-            .install(|| grid.par_iter().filter_map(|g| task.evaluate(g)).collect());
-        let data: Vec<&[f64]> = evaluations.iter().map(|e| e.sensory.as_slice()).collect();
-        let mut model = self.initial_model(&data);
-        let (training, rng) = (&self.config.training, &mut self.rng);
-        let report = self
-            .pool
-            .install(|| train(&mut model, &data, training, false, rng));
-        self.model = Some(model);
-        self.record_training(report, None);
+    fn ground_truths(&self) -> impl Iterator<Item = &[f64; 2]> {
+        self.archive
+            .members()
+            .iter()
+            .map(|m| &m.evaluation.ground_truth)
     }
 
-    /// A freshly initialised encoder with its scaler fitted on `data`; builds the run's
-    /// network for it.
-    fn initial_model(&mut self, data: &[&[f64]]) -> Model {
-        let kind = self
-            .config
-            .encoder
-            .expect("a learned variant has an encoder");
-        let layout = self.task.sensory_layout();
-        let shape = &self.config.network;
-        let (model, network) =
-            Model::initial_with_network(kind, shape, layout, &mut self.rng, data.iter().copied());
-        self.network = Some(network);
-        model
-    }
-
-    /// Queues a training (just finished, its model in place) for the run directory.
+    /// Queues a training (just finished, its model in place) for the caller.
     fn record_training(&mut self, report: TrainingReport, dropped: Option<usize>) {
         self.trainings.push(TrainingEvent {
             generation: self.generation,
             report,
             dropped,
-            model: self.model.clone().expect("a learned variant has its model"),
+            model: self
+                .model()
+                .cloned()
+                .expect("a trained describer has its model"),
         });
     }
 
-    /// Fills the descriptors of `batch`; for a learned variant also returns the batch's mean
-    /// reconstruction RMSE. Encoding runs in parallel (each sample on its own, so the result
-    /// does not depend on the thread count).
-    fn describe(&self, batch: &mut [Individual]) -> Option<f64> {
-        match (&self.describer, &self.model) {
-            (Some(d), _) => {
-                d.describe(batch);
-                None
-            }
-            (None, Some(model)) => {
-                let network = self
-                    .network
-                    .as_deref()
-                    .expect("a learned variant has its network with its model");
-                // Fixed chunks (a network may batch within one); each encoding depends only
-                // on its own trajectory, so neither the chunks nor the threads change it.
-                let encodings: Vec<_> = self.pool.install(|| {
-                    batch
-                        .par_chunks(DESCRIBE_CHUNK)
-                        .flat_map_iter(|chunk| {
-                            let (p, s) = (&model.parameters, &model.scaler);
-                            let t: Vec<&[f64]> = chunk
-                                .iter()
-                                .map(|i| i.evaluation.sensory.as_slice())
-                                .collect();
-                            Model::encode_with(network, p, s, &t)
-                        })
-                        .collect()
-                });
-                for (ind, e) in batch.iter_mut().zip(encodings.iter()) {
-                    ind.descriptor = e.latent.clone();
-                }
-                (!encodings.is_empty())
-                    .then(|| encodings.iter().map(|e| e.rmse).sum::<f64>() / encodings.len() as f64)
-            }
-            (None, None) => unreachable!("a learned variant has its model before describing"),
-        }
-    }
-
-    /// Retrains the encoder on the archive, re-encodes every member, resets l by VAT and
-    /// re-inserts the members one by one (spec section 8). Returns the members dropped.
-    fn retrain(&mut self) -> usize {
-        let config = self.config;
-        let mut model = self.model.take().expect("incremental variant has a model");
-        let data: Vec<&[f64]> = self
-            .archive
-            .members()
-            .iter()
-            .map(|m| m.evaluation.sensory.as_slice())
-            .collect();
-        let rng = &mut self.rng;
-        let report = self
-            .pool
-            .install(|| train(&mut model, &data, &config.training, true, rng));
-        let abandoned = report.abandoned.is_some();
-        self.model = Some(model);
-        let before = self.archive.len();
-        if !abandoned {
-            let mut members = self.archive.take_members();
-            self.describe(&mut members);
-            if config.threshold_rule == ThresholdRule::Vat {
-                let descriptors: Vec<&[f64]> =
-                    members.iter().map(|m| m.descriptor.as_slice()).collect();
-                self.archive.threshold = volume_adaptive(&descriptors, config.vat_k);
-            }
-            self.archive.insert_batch(members, Batch::Sequential);
-            self.rebuild_histogram();
-        }
-        let dropped = before - self.archive.len();
-        self.record_training(report, Some(dropped));
-        dropped
-    }
-
-    /// Uniform random genes until the task says the controller is alive.
-    fn random_live_individual(&mut self) -> Individual {
+    /// Uniform random genes over the task's bounds.
+    fn random_genes(&mut self) -> Vec<f64> {
         let (lo, hi) = self.task.gene_bounds();
-        loop {
-            let genes: Vec<f64> = (0..self.task.genotype_len())
-                .map(|_| self.rng.random_range(lo..=hi))
-                .collect();
-            if let Some(evaluation) = self.task.evaluate(&genes) {
-                return self.newborn(genes, evaluation);
-            }
-        }
+        (0..self.task.genotype_len())
+            .map(|_| self.rng.random_range(lo..=hi))
+            .collect()
     }
 
-    fn newborn(&mut self, genes: Vec<f64>, evaluation: crate::task::Evaluation) -> Individual {
+    fn newborn(&mut self, genes: Vec<f64>, evaluation: Evaluation) -> Individual {
         self.next_id += 1;
         Individual {
             id: self.next_id - 1,
@@ -398,24 +550,20 @@ impl<'a> Search<'a> {
         }
     }
 
-    /// The archive's metrics against the reference.
-    pub fn coverage(&self) -> Coverage {
-        self.histogram.compare(self.reference)
-    }
-
-    /// One generation: select → mutate → evaluate → describe → insert → update curiosity.
-    pub fn step(&mut self) -> GenerationStats {
-        let config = self.config;
+    /// A generation's children: parents drawn by the curiosity wheel and mutated; clones
+    /// are dropped before evaluation where the settings say so.
+    fn offspring(&mut self) -> Vec<Child> {
+        let settings = &self.settings;
         let curiosity: Vec<f64> = self.archive.members().iter().map(|m| m.curiosity).collect();
-        let wheel = Wheel::new(&curiosity, config.curiosity);
-        let mutation = config.mutation();
+        let wheel = Wheel::new(&curiosity, settings.curiosity);
+        let mutation = settings.mutation();
         let bounds = self.task.gene_bounds();
-        let mut children = Vec::with_capacity(config.offspring);
-        for _ in 0..config.offspring {
+        let mut children = Vec::with_capacity(settings.offspring);
+        for _ in 0..settings.offspring {
             let parent_slot = wheel.spin(&mut self.rng);
             let parent = &self.archive.members()[parent_slot];
             let (genes, mutated) = mutation.mutate(&parent.genes, bounds, &mut self.rng);
-            if mutated || !config.discard_clones {
+            if mutated || !settings.discard_clones {
                 children.push(Child {
                     parent_slot,
                     parent_id: parent.id,
@@ -423,15 +571,16 @@ impl<'a> Search<'a> {
                 });
             }
         }
+        children
+    }
 
-        let task = self.task;
-        let evaluations: Vec<_> = self.pool.install(|| {
-            children
-                .par_iter()
-                .map(|c| task.evaluate(&c.genes))
-                .collect()
-        });
-
+    /// The rest of a generation once its offspring are evaluated: describe → insert →
+    /// update curiosity → threshold rule → the describer's hook (spec section 7).
+    fn generation_done(
+        &mut self,
+        children: Vec<Child>,
+        evaluations: Vec<Option<Evaluation>>,
+    ) -> GenerationStats {
         // Dead throws are rejections; live children go on to the archive.
         let mut credits = Vec::with_capacity(children.len());
         let mut live = Vec::new();
@@ -446,9 +595,9 @@ impl<'a> Search<'a> {
                 }
             }
         }
-        let rmse = self.describe(&mut live);
+        let rmse = self.describer.describe(&mut live, &self.pool);
         let grounds: Vec<[f64; 2]> = live.iter().map(|i| i.evaluation.ground_truth).collect();
-        let outcomes = self.archive.insert_batch(live, config.batch);
+        let outcomes = self.archive.insert_batch(live, self.settings.batch);
 
         let (mut added, mut replaced) = (0, 0);
         for ((outcome, ground), (slot, id)) in outcomes.iter().zip(&grounds).zip(live_parents) {
@@ -456,12 +605,16 @@ impl<'a> Search<'a> {
                 Outcome::Added => added += 1,
                 Outcome::Replaced(evicted) => {
                     replaced += 1;
-                    self.histogram.remove(&evicted.evaluation.ground_truth);
+                    if let Some(t) = &mut self.tracker {
+                        t.left(&evicted.evaluation.ground_truth);
+                    }
                 }
                 Outcome::Rejected => {}
             }
             if outcome.accepted() {
-                self.histogram.add(ground);
+                if let Some(t) = &mut self.tracker {
+                    t.entered(ground);
+                }
             }
             credits.push((slot, id, if outcome.accepted() { REWARD } else { PENALTY }));
         }
@@ -473,20 +626,14 @@ impl<'a> Search<'a> {
             }
         }
 
-        if config.threshold_rule == ThresholdRule::Csc
-            && (self.generation + 1).is_multiple_of(config.csc_period)
-        {
-            self.archive.threshold = container_size_control(
-                self.archive.threshold,
-                self.archive.len(),
-                config.csc_alpha,
-                config.csc_target,
-            );
-        }
-
-        let dropped = (config.variant == Variant::Incremental
-            && config.retrain_after.binary_search(&self.generation).is_ok())
-        .then(|| self.retrain());
+        self.archive.threshold = self.schedule.next(
+            self.archive.threshold,
+            Moment::Generation {
+                generation: self.generation,
+                size: self.archive.len(),
+            },
+        );
+        let dropped = self.after_generation();
 
         let stats = GenerationStats {
             generation: self.generation,
@@ -503,36 +650,89 @@ impl<'a> Search<'a> {
         self.generation += 1;
         stats
     }
+
+    /// The describer's hook; after a retraining, re-encodes every member, lets the
+    /// threshold rule see the new descriptors and re-inserts the members one by one (spec
+    /// section 8). Returns the members dropped when a training ran.
+    fn after_generation(&mut self) -> Option<usize> {
+        let ctx = Context {
+            rng: &mut self.rng,
+            pool: &self.pool,
+        };
+        let report =
+            self.describer
+                .after_generation(self.generation, self.archive.members(), ctx)?;
+        let before = self.archive.len();
+        if report.abandoned.is_none() {
+            let mut members = self.archive.take_members();
+            self.describer.describe(&mut members, &self.pool);
+            let descriptors: Vec<&[f64]> =
+                members.iter().map(|m| m.descriptor.as_slice()).collect();
+            self.archive.threshold = self
+                .schedule
+                .next(self.archive.threshold, Moment::Redescribed(&descriptors));
+            self.archive.insert_batch(members, Batch::Sequential);
+            self.reset_tracker();
+        }
+        let dropped = before - self.archive.len();
+        self.record_training(report, Some(dropped));
+        Some(dropped)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::descriptor::Variant;
-    use crate::experiment::config::Preset;
-    use crate::metrics::reference;
+    use crate::experiment::config::{Config, Preset};
+    use crate::metrics::reference::{self, ReferenceSpec};
+    use crate::metrics::GroundTruthHistogram;
 
-    fn pool() -> rayon::ThreadPool {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
-            .unwrap()
+    fn pool() -> Arc<rayon::ThreadPool> {
+        Arc::new(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .unwrap(),
+        )
+    }
+
+    fn search(config: &Config) -> Search {
+        let mut s = Search::new(config.search.clone(), config.task(), pool()).unwrap();
+        s.initialise();
+        s
+    }
+
+    fn small_reference() -> ReferenceSpec {
+        ReferenceSpec {
+            grid: 50,
+            threshold: 0.01,
+            seed: 0,
+            epsilon: 0.1,
+        }
+    }
+
+    #[test]
+    fn a_search_can_move_to_another_thread() {
+        fn send<T: Send + 'static>() {}
+        send::<Search>();
     }
 
     #[test]
     fn generation_counts_add_up_and_dead_throws_stay_out() {
         for preset in [Preset::Thesis, Preset::Cully2019] {
             let config = Config::preset(preset, Variant::Handcoded);
-            let refpoints = reference::build(config.task(), &ReferenceSpec::small());
-            let reference = GroundTruthHistogram::from_points(&refpoints);
-            let pool = pool();
-            let mut search = Search::new(&config, &pool, &reference);
+            let refpoints = reference::build(config.task().as_ref(), &small_reference());
+            let mut search = Search::new(config.search.clone(), config.task(), pool())
+                .unwrap()
+                .with_reference(&refpoints)
+                .unwrap();
+            search.initialise();
             if preset == Preset::Thesis {
                 assert_eq!(search.archive.len(), 200);
             }
             for g in 0..30 {
                 let before = search.archive.len();
-                let s = search.step();
+                let s = search.step().expect("a generation");
                 assert_eq!(s.generation, g);
                 assert_eq!(s.added + s.replaced + s.rejected, s.offspring_evaluated);
                 assert_eq!(s.size, before + s.added);
@@ -556,47 +756,30 @@ mod tests {
                     .iter()
                     .map(|m| &m.evaluation.ground_truth),
             );
-            assert_eq!(search.histogram, fresh);
-        }
-    }
-
-    use crate::metrics::reference::ReferenceSpec;
-    impl ReferenceSpec {
-        fn small() -> Self {
-            ReferenceSpec {
-                grid: 50,
-                threshold: 0.01,
-                seed: 0,
-                epsilon: 0.1,
-            }
+            assert_eq!(search.tracker().unwrap().archive(), &fresh);
         }
     }
 
     #[test]
     fn a_restored_search_continues_identically() {
         let config = Config::preset(Preset::Cully2019, Variant::Genotype);
-        let reference = GroundTruthHistogram::default();
-        let pool = pool();
-        let mut a = Search::new(&config, &pool, &reference);
+        let mut a = search(&config);
         for _ in 0..5 {
             a.step();
         }
         let saved = postcard::to_allocvec(&a.state()).unwrap();
         let state: SearchState = postcard::from_bytes(&saved).unwrap();
-        let mut b = Search::restore(&config, &pool, &reference, state);
+        let mut b = Search::restore(config.search.clone(), config.task(), pool(), state).unwrap();
         for _ in 0..10 {
             assert_eq!(a.step(), b.step());
         }
         assert_eq!(a.archive.members(), b.archive.members());
-        assert_eq!(a.histogram, b.histogram);
     }
 
     #[test]
     fn genotype_threshold_is_set_by_vat_from_the_initial_population() {
         let config = Config::preset(Preset::Thesis, Variant::Genotype);
-        let reference = GroundTruthHistogram::default();
-        let pool = pool();
-        let search = Search::new(&config, &pool, &reference);
+        let search = search(&config);
         let descriptors: Vec<&[f64]> = search
             .archive
             .members()
@@ -604,9 +787,80 @@ mod tests {
             .map(|m| m.descriptor.as_slice())
             .collect();
         assert_eq!(descriptors[0], search.archive.members()[0].genes.as_slice());
-        let expect = volume_adaptive(&descriptors, 60000.0);
+        let expect = crate::archive::threshold::volume_adaptive(&descriptors, 60000.0);
         assert_eq!(search.archive.threshold, expect);
         // 200 live points of the unit square span most of its diagonal.
         assert!(expect > 1.0 / 60000f64.sqrt() && expect < 2f64.sqrt() / 60000f64.sqrt());
+    }
+
+    #[test]
+    fn ask_and_tell_are_checked() {
+        let config = Config::preset(Preset::Thesis, Variant::Handcoded);
+        let task = config.task();
+        let mut s = Search::new(config.search.clone(), task.clone(), pool()).unwrap();
+        assert_eq!(s.tell(Vec::new()), Err(Error::NotAsked));
+        let asked = s.ask().unwrap();
+        assert_eq!(asked.len(), 200);
+        assert_eq!(s.ask(), Err(Error::AskedTwice(200)));
+        assert_eq!(
+            s.tell(vec![None; 3]),
+            Err(Error::WrongCount {
+                expected: 200,
+                got: 3
+            })
+        );
+        let mut evaluations = s.evaluate(&asked);
+        let live = evaluations.iter().position(Option::is_some).unwrap();
+        let good = evaluations[live].clone();
+        evaluations[live].as_mut().unwrap().sensory.pop();
+        assert_eq!(
+            s.tell(evaluations.clone()),
+            Err(Error::WrongShape {
+                index: live,
+                expected: 100,
+                got: 99
+            })
+        );
+        evaluations[live] = good.clone();
+        evaluations[live].as_mut().unwrap().sensory[7] = f64::NAN;
+        assert_eq!(
+            s.tell(evaluations.clone()),
+            Err(Error::NotFinite { index: live })
+        );
+        // A refused tell leaves the batch asked; the right one goes through.
+        evaluations[live] = good;
+        assert_eq!(s.tell(evaluations), Ok(None));
+    }
+
+    #[test]
+    fn dead_initial_draws_are_replaced_by_the_next_draws() {
+        // Everything below a force of 0.3 dies: a fifth of the draws or so.
+        let mut config = Config::preset(Preset::Thesis, Variant::Handcoded);
+        config.search.initial_population = 50;
+        let task = config.task();
+        let mut s = Search::new(config.search.clone(), task.clone(), pool()).unwrap();
+        let mut all_draws = Vec::new();
+        let mut rounds = 0;
+        while !s.is_initialised() {
+            let asked = s.ask().unwrap();
+            let dead = |g: &Vec<f64>| g[1] < 0.3;
+            all_draws.extend(asked.iter().cloned());
+            let evaluations = asked
+                .iter()
+                .map(|g| if dead(g) { None } else { task.evaluate(g) })
+                .collect();
+            s.tell(evaluations).unwrap();
+            rounds += 1;
+        }
+        assert!(rounds > 1);
+        // The population is the first 50 live draws, in draw order, and exactly as many
+        // were drawn as that takes.
+        let live: Vec<&Vec<f64>> = all_draws
+            .iter()
+            .filter(|g| g[1] >= 0.3 && task.evaluate(g).is_some())
+            .collect();
+        assert_eq!(live.len(), 50);
+        let genes: Vec<&Vec<f64>> = s.archive.members().iter().map(|m| &m.genes).collect();
+        assert_eq!(genes, live);
     }
 }

@@ -36,7 +36,7 @@
 use rapier2d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{Evaluation, Layout, Task};
+use super::{Budget, Evaluation, GroundTruth, Layout, SensoryShape, Task};
 
 /// Number of arm links (and joints).
 pub const LINKS: usize = 4;
@@ -276,18 +276,37 @@ impl Task for AirHockey {
         })
     }
 
-    /// The raw genes (joint targets in radians).
-    fn genotype_descriptor(&self, genes: &[f64]) -> Vec<f64> {
-        genes.to_vec()
+    /// The puck's centre every 0.1 s, interleaved x0, y0, x1, …
+    fn sensory_shape(&self) -> SensoryShape {
+        SensoryShape::points(Layout::Interleaved)
     }
 
-    fn sensory_layout(&self) -> Layout {
-        Layout::Interleaved
+    /// The puck's final position, in the room.
+    fn ground_truth(&self) -> Option<GroundTruth> {
+        Some(GroundTruth {
+            labels: ["Puck final x".into(), "Puck final y".into()],
+            bounds: [(-ROOM, ROOM); 2],
+            view: [(-1.05, 1.05); 2],
+        })
     }
 
-    /// `size` uniform random genotypes: the genotype has 8 genes, so no full grid.
-    fn design(&self, size: usize, seed: u64) -> Vec<Vec<f64>> {
-        super::uniform_design(self, size, seed)
+    /// The original AURORA's budget, 1000 generations of 128; 8 genes allow no full grid,
+    /// so the designs are uniform random genotypes (the default [`Task::design`]): 10 000
+    /// (as many as the ballistic 100×100 grid) to pretrain on, 50 000 for the reference.
+    fn budget(&self) -> Budget {
+        Budget {
+            generations: 1000,
+            offspring: 128,
+            pretrain_design: 10_000,
+            reference_design: 50_000,
+        }
+    }
+
+    fn key(&self) -> String {
+        format!(
+            "air-hockey-dt{}_{}-k{}-c{}",
+            self.time_step, self.phase1_time_step, self.motor_stiffness, self.motor_damping
+        )
     }
 }
 

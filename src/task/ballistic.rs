@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Evaluation, Task};
+use super::{Budget, Evaluation, GroundTruth, Layout, SensoryShape, Task};
 
 /// Gravitational acceleration (m/s²).
 pub const GRAVITY: f64 = 9.81;
@@ -32,6 +32,30 @@ pub struct Ballistic {
     pub gene_offset: f64,
     pub gene_scale: f64,
     pub genotype_descriptor: GenotypeDescriptor,
+}
+
+impl Ballistic {
+    /// The thesis's genes: in [0.001, 0.999], p = g, raw genes as the genotype descriptor.
+    pub fn thesis() -> Self {
+        Self {
+            gene_min: 0.001,
+            gene_max: 0.999,
+            gene_offset: 0.0,
+            gene_scale: 1.0,
+            genotype_descriptor: GenotypeDescriptor::Raw,
+        }
+    }
+
+    /// Cully's genes: in [0, 1], p = 0.1 + 0.8·g, 2p − 1 as the genotype descriptor.
+    pub fn cully2019() -> Self {
+        Self {
+            gene_min: 0.0,
+            gene_max: 1.0,
+            gene_offset: 0.1,
+            gene_scale: 0.8,
+            genotype_descriptor: GenotypeDescriptor::Phenotype,
+        }
+    }
 }
 
 /// The two physical parameters of a throw.
@@ -140,6 +164,42 @@ impl Task for Ballistic {
     /// The full 2-D grid of `size` × `size` genotypes (the seed is not needed).
     fn design(&self, size: usize, _seed: u64) -> Vec<Vec<f64>> {
         super::genotype_grid_2d(self.gene_bounds(), size)
+    }
+
+    /// 50 recorded positions, all x's, then all y's.
+    fn sensory_shape(&self) -> SensoryShape {
+        SensoryShape::points(Layout::Blocks)
+    }
+
+    /// The x position at the apex and the apex height, in [-1, 1]² (spec section 1); the
+    /// scatters' limits are the thesis figures'.
+    fn ground_truth(&self) -> Option<GroundTruth> {
+        Some(GroundTruth {
+            labels: [
+                "X position at max height".into(),
+                "Max height achieved".into(),
+            ],
+            bounds: [(-1.0, 1.0); 2],
+            view: [(-1.25, 1.15), (-1.15, 1.0)],
+        })
+    }
+
+    /// The thesis's budget, 5000 generations of 200, a 100×100 pretraining grid and a
+    /// 300×300 reference grid.
+    fn budget(&self) -> Budget {
+        Budget {
+            generations: 5000,
+            offspring: 200,
+            pretrain_design: 100,
+            reference_design: 300,
+        }
+    }
+
+    fn key(&self) -> String {
+        format!(
+            "ballistic-g{}_{}-p{}_{}",
+            self.gene_min, self.gene_max, self.gene_offset, self.gene_scale
+        )
     }
 }
 

@@ -4,6 +4,11 @@
 //! autoencoder of the learned variants sees) and the hand-coded ground truth (used by the
 //! `handcoded` variant and by every metric). Dead controllers evaluate to `None` and never
 //! enter an archive (spec section 1).
+//!
+//! A task declares the shape of its sensory data ([`SensoryShape`]: steps × channels) and,
+//! optionally, its ground truth ([`GroundTruth`]); encoders, metrics and figures read those
+//! declarations, so a caller's own task plugs in without touching this crate. [`TaskName`]
+//! names the built-in ones.
 
 pub mod air_hockey;
 pub mod ballistic;
@@ -22,8 +27,34 @@ pub enum Layout {
     Interleaved,
 }
 
-/// Number of recorded (x, y) points of a trajectory.
+/// Number of recorded (x, y) points of a built-in task's trajectory.
 pub const STEPS: usize = 50;
+
+/// The built-in tasks, as `config.toml` names them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaskName {
+    /// The ballistic task of spec section 1 (the thesis's).
+    Ballistic,
+    /// The air-hockey task of spec section 10 (the original AURORA's second).
+    AirHockey,
+}
+
+impl TaskName {
+    /// The task with its default settings (the `thesis` preset's genes for the ballistic
+    /// task).
+    pub fn with_defaults(self) -> std::sync::Arc<dyn Task> {
+        match self {
+            TaskName::Ballistic => std::sync::Arc::new(ballistic::Ballistic::thesis()),
+            TaskName::AirHockey => std::sync::Arc::new(air_hockey::AirHockey::default()),
+        }
+    }
+
+    /// The built-in task named `name` as in `config.toml`, if there is one.
+    pub fn parse(name: &str) -> Option<Self> {
+        toml::Value::String(name.into()).try_into().ok()
+    }
+}
 
 impl Layout {
     /// Index, within a trajectory in this layout, of coordinate `c` (0 = x, 1 = y) of
@@ -36,49 +67,128 @@ impl Layout {
     }
 }
 
+/// The shape of a task's sensory data: `steps` recorded points of `channels` values each,
+/// flattened in `layout` order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SensoryShape {
+    pub steps: usize,
+    pub channels: usize,
+    pub layout: Layout,
+}
+
+impl SensoryShape {
+    /// The shape of both built-in tasks: 50 (x, y) points.
+    pub const fn points(layout: Layout) -> Self {
+        Self {
+            steps: STEPS,
+            channels: 2,
+            layout,
+        }
+    }
+
+    /// Number of values of one trajectory.
+    pub fn len(&self) -> usize {
+        self.steps * self.channels
+    }
+
+    /// Whether a trajectory holds no value at all.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Index, within a flattened trajectory, of channel `c` of step `t`.
+    pub fn index(&self, t: usize, c: usize) -> usize {
+        match self.layout {
+            Layout::Blocks => c * self.steps + t,
+            Layout::Interleaved => self.channels * t + c,
+        }
+    }
+}
+
+/// A task's hand-coded ground truth (spec section 12): two values per evaluation, their
+/// names, the box the metrics' 30×30 histograms span (mapped onto [-1, 1]²) and the
+/// limits of the ground-truth scatters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroundTruth {
+    pub labels: [String; 2],
+    /// Lower and upper bound of each value; values outside fall in no bin.
+    pub bounds: [(f64, f64); 2],
+    /// Axis limits of a scatter of it (widened to any point outside).
+    pub view: [(f64, f64); 2],
+}
+
+/// A task's default budget and design sizes (the presets' values for it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Budget {
+    pub generations: u64,
+    pub offspring: usize,
+    /// Size of the `pretrained` encoder's training design ([`Task::design`]).
+    pub pretrain_design: usize,
+    /// Size of the reference distribution's design.
+    pub reference_design: usize,
+}
+
 /// What one evaluation of a genotype produces.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
-    /// The recorded sensory data, flattened (100 values for the ballistic task).
+    /// The recorded sensory data, flattened as the task's [`SensoryShape`] says.
     pub sensory: Vec<f64>,
-    /// The hand-coded behaviour descriptor, in the metric space [-1, 1]².
+    /// The hand-coded behaviour descriptor (zeros for a task that declares no
+    /// [`GroundTruth`]).
     pub ground_truth: [f64; 2],
 }
 
-/// A task: a simulator plus the facts about its genotype that search and metrics need.
+/// A task: a simulator plus the facts about its genotype and its sensory data that search,
+/// metrics and figures need. Any caller may implement it; the built-in ones are
+/// [`ballistic::Ballistic`] and [`air_hockey::AirHockey`].
 ///
 /// Implementations must be pure functions of the genes, so that evaluation can run in
 /// parallel and stay deterministic.
-pub trait Task: Sync {
+pub trait Task: Send + Sync {
     /// Number of genes in a genotype.
     fn genotype_len(&self) -> usize;
     /// The closed interval every gene lives in.
     fn gene_bounds(&self) -> (f64, f64);
     /// Runs the controller; `None` when it is dead (no meaningful behaviour).
     fn evaluate(&self, genes: &[f64]) -> Option<Evaluation>;
-    /// The descriptor of the `genotype` variant (spec section 3).
-    fn genotype_descriptor(&self, genes: &[f64]) -> Vec<f64>;
-    /// The layout of [`Evaluation::sensory`].
-    fn sensory_layout(&self) -> Layout {
-        Layout::Blocks
+    /// The shape of [`Evaluation::sensory`].
+    fn sensory_shape(&self) -> SensoryShape;
+    /// The ground truth's declaration; `None` when the task has none (then the `handcoded`
+    /// variant and the KLC and coverage metrics are unavailable).
+    fn ground_truth(&self) -> Option<GroundTruth> {
+        None
+    }
+    /// The descriptor of the `genotype` variant (spec section 3): the genes themselves
+    /// unless the task says otherwise.
+    fn genotype_descriptor(&self, genes: &[f64]) -> Vec<f64> {
+        genes.to_vec()
     }
     /// Genotypes covering the gene space, for the reference distribution, the pretrained
-    /// encoder's dataset and the latent-fill analysis: a grid of `size` points per gene
-    /// where the genotype is small enough, otherwise `size` uniform random genotypes drawn
-    /// from `seed`.
-    fn design(&self, size: usize, seed: u64) -> Vec<Vec<f64>>;
+    /// encoder's dataset and the latent-fill analysis; `size` is the task's own measure
+    /// (points per gene for a grid, a count for random designs). The default is `size`
+    /// uniform random genotypes drawn from `seed`.
+    fn design(&self, size: usize, seed: u64) -> Vec<Vec<f64>> {
+        uniform_design(self.genotype_len(), self.gene_bounds(), size, seed)
+    }
+    /// The default budget and design sizes.
+    fn budget(&self) -> Budget {
+        Budget {
+            generations: 1000,
+            offspring: 200,
+            pretrain_design: 10_000,
+            reference_design: 10_000,
+        }
+    }
+    /// A file-name-safe name of the task and every setting its behaviour depends on (the
+    /// start of its reference distribution's cache key).
+    fn key(&self) -> String;
 }
 
-/// `size` genotypes drawn uniformly over the task's gene bounds from `seed`.
-pub fn uniform_design(task: &dyn Task, size: usize, seed: u64) -> Vec<Vec<f64>> {
+/// `size` genotypes of `len` genes drawn uniformly over `[lo, hi]` from `seed`.
+pub fn uniform_design(len: usize, (lo, hi): (f64, f64), size: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let (lo, hi) = task.gene_bounds();
     (0..size)
-        .map(|_| {
-            (0..task.genotype_len())
-                .map(|_| rng.random_range(lo..=hi))
-                .collect()
-        })
+        .map(|_| (0..len).map(|_| rng.random_range(lo..=hi)).collect())
         .collect()
 }
 

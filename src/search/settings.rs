@@ -1,0 +1,117 @@
+//! The settings a search reads: everything that determines its results but the task, the
+//! budget and the reference distribution. A run's `config.toml` holds them at its top level
+//! (the experiment's `Config` flattens them in), so the file's keys are those of earlier
+//! versions.
+
+use serde::{Deserialize, Serialize};
+
+use crate::archive::threshold::{Schedule, ThresholdRule};
+use crate::archive::{Batch, Rule, RuleParams};
+use crate::descriptor::Variant;
+use crate::encoder::train::TrainingConfig;
+use crate::encoder::{EncoderKind, Shape};
+use crate::search::curiosity::Weights;
+use crate::search::mutation::{Bounding, Mutation};
+
+/// How the initial population enters the archive (spec section 7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Initialisation {
+    /// Taken as drawn, without the novelty test (the thesis).
+    AsIs,
+    /// Inserted through the archive rule, batch after batch (sferes2).
+    ArchiveRule,
+}
+
+/// Everything a [`super::Search`] reads. Field docs give units and meaning; the presets
+/// (`experiment::config`) give the defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Settings {
+    /// How behaviour descriptors are obtained (spec section 3).
+    pub variant: Variant,
+    /// Seed of the search's random number generator.
+    pub seed: u64,
+    /// Offspring drawn per generation ("QD iterations").
+    pub offspring: usize,
+    /// Live individuals per initial batch.
+    pub initial_population: usize,
+    /// Number of initial batches.
+    pub initial_batches: usize,
+    pub initialisation: Initialisation,
+    /// Archive insertion rule (spec section 4).
+    pub rule: Rule,
+    /// What the offspring of one generation are compared against.
+    pub batch: Batch,
+    /// ε of the replacement tests.
+    pub epsilon: f64,
+    /// k nearest neighbours that define novelty in the `cully2019` rule.
+    pub novelty_neighbours: usize,
+    /// Novelty threshold l: fixed value, or the starting value of an adaptive rule.
+    pub threshold: f64,
+    pub threshold_rule: ThresholdRule,
+    /// K of the volume-adaptive threshold maxdist/√K.
+    pub vat_k: f64,
+    /// α of container-size control.
+    pub csc_alpha: f64,
+    /// Generations between container-size control steps.
+    pub csc_period: u64,
+    /// Target archive size of container-size control.
+    pub csc_target: usize,
+    /// Curiosity wheel weights (spec section 5).
+    pub curiosity: Weights,
+    /// Mutation bounding (spec section 6).
+    pub mutation: Bounding,
+    /// Distribution index η_m of polynomial mutation.
+    pub mutation_eta: f64,
+    /// Probability that each gene mutates.
+    pub mutation_rate: f64,
+    /// Drop children identical to their parent before evaluation (the thesis).
+    pub discard_clones: bool,
+    /// The encoder of a learned variant (absent for the others).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub encoder: Option<EncoderKind>,
+    /// `incremental`: train the encoder on the initial population before generation 0
+    /// (the thesis; Cully's code starts with the untrained encoder).
+    pub train_initial: bool,
+    /// `incremental`: generations after which the encoder is retrained and the archive
+    /// re-inserted (spec section 7).
+    pub retrain_after: Vec<u64>,
+    /// `pretrained`: size of its training set's genotype design, in the task's measure
+    /// ([`crate::task::Task::design`]: grid points per gene for the ballistic task, uniform
+    /// random genotypes for air-hockey, whose 8 genes allow no grid).
+    pub pretrain_grid: usize,
+    /// The encoder's sizes that are options.
+    #[serde(default)]
+    pub network: Shape,
+    /// How the encoder is trained (spec section 9).
+    pub training: TrainingConfig,
+}
+
+impl Settings {
+    pub fn rule_params(&self) -> RuleParams {
+        RuleParams {
+            rule: self.rule,
+            epsilon: self.epsilon,
+            novelty_neighbours: self.novelty_neighbours,
+        }
+    }
+
+    pub fn mutation(&self) -> Mutation {
+        Mutation {
+            eta: self.mutation_eta,
+            rate: self.mutation_rate,
+            bounding: self.mutation,
+        }
+    }
+
+    /// When and how l changes.
+    pub fn threshold_schedule(&self) -> Schedule {
+        Schedule {
+            rule: self.threshold_rule,
+            vat_k: self.vat_k,
+            csc_alpha: self.csc_alpha,
+            csc_period: self.csc_period,
+            csc_target: self.csc_target,
+        }
+    }
+}
