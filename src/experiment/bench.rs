@@ -143,7 +143,7 @@ fn encoder(options: &BenchOptions) {
     .map(|e| e.sensory)
     .collect();
     let data: Vec<&[f64]> = trajectories.iter().map(|t| t.as_slice()).collect();
-    let pool = match super::worker_pool(options.threads) {
+    let pool = match crate::search::worker_pool(options.threads) {
         Ok(pool) => pool,
         Err(e) => return eprintln!("encoder bench: {e:#}"),
     };
@@ -223,7 +223,7 @@ fn air_hockey(options: &BenchOptions) -> Result<()> {
             })
             .collect(),
     );
-    let pool = super::worker_pool(options.threads)?;
+    let pool = crate::search::worker_pool(options.threads)?;
     let parallel = median(
         (0..options.repeats)
             .map(|_| {

@@ -10,32 +10,17 @@ use serde::{Deserialize, Serialize};
 
 use std::sync::Arc;
 
-use crate::archive::threshold::ThresholdRule;
-use crate::archive::{Batch, Rule};
 use crate::descriptor::Variant;
-use crate::encoder::train::{Procedure, TrainingConfig};
-use crate::encoder::{EncoderKind, Shape};
+use crate::encoder::EncoderKind;
 use crate::files::one_line;
 use crate::metrics::reference::ReferenceSpec;
-use crate::search::curiosity::Weights;
-use crate::search::mutation::Bounding;
-use crate::search::{Initialisation, Settings};
+pub use crate::search::settings::Preset;
+use crate::search::Settings;
 use crate::task::air_hockey::AirHockey;
 use crate::task::ballistic::Ballistic;
 use crate::task::Task;
 pub use crate::task::TaskName;
 use crate::UsageError;
-
-/// A named bundle of defaults (spec: `thesis` reproduces the thesis's system, `cully2019`
-/// Cully's original ballistic code).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Preset {
-    Thesis,
-    #[value(name = "cully2019")]
-    #[serde(rename = "cully2019")]
-    Cully2019,
-}
 
 /// Everything that determines a run's results: the task, the search's settings (at the top
 /// level of `config.toml`), the budget and the reference distribution. Field docs give units
@@ -95,74 +80,8 @@ impl Config {
         let encoder = variant
             .is_learned()
             .then(|| encoder.unwrap_or(default_encoder(task)));
-        let mut training = TrainingConfig::preset(if thesis {
-            Procedure::Thesis
-        } else {
-            Procedure::Cully2019
-        });
-        if let Some(kind) = encoder {
-            training.epochs = kind.default_epochs();
-            training.batch_size = kind.default_batch_size();
-        }
         let budget = task.with_defaults().budget();
-        let search = Settings {
-            variant,
-            seed: 1,
-            offspring: budget.offspring,
-            initial_population: 200,
-            initial_batches: if thesis { 1 } else { 2 },
-            initialisation: if thesis {
-                Initialisation::AsIs
-            } else {
-                Initialisation::ArchiveRule
-            },
-            rule: if thesis {
-                Rule::Thesis
-            } else {
-                Rule::Cully2019
-            },
-            batch: if thesis {
-                Batch::Snapshot
-            } else {
-                Batch::Sequential
-            },
-            epsilon: 0.1,
-            novelty_neighbours: 15,
-            threshold: 0.01,
-            threshold_rule: match variant {
-                Variant::Handcoded => ThresholdRule::Fixed,
-                Variant::Genotype | Variant::Incremental | Variant::Pretrained => {
-                    ThresholdRule::Vat
-                }
-            },
-            vat_k: 60000.0,
-            csc_alpha: 5e-6,
-            csc_period: 10,
-            csc_target: 10000,
-            curiosity: if thesis {
-                Weights::Thesis
-            } else {
-                Weights::Cully2019
-            },
-            mutation: if thesis {
-                Bounding::Bounded
-            } else {
-                Bounding::Clip
-            },
-            mutation_eta: 10.0,
-            mutation_rate: 0.1,
-            discard_clones: thesis,
-            encoder,
-            train_initial: thesis,
-            retrain_after: if thesis {
-                vec![50, 150, 350, 750, 1550, 3150]
-            } else {
-                vec![1, 51, 151, 351, 751, 1551, 3151]
-            },
-            pretrain_grid: budget.pretrain_design,
-            network: Shape::default(),
-            training,
-        };
+        let search = Settings::defaults(preset, variant, encoder, &budget);
         Self {
             task,
             preset,
@@ -489,6 +408,11 @@ pub fn merge(base: &mut toml::Table, top: toml::Table) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::archive::threshold::ThresholdRule;
+    use crate::archive::{Batch, Rule};
+    use crate::encoder::train::Procedure;
+    use crate::search::curiosity::Weights;
+    use crate::search::mutation::Bounding;
 
     fn flags(pairs: &[(&str, toml::Value)]) -> toml::Table {
         pairs

@@ -12,7 +12,6 @@ pub mod lock;
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
@@ -227,14 +226,6 @@ fn write_reference(config: &Config, dir: &Path) -> Result<Vec<[f64; 2]>> {
     Ok(points)
 }
 
-pub(crate) fn worker_pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map(Arc::new)
-        .context("cannot start the worker threads")
-}
-
 /// The search of a configuration, tracking its reference: new, or restored from `state`.
 fn search(
     config: &Config,
@@ -242,7 +233,11 @@ fn search(
     threads: usize,
     state: Option<SearchState>,
 ) -> Result<Search> {
-    let (settings, task, pool) = (config.search.clone(), config.task(), worker_pool(threads)?);
+    let (settings, task, pool) = (
+        config.search.clone(),
+        config.task(),
+        crate::search::worker_pool(threads)?,
+    );
     let search = match state {
         Some(state) => Search::restore(settings, task, pool, state),
         None => Search::new(settings, task, pool),

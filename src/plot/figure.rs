@@ -182,38 +182,39 @@ pub(crate) struct Scatter {
     pub legend: Vec<(String, Swatch)>,
 }
 
-/// Axis limits of a ballistic ground-truth scatter (spec section 13), widened to any point
-/// outside.
-pub(crate) const GROUND_TRUTH_X: Range<f64> = -1.25..1.15;
-pub(crate) const GROUND_TRUTH_Y: Range<f64> = -1.15..1.0;
-
 /// Labels and limits of a task's ground-truth scatter.
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct GroundTruthAxes {
-    pub x_label: &'static str,
-    pub y_label: &'static str,
+    pub x_label: String,
+    pub y_label: String,
     pub x_range: Range<f64>,
     pub y_range: Range<f64>,
 }
 
 impl GroundTruthAxes {
-    /// The axes for a task named as in `config.toml`: the thesis's for the ballistic task
-    /// (and for an unknown one), the room for air-hockey's final puck position.
-    pub(crate) fn of(task: &str) -> Self {
-        match task {
-            "air-hockey" => Self {
-                x_label: "Puck final x",
-                y_label: "Puck final y",
-                x_range: -1.05..1.05,
-                y_range: -1.05..1.05,
-            },
-            _ => Self {
-                x_label: "X position at max height",
-                y_label: "Max height achieved",
-                x_range: GROUND_TRUTH_X,
-                y_range: GROUND_TRUTH_Y,
-            },
+    /// The axes a task declares ([`crate::task::GroundTruth`]); without a declaration, its
+    /// values on [-1, 1]².
+    pub(crate) fn of(task: &dyn crate::task::Task) -> Self {
+        let truth = task.ground_truth().unwrap_or(crate::task::GroundTruth {
+            labels: ["Ground truth 1".into(), "Ground truth 2".into()],
+            bounds: [(-1.0, 1.0); 2],
+            view: [(-1.0, 1.0); 2],
+        });
+        let [x, y] = truth.view;
+        let [x_label, y_label] = truth.labels;
+        Self {
+            x_label,
+            y_label,
+            x_range: x.0..x.1,
+            y_range: y.0..y.1,
         }
+    }
+
+    /// The axes of a built-in task named as in `config.toml` (the ballistic task's for an
+    /// unknown name, as for runs older than the `task` key).
+    pub(crate) fn of_named(task: &str) -> Self {
+        let name = crate::task::TaskName::parse(task).unwrap_or(crate::task::TaskName::Ballistic);
+        Self::of(name.with_defaults().as_ref())
     }
 }
 
@@ -232,8 +233,8 @@ impl Scatter {
         };
         Self {
             title,
-            x_label: axes.x_label.into(),
-            y_label: axes.y_label.into(),
+            x_label: axes.x_label.clone(),
+            y_label: axes.y_label.clone(),
             x_range: widen(axes.x_range.clone(), x),
             y_range: widen(axes.y_range.clone(), y),
             layers: vec![Layer::dots(points, colours)],
@@ -668,10 +669,11 @@ mod tests {
         let s = Scatter::latent("t".into(), &[[0.0, 5.0], [10.0, 5.0]], vec![BLACK; 2]);
         assert_eq!(s.x_range, -0.5..10.5);
         assert_eq!(s.y_range, 4.5..5.5);
-        let axes = GroundTruthAxes::of("ballistic");
+        // The thesis's limits for the ballistic task (and an unknown name), widened to 1.5.
+        let axes = GroundTruthAxes::of_named("no-such-task");
         let g = Scatter::ground_truth("t".into(), &axes, &[[0.0, 1.5]], vec![BLACK]);
-        assert_eq!((g.x_range, g.y_range), (GROUND_TRUTH_X, -1.15..1.5));
-        let hockey = GroundTruthAxes::of("air-hockey");
+        assert_eq!((g.x_range, g.y_range), (-1.25..1.15, -1.15..1.5));
+        let hockey = GroundTruthAxes::of(crate::task::TaskName::AirHockey.with_defaults().as_ref());
         let h = Scatter::ground_truth("t".into(), &hockey, &[[0.2, 0.3]], vec![BLACK]);
         assert_eq!(
             (h.x_label.as_str(), h.x_range),

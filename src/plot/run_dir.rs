@@ -52,7 +52,7 @@ impl RunIdentity {
 
     /// The axes of the task's ground-truth scatters.
     pub(crate) fn ground_truth_axes(&self) -> super::figure::GroundTruthAxes {
-        super::figure::GroundTruthAxes::of(&self.task)
+        super::figure::GroundTruthAxes::of_named(&self.task)
     }
 
     /// Whether the descriptor the archive searched is the ground truth itself, which makes a

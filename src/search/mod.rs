@@ -91,10 +91,21 @@ pub enum Error {
     NoEncoder,
     #[error("{0}")]
     Encoder(String),
+    #[error("cannot start the worker threads: {0}")]
+    Threads(String),
     #[error(
         "the reference distribution needs a task with a ground truth, and this one declares none"
     )]
     NoReferenceSpace,
+}
+
+/// A worker pool of `threads` threads (0: one per core) to evaluate, describe and train on.
+pub fn worker_pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map(Arc::new)
+        .map_err(|e| Error::Threads(e.to_string()))
 }
 
 /// The describer of `settings`' variant for `task`.
@@ -688,12 +699,7 @@ mod tests {
     use crate::metrics::GroundTruthHistogram;
 
     fn pool() -> Arc<rayon::ThreadPool> {
-        Arc::new(
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(1)
-                .build()
-                .unwrap(),
-        )
+        worker_pool(1).unwrap()
     }
 
     fn search(config: &Config) -> Search {

@@ -8,10 +8,22 @@ use serde::{Deserialize, Serialize};
 use crate::archive::threshold::{Schedule, ThresholdRule};
 use crate::archive::{Batch, Rule, RuleParams};
 use crate::descriptor::Variant;
-use crate::encoder::train::TrainingConfig;
+use crate::encoder::train::{Procedure, TrainingConfig};
 use crate::encoder::{EncoderKind, Shape};
 use crate::search::curiosity::Weights;
 use crate::search::mutation::{Bounding, Mutation};
+use crate::task::Budget;
+
+/// A named bundle of defaults (spec: `thesis` reproduces the thesis's system, `cully2019`
+/// Cully's original ballistic code).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    Thesis,
+    #[value(name = "cully2019")]
+    #[serde(rename = "cully2019")]
+    Cully2019,
+}
 
 /// How the initial population enters the archive (spec section 7).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -88,6 +100,85 @@ pub struct Settings {
 }
 
 impl Settings {
+    /// The defaults of `preset` for `variant` with `encoder` (a learned variant needs one)
+    /// on a task of `budget` (its offspring per generation and pretraining design).
+    pub fn defaults(
+        preset: Preset,
+        variant: Variant,
+        encoder: Option<EncoderKind>,
+        budget: &Budget,
+    ) -> Self {
+        let thesis = preset == Preset::Thesis;
+        let encoder = encoder.filter(|_| variant.is_learned());
+        let mut training = TrainingConfig::preset(if thesis {
+            Procedure::Thesis
+        } else {
+            Procedure::Cully2019
+        });
+        if let Some(kind) = encoder {
+            training.epochs = kind.default_epochs();
+            training.batch_size = kind.default_batch_size();
+        }
+        Self {
+            variant,
+            seed: 1,
+            offspring: budget.offspring,
+            initial_population: 200,
+            initial_batches: if thesis { 1 } else { 2 },
+            initialisation: if thesis {
+                Initialisation::AsIs
+            } else {
+                Initialisation::ArchiveRule
+            },
+            rule: if thesis {
+                Rule::Thesis
+            } else {
+                Rule::Cully2019
+            },
+            batch: if thesis {
+                Batch::Snapshot
+            } else {
+                Batch::Sequential
+            },
+            epsilon: 0.1,
+            novelty_neighbours: 15,
+            threshold: 0.01,
+            threshold_rule: match variant {
+                Variant::Handcoded => ThresholdRule::Fixed,
+                Variant::Genotype | Variant::Incremental | Variant::Pretrained => {
+                    ThresholdRule::Vat
+                }
+            },
+            vat_k: 60000.0,
+            csc_alpha: 5e-6,
+            csc_period: 10,
+            csc_target: 10000,
+            curiosity: if thesis {
+                Weights::Thesis
+            } else {
+                Weights::Cully2019
+            },
+            mutation: if thesis {
+                Bounding::Bounded
+            } else {
+                Bounding::Clip
+            },
+            mutation_eta: 10.0,
+            mutation_rate: 0.1,
+            discard_clones: thesis,
+            encoder,
+            train_initial: thesis,
+            retrain_after: if thesis {
+                vec![50, 150, 350, 750, 1550, 3150]
+            } else {
+                vec![1, 51, 151, 351, 751, 1551, 3151]
+            },
+            pretrain_grid: budget.pretrain_design,
+            network: Shape::default(),
+            training,
+        }
+    }
+
     pub fn rule_params(&self) -> RuleParams {
         RuleParams {
             rule: self.rule,

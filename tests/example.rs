@@ -1,0 +1,38 @@
+//! `examples/planar_arm.rs`: a task defined outside the crate, with its own sensory shape
+//! (25 steps of 3 channels), runs `incremental` AURORA through the public ask/tell API.
+
+#[path = "../examples/planar_arm.rs"]
+mod planar_arm;
+
+use aurora::task::Task;
+
+#[test]
+fn a_task_of_its_own_runs_incremental_aurora_through_ask_and_tell() {
+    let stats = planar_arm::search_arm(15).unwrap();
+    assert_eq!(stats.len(), 15);
+    let generations: Vec<u64> = stats.iter().map(|s| s.generation).collect();
+    assert_eq!(generations, (0..15).collect::<Vec<_>>());
+    // The encoder retrained after generation 10 (and only then), re-inserting the archive.
+    let retrained: Vec<u64> = stats
+        .iter()
+        .filter(|s| s.dropped.is_some())
+        .map(|s| s.generation)
+        .collect();
+    assert_eq!(retrained, vec![10]);
+    for s in &stats {
+        assert_eq!(s.added + s.replaced + s.rejected, s.offspring_evaluated);
+        // Without a reference the search tracks no metrics.
+        assert_eq!(s.coverage, None);
+        let rmse = s.rmse.expect("the mlp reconstructs the arm's paths");
+        assert!(rmse.is_finite() && rmse >= 0.0);
+    }
+    assert!(stats.last().unwrap().size > 200, "the archive grew");
+    // The arm's own facts, as the search read them.
+    let arm = planar_arm::PlanarArm;
+    assert_eq!(arm.sensory_shape().len(), 75);
+    let reach = arm.evaluate(&[0.5, 0.2, 1.0, -0.3]).unwrap();
+    let (s, g) = (1.0f64, 0.7f64);
+    assert!((reach.ground_truth[0] - (s.cos() + g.cos())).abs() < 1e-12);
+    assert!((reach.ground_truth[1] - (s.sin() + g.sin())).abs() < 1e-12);
+    assert_eq!(reach.sensory[74], 0.7);
+}
