@@ -15,7 +15,7 @@ use aurora::experiment::bench::{bench, BenchOptions, Suite};
 use aurora::experiment::config::{merge, read_table, Config, Preset, TaskName};
 use aurora::experiment::sweep::Sweep;
 use aurora::experiment::{
-    install_interrupt_handler, reference_points, resume, run, Interrupted, RunOptions,
+    install_interrupt_handler, reference_points, resume, run, Interrupted, RunError, RunOptions,
 };
 use aurora::files::{atomic_write, enum_name, one_line};
 use aurora::metrics::reference;
@@ -393,19 +393,35 @@ fn main() -> ExitCode {
     };
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) if e.is::<Interrupted>() => {
-            eprintln!("{e}");
-            ExitCode::from(130)
-        }
         Err(e) => {
-            eprintln!("error: {}", one_line(&format!("{e:#}")));
-            if e.downcast_ref::<UsageError>().is_some() {
+            if let Some(i) = e.downcast_ref::<Interrupted>() {
+                eprintln!("{e}: continue it with `aurora resume {}`", i.dir.display());
+                return ExitCode::from(130);
+            }
+            let hint = hint(&e).map(|h| format!("; {h}")).unwrap_or_default();
+            eprintln!("error: {}{hint}", one_line(&format!("{e:#}")));
+            let usage = e.downcast_ref::<UsageError>().is_some()
+                || e.downcast_ref::<RunError>().is_some_and(RunError::is_usage);
+            if usage {
                 ExitCode::from(2)
             } else {
                 ExitCode::FAILURE
             }
         }
     }
+}
+
+/// What the CLI's user can do about a runner's error, in the CLI's own flags and commands.
+fn hint(e: &anyhow::Error) -> Option<String> {
+    Some(match e.downcast_ref::<RunError>()? {
+        RunError::Exists(_) => "pass --force to overwrite it or choose another --out".into(),
+        RunError::NoRun(dir) => format!("start one with `aurora run --out {}`", dir.display()),
+        RunError::Stopped { dir, .. } => format!(
+            "once that is fixed, continue it with `aurora resume {}`",
+            dir.display()
+        ),
+        RunError::NotADirectory(_) | RunError::NotARunDirectory(_) => return None,
+    })
 }
 
 /// Clap's error without the usage block and the pointer to --help, on one line.

@@ -222,10 +222,10 @@ impl Config {
         if self.search.variant.is_learned() != self.search.encoder.is_some() {
             return fail(match self.search.encoder {
                 Some(_) => format!(
-                    "encoder is set but variant `{}` has no encoder; remove it or use --variant incremental|pretrained",
+                    "encoder is set but variant `{}` has no encoder; remove it or choose the variant incremental or pretrained",
                     crate::files::enum_name(&self.search.variant)
                 ),
-                None => "a learned variant needs an encoder (--encoder ae)".into(),
+                None => "a learned variant needs an encoder (ae, mlp, lstm, gru, seq2seq or lstm-thesis-code)".into(),
             });
         }
         if let Some(kind) = self.search.encoder {

@@ -20,7 +20,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::files::{atomic_write, enum_name};
 use crate::metrics::reference;
 use crate::search::{GenerationStats, Search, SearchState, TrainingEvent};
-use crate::UsageError;
 use checkpoint::Checkpoint;
 use config::Config;
 use lock::{RunLock, LOCK_FILE};
@@ -78,12 +77,40 @@ pub fn install_interrupt_handler() -> Result<()> {
     .context("cannot install the Ctrl-C handler")
 }
 
-/// A run stopped by a signal after saving its state.
+/// A run stopped by a signal after saving its state (it can be resumed).
 #[derive(Debug, thiserror::Error)]
-#[error("interrupted after generation {generation}; the run is saved: continue it with `aurora resume {dir}`")]
+#[error("interrupted after generation {generation}; the run in {} is saved", dir.display())]
 pub struct Interrupted {
-    pub dir: String,
+    pub dir: PathBuf,
     pub generation: u64,
+}
+
+/// Why the runner refused or stopped a run. Each names the directory, so that a caller can
+/// say how to go on (the CLI adds its flags and commands).
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The run directory's path is a file.
+    #[error("{} is a file, not a directory", .0.display())]
+    NotADirectory(PathBuf),
+    /// The run directory holds results (replaceable with `force`).
+    #[error("run directory {} already exists", .0.display())]
+    Exists(PathBuf),
+    /// The directory holds files but no run, so nothing may replace them.
+    #[error("{} is not empty and holds no config.toml, so it is not a run directory; refusing to overwrite it", .0.display())]
+    NotARunDirectory(PathBuf),
+    /// There is no run to resume.
+    #[error("{} holds no run (no config.toml)", .0.display())]
+    NoRun(PathBuf),
+    /// The run failed after its last checkpoint (it can be resumed once the cause is fixed).
+    #[error("run stopped at generation {generation}")]
+    Stopped { generation: u64, dir: PathBuf },
+}
+
+impl RunError {
+    /// Whether the user must fix something (rather than the machine failing).
+    pub fn is_usage(&self) -> bool {
+        !matches!(self, RunError::Stopped { .. })
+    }
 }
 
 /// Generations between rewrites of `metrics.csv` during a run.
@@ -114,29 +141,15 @@ pub fn default_run_dir(config: &Config) -> PathBuf {
 fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
     let mut holds_files = false;
     if dir.exists() {
-        anyhow::ensure!(
-            dir.is_dir(),
-            UsageError(format!(
-                "--out {} is a file, not a directory",
-                dir.display()
-            ))
-        );
+        anyhow::ensure!(dir.is_dir(), RunError::NotADirectory(dir.into()));
         // A lock file alone is what a run killed before writing its config leaves.
         holds_files = entries_but_lock(dir)?.next().is_some();
         if holds_files {
             if !force {
-                return Err(UsageError(format!(
-                    "run directory {} already exists; pass --force to overwrite it or choose another --out",
-                    dir.display()
-                ))
-                .into());
+                return Err(RunError::Exists(dir.into()).into());
             }
             if !dir.join("config.toml").exists() {
-                return Err(UsageError(format!(
-                    "{} is not empty and holds no config.toml, so it is not a run directory; refusing to overwrite it",
-                    dir.display()
-                ))
-                .into());
+                return Err(RunError::NotARunDirectory(dir.into()).into());
             }
         }
     }
@@ -271,12 +284,7 @@ struct Progress {
 pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
     let start = Instant::now();
     if !dir.join("config.toml").is_file() {
-        return Err(UsageError(format!(
-            "{} holds no run (no config.toml); start one with `aurora run --out {}`",
-            dir.display(),
-            dir.display()
-        ))
-        .into());
+        return Err(RunError::NoRun(dir.into()).into());
     }
     // Checked before locking too, so that a complete run in a read-only folder needs no
     // lock file, and again after, since a live run may have just completed.
@@ -385,7 +393,7 @@ fn drive(
             }
             if stop {
                 return Err(Interrupted {
-                    dir: dir.display().to_string(),
+                    dir: dir.into(),
                     generation: done,
                 }
                 .into());
@@ -401,11 +409,10 @@ fn drive(
         if e.is::<Interrupted>() {
             e
         } else {
-            e.context(format!(
-                "run stopped at generation {}; once that is fixed, continue it with `aurora resume {}`",
-                search.generation,
-                dir.display()
-            ))
+            e.context(RunError::Stopped {
+                generation: search.generation,
+                dir: dir.into(),
+            })
         }
     })?;
     atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
