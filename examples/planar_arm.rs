@@ -1,6 +1,8 @@
 //! A task of your own, outside the crate: a planar two-link arm whose sensory data is its
 //! fingertip's path (x, y and the gripper's angle, 25 steps of 3 channels), searched by
-//! AURORA with the `incremental` variant through the ask/tell interface.
+//! AURORA with the `incremental` variant and the `lstm` encoder through the ask/tell
+//! interface. The encoder sizes itself from the task's declared shape: 3 one-hot tokens per
+//! step into the LSTM, 3 values out per step into the section-9 network's 3×25 image.
 //!
 //! `cargo run --release --example planar_arm` runs 40 generations and prints the archive's
 //! growth; `tests/example.rs` runs it on a shorter budget.
@@ -87,18 +89,20 @@ impl Task for PlanarArm {
     }
 }
 
-/// Runs `generations` generations of `incremental` AURORA with the `mlp` encoder on the arm,
-/// evaluating every asked genotype here, and returns each generation's statistics.
+/// Runs `generations` generations of `incremental` AURORA with a small `lstm` encoder (32
+/// hidden units, 10-epoch cap) on the arm, evaluating every asked genotype here, and returns
+/// each generation's statistics.
 pub fn search_arm(generations: u64) -> Result<Vec<GenerationStats>, Box<dyn Error>> {
     let task: Arc<dyn Task> = Arc::new(PlanarArm);
     let mut settings = Settings::defaults(
         Preset::Thesis,
         Variant::Incremental,
-        Some(EncoderKind::Mlp),
+        Some(EncoderKind::Lstm),
         &task.budget(),
     );
     settings.retrain_after = vec![10, 30];
-    settings.training.epochs = 30;
+    settings.training.epochs = 10;
+    settings.network.hidden = 32;
     let mut search = Search::new(settings, task.clone(), worker_pool(0)?)?;
     let mut stats = Vec::new();
     while search.generation < generations {
@@ -116,7 +120,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     for s in search_arm(40)? {
         if s.generation % 5 == 4 || s.dropped.is_some() {
             println!(
-                "generation {:>3}: archive {:>4}, l = {:.4}, rmse {:.4}{}",
+                "generation {:>3}: archive {:>4}, l = {:.3e}, rmse {:.4}{}",
                 s.generation,
                 s.size,
                 s.threshold,

@@ -1,5 +1,6 @@
 //! `examples/planar_arm.rs`: a task defined outside the crate, with its own sensory shape
-//! (25 steps of 3 channels), runs `incremental` AURORA through the public ask/tell API.
+//! (25 steps of 3 channels), runs `incremental` AURORA with the `lstm` encoder through the
+//! public ask/tell API.
 
 #[path = "../examples/planar_arm.rs"]
 mod planar_arm;
@@ -23,7 +24,7 @@ fn a_task_of_its_own_runs_incremental_aurora_through_ask_and_tell() {
         assert_eq!(s.added + s.replaced + s.rejected, s.offspring_evaluated);
         // Without a reference the search tracks no metrics.
         assert_eq!(s.coverage, None);
-        let rmse = s.rmse.expect("the mlp reconstructs the arm's paths");
+        let rmse = s.rmse.expect("the lstm reconstructs the arm's paths");
         assert!(rmse.is_finite() && rmse >= 0.0);
     }
     assert!(stats.last().unwrap().size > 200, "the archive grew");

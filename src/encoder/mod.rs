@@ -19,10 +19,7 @@ use rand::RngCore;
 use recurrent::{Cell, Frontend, Seq2seq};
 use serde::{Deserialize, Serialize};
 
-use crate::task::{SensoryShape, STEPS};
-
-/// Values in a trajectory (the networks' input and output).
-pub const INPUT: usize = network::INPUT;
+use crate::task::SensoryShape;
 
 /// The encoder network of a learned variant (spec section 3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -123,11 +120,11 @@ impl Shape {
         }
         match kind {
             EncoderKind::Lstm | EncoderKind::Gru => self
-                .frontend(kind)
+                .frontend(kind, 2)
                 .validate()
                 .map_err(|e| format!("network: {e} (network.hidden, network.quantisation)")),
             EncoderKind::Seq2seq => self
-                .seq2seq()
+                .seq2seq(2)
                 .validate()
                 .map_err(|e| format!("network: {e} (network.hidden, network.latent)")),
             EncoderKind::LstmThesisCode => self.thesis_code().validate().map_err(|e| {
@@ -149,7 +146,8 @@ impl Shape {
         }
     }
 
-    pub(crate) fn frontend(&self, kind: EncoderKind) -> Frontend {
+    /// The front end of `lstm` or `gru` over steps of `channels` values.
+    pub(crate) fn frontend(&self, kind: EncoderKind, channels: usize) -> Frontend {
         Frontend {
             cell: if kind == EncoderKind::Gru {
                 Cell::Gru
@@ -158,59 +156,61 @@ impl Shape {
             },
             hidden: self.hidden,
             quantisation: self.quantisation,
+            channels,
         }
     }
 
-    fn seq2seq(&self) -> Seq2seq {
+    fn seq2seq(&self, channels: usize) -> Seq2seq {
         Seq2seq {
             hidden: self.hidden,
             latent: self.latent,
+            channels,
         }
     }
 
     /// Whether `kind` can read trajectories of `sensory`'s shape, naming what fits when it
-    /// cannot. `mlp` sizes itself from any shape and `seq2seq` from any number of steps of
-    /// 2 channels; the section-9 network (`ae`, and `lstm`, `gru` and `lstm-thesis-code`
-    /// on top of it) is defined for the built-in tasks' 50 steps of (x, y) only.
+    /// cannot. Every encoder sizes itself from the steps and channels (the section-9 network
+    /// of `ae`, `lstm` and `gru` convolves a channels × steps image; see
+    /// [`network::Dims`]) except `lstm-thesis-code`, whose token ids and decode grid are the
+    /// thesis code's for 50 (x, y) points.
     pub fn fits(kind: EncoderKind, sensory: SensoryShape) -> Result<(), String> {
-        let fits = match kind {
-            EncoderKind::Mlp => !sensory.is_empty(),
-            EncoderKind::Seq2seq => sensory.channels == 2 && sensory.steps > 0,
-            EncoderKind::Ae
-            | EncoderKind::Lstm
-            | EncoderKind::Gru
-            | EncoderKind::LstmThesisCode => sensory.channels == 2 && sensory.steps == STEPS,
-        };
-        if fits {
-            return Ok(());
+        if sensory.is_empty() {
+            return Err("the task's sensory data is empty (0 steps or 0 channels)".into());
         }
-        Err(format!(
-            "the `{}` encoder reads {}; this task's sensory data has {} steps of {} channels (the `mlp` encoder fits any shape)",
-            crate::files::enum_name(&kind),
-            match kind {
-                EncoderKind::Seq2seq => "steps of 2 channels",
-                _ => "50 steps of 2 channels (the section-9 network)",
-            },
-            sensory.steps,
-            sensory.channels
-        ))
+        if kind == EncoderKind::LstmThesisCode && sensory != SensoryShape::points(sensory.layout) {
+            return Err(format!(
+                "the `lstm-thesis-code` encoder reads the thesis code's 50 steps of (x, y); this task's sensory data has {} steps of {} channels",
+                sensory.steps, sensory.channels
+            ));
+        }
+        Ok(())
     }
 
-    /// The network of `kind` with this shape for trajectories of `input` values;
-    /// `frozen_seed` draws `lstm-thesis-code`'s front end. [`Shape::fits`] says which
-    /// `input` sizes a kind can read.
-    pub fn build(&self, kind: EncoderKind, frozen_seed: u64, input: usize) -> Box<dyn Network> {
+    /// The network of `kind` with this shape for trajectories of `sensory`'s shape;
+    /// `frozen_seed` draws `lstm-thesis-code`'s front end. [`Shape::fits`] says which shapes
+    /// a kind can read.
+    pub fn build(
+        &self,
+        kind: EncoderKind,
+        frozen_seed: u64,
+        sensory: SensoryShape,
+    ) -> Box<dyn Network> {
+        let dims = network::Dims {
+            rows: sensory.channels,
+            cols: sensory.steps,
+        };
         match kind {
-            EncoderKind::Ae => Box::new(network::Autoencoder),
+            EncoderKind::Ae => Box::new(network::Autoencoder { dims }),
             EncoderKind::Mlp => Box::new(mlp::Mlp {
-                input,
+                input: sensory.len(),
                 latent: self.latent,
             }),
             EncoderKind::Lstm | EncoderKind::Gru => Box::new(sequence::RecurrentAe {
-                frontend: self.frontend(kind),
+                frontend: self.frontend(kind, sensory.channels),
+                dims,
             }),
             EncoderKind::Seq2seq => Box::new(sequence::Seq2seqAe {
-                net: self.seq2seq(),
+                net: self.seq2seq(sensory.channels),
             }),
             EncoderKind::LstmThesisCode => Box::new(sequence::ThesisCodeAe::shared(
                 &self.thesis_code(),
@@ -220,8 +220,8 @@ impl Shape {
     }
 }
 
-/// An autoencoder over a flat parameter vector. Trajectories are scaled, [`INPUT`] values
-/// in block layout.
+/// An autoencoder over a flat parameter vector. Trajectories are scaled, in block layout
+/// (channel after channel: the 50 x's, then the 50 y's, for the built-in tasks).
 ///
 /// A network may start with a part that never trains (`lstm-thesis-code`'s frozen front
 /// end): [`Network::prepare`] computes that part once per trajectory and training, and the

@@ -138,7 +138,7 @@ impl Model {
         } else {
             0
         };
-        let network = shape.build(kind, frozen_seed, sensory.len());
+        let network = shape.build(kind, frozen_seed, sensory);
         let model = Self {
             network: kind,
             shape: shape.clone(),
@@ -152,7 +152,7 @@ impl Model {
     /// The network these parameters belong to.
     pub fn network(&self) -> Box<dyn Network> {
         self.shape
-            .build(self.network, self.frozen_seed, self.scaler.shape().len())
+            .build(self.network, self.frozen_seed, self.scaler.shape())
     }
 
     /// The latent code of a raw trajectory.

@@ -16,88 +16,129 @@
 
 use rand::Rng;
 
-/// Length of a trajectory (the network's input and output).
-pub const INPUT: usize = 100;
 /// Latent (descriptor) dimension.
 pub const LATENT: usize = 2;
 const HIDDEN: usize = 5;
 /// Kernel of every convolution: 2 rows × 6 columns.
 const KH: usize = 2;
 const KW: usize = 6;
-/// The encoder's image: 2 rows (x's, y's) × 50 columns, 1 channel in, 2 out.
-const EH: usize = 2;
-const EW: usize = 50;
-/// The decoder's image: 50 rows × 2 columns.
-const DH: usize = 50;
-const DW: usize = 2;
+/// Channels of the convolutions' feature maps.
 const CHANNELS: usize = 2;
-const POOLED: usize = EH * EW * CHANNELS;
 const LEAK: f64 = 0.2;
+/// Parameter tensors.
+const TENSORS: usize = 16;
 
-/// A parameter tensor: name, shape, and whether it is a bias (initialised to 0).
-const TENSORS: [(&str, &[usize]); 16] = [
-    ("conv_kernel", &[KH, KW, 1, CHANNELS]),
-    ("conv_bias", &[CHANNELS]),
-    ("enc_dense_kernel", &[POOLED, HIDDEN]),
-    ("enc_dense_bias", &[HIDDEN]),
-    ("latent_kernel", &[HIDDEN, LATENT]),
-    ("latent_bias", &[LATENT]),
-    ("dec_dense_kernel", &[LATENT, HIDDEN]),
-    ("dec_dense_bias", &[HIDDEN]),
-    ("dec_expand_kernel", &[HIDDEN, INPUT]),
-    ("dec_expand_bias", &[INPUT]),
-    ("deconv1_kernel", &[KH, KW, CHANNELS, 1]),
-    ("deconv1_bias", &[CHANNELS]),
-    ("deconv2_kernel", &[KH, KW, 1, CHANNELS]),
-    ("deconv2_bias", &[1]),
-    ("output_kernel", &[INPUT, INPUT]),
-    ("output_bias", &[INPUT]),
-];
+/// The trajectory image the network reads: `rows` channels (the ballistic task's x's and
+/// y's) of `cols` steps (its 50 points). The encoder convolves the `rows`×`cols` image, the
+/// decoder the transposed `cols`×`rows` one; the dense layers' sizes follow. Spec section 9
+/// defines it for 2×50 ([`Dims::POINTS`]); another task's shape generalises it by these
+/// sizes alone.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dims {
+    pub rows: usize,
+    pub cols: usize,
+}
 
-/// Start of each tensor in the flat parameter vector, and the total.
-const fn offsets() -> ([usize; 16], usize) {
-    let mut out = [0; 16];
-    let mut at = 0;
-    let mut i = 0;
-    while i < 16 {
-        out[i] = at;
-        let shape = TENSORS[i].1;
-        let mut size = 1;
-        let mut d = 0;
-        while d < shape.len() {
-            size *= shape[d];
-            d += 1;
+impl Dims {
+    /// The built-in tasks' 50 (x, y) points.
+    pub const POINTS: Dims = Dims { rows: 2, cols: 50 };
+
+    /// Values of a trajectory (the network's input and output).
+    pub const fn input(&self) -> usize {
+        self.rows * self.cols
+    }
+
+    const fn pooled(&self) -> usize {
+        self.input() * CHANNELS
+    }
+
+    /// Each parameter tensor's name and shape (a bias is initialised to 0).
+    fn tensors(&self) -> [(&'static str, [usize; 4]); TENSORS] {
+        let (input, pooled) = (self.input(), self.pooled());
+        [
+            ("conv_kernel", [KH, KW, 1, CHANNELS]),
+            ("conv_bias", [CHANNELS, 0, 0, 0]),
+            ("enc_dense_kernel", [pooled, HIDDEN, 0, 0]),
+            ("enc_dense_bias", [HIDDEN, 0, 0, 0]),
+            ("latent_kernel", [HIDDEN, LATENT, 0, 0]),
+            ("latent_bias", [LATENT, 0, 0, 0]),
+            ("dec_dense_kernel", [LATENT, HIDDEN, 0, 0]),
+            ("dec_dense_bias", [HIDDEN, 0, 0, 0]),
+            ("dec_expand_kernel", [HIDDEN, input, 0, 0]),
+            ("dec_expand_bias", [input, 0, 0, 0]),
+            ("deconv1_kernel", [KH, KW, CHANNELS, 1]),
+            ("deconv1_bias", [CHANNELS, 0, 0, 0]),
+            ("deconv2_kernel", [KH, KW, 1, CHANNELS]),
+            ("deconv2_bias", [1, 0, 0, 0]),
+            ("output_kernel", [input, input, 0, 0]),
+            ("output_bias", [input, 0, 0, 0]),
+        ]
+    }
+
+    /// Start of each tensor in the flat parameter vector, and the total.
+    fn offsets(&self) -> ([usize; TENSORS + 1], usize) {
+        let mut out = [0; TENSORS + 1];
+        for (t, (_, shape)) in self.tensors().iter().enumerate() {
+            out[t + 1] = out[t] + shape.iter().filter(|&&d| d > 0).product::<usize>();
         }
-        at += size;
-        i += 1;
+        (out, out[TENSORS])
     }
-    (out, at)
-}
 
-const OFFSETS: [usize; 16] = offsets().0;
-/// Number of parameters.
-pub const PARAMETERS: usize = offsets().1;
-
-fn range(t: usize) -> std::ops::Range<usize> {
-    OFFSETS[t]..if t + 1 < 16 {
-        OFFSETS[t + 1]
-    } else {
-        PARAMETERS
+    /// Number of parameters (11 809 for 2×50).
+    pub fn parameter_count(&self) -> usize {
+        self.offsets().1
     }
-}
 
-/// Initial parameters: kernels uniform in ±√(1/Σshape), biases 0 (spec section 9).
-pub fn initial_parameters<R: Rng>(rng: &mut R) -> Vec<f64> {
-    let mut p = vec![0.0; PARAMETERS];
-    for (t, (name, shape)) in TENSORS.iter().enumerate() {
-        if name.ends_with("kernel") {
-            let bound = (1.0 / shape.iter().sum::<usize>() as f64).sqrt();
-            for v in &mut p[range(t)] {
-                *v = rng.random_range(-bound..bound);
+    fn range(&self, t: usize) -> std::ops::Range<usize> {
+        let (o, _) = self.offsets();
+        o[t]..o[t + 1]
+    }
+
+    /// View of one parameter tensor.
+    fn tensor<'p>(&self, p: &'p [f64], t: usize) -> &'p [f64] {
+        &p[self.range(t)]
+    }
+
+    /// The gradient slices of a layer's kernel `t` and its bias `t + 1` (stored next to it).
+    fn layer_grads<'g>(&self, g: &'g mut [f64], t: usize) -> (&'g mut [f64], &'g mut [f64]) {
+        let (o, _) = self.offsets();
+        g[o[t]..o[t + 2]].split_at_mut(o[t + 1] - o[t])
+    }
+
+    fn encoder_conv(&self) -> Conv<1, CHANNELS, false> {
+        Conv {
+            h: self.rows,
+            w: self.cols,
+        }
+    }
+
+    fn deconv1(&self) -> Conv<1, CHANNELS, true> {
+        Conv {
+            h: self.cols,
+            w: self.rows,
+        }
+    }
+
+    fn deconv2(&self) -> Conv<CHANNELS, 1, true> {
+        Conv {
+            h: self.cols,
+            w: self.rows,
+        }
+    }
+
+    /// Initial parameters: kernels uniform in ±√(1/Σshape), biases 0 (spec section 9).
+    pub fn initial_parameters<R: Rng>(&self, rng: &mut R) -> Vec<f64> {
+        let mut p = vec![0.0; self.parameter_count()];
+        for (t, (name, shape)) in self.tensors().iter().enumerate() {
+            if name.ends_with("kernel") {
+                let bound = (1.0 / shape.iter().sum::<usize>() as f64).sqrt();
+                for v in &mut p[self.range(t)] {
+                    *v = rng.random_range(-bound..bound);
+                }
             }
         }
+        p
     }
-    p
 }
 
 /// A stride-1 "same" convolution layer over an h×w image with `CI` input and `CO` output
@@ -109,10 +150,6 @@ struct Conv<const CI: usize, const CO: usize, const TRANSPOSED: bool> {
     h: usize,
     w: usize,
 }
-
-const ENCODER_CONV: Conv<1, CHANNELS, false> = Conv { h: EH, w: EW };
-const DECONV1: Conv<1, CHANNELS, true> = Conv { h: DH, w: DW };
-const DECONV2: Conv<CHANNELS, 1, true> = Conv { h: DH, w: DW };
 
 impl<const CI: usize, const CO: usize, const TRANSPOSED: bool> Conv<CI, CO, TRANSPOSED> {
     /// Calls `f(output pixel, input pixel, kernel tap)` for every tap that lands inside the
@@ -300,15 +337,12 @@ pub struct Trace {
     pub output: Vec<f64>,
 }
 
-/// View of one parameter tensor.
-fn tensor(p: &[f64], t: usize) -> &[f64] {
-    &p[range(t)]
-}
-
 /// The encoder half: scaled trajectory → latent code, recording what backward needs.
-fn encode_into(p: &[f64], input: &[f64], tr: &mut Trace) {
+fn encode_into(d: Dims, p: &[f64], input: &[f64], tr: &mut Trace) {
+    let tensor = |t| d.tensor(p, t);
+    let (eh, ew, pooled) = (d.rows, d.cols, d.pooled());
     tr.input = input.to_vec();
-    tr.conv = ENCODER_CONV.forward(input, tensor(p, 0), tensor(p, 1));
+    tr.conv = d.encoder_conv().forward(input, tensor(0), tensor(1));
     tr.activated = tr
         .conv
         .iter()
@@ -316,56 +350,60 @@ fn encode_into(p: &[f64], input: &[f64], tr: &mut Trace) {
         .collect();
     // Max-pool 2×2, stride 1, "same": the window at (i, j) covers rows i..=i+1 and columns
     // j..=j+1 where they exist (TensorFlow pads after with -∞).
-    tr.pooled = vec![0.0; POOLED];
-    tr.argmax = vec![0; POOLED];
-    for i in 0..EH {
-        for j in 0..EW {
+    tr.pooled = vec![0.0; pooled];
+    tr.argmax = vec![0; pooled];
+    for i in 0..eh {
+        for j in 0..ew {
             for c in 0..CHANNELS {
                 let mut best = (f64::NEG_INFINITY, 0);
-                for si in i..(i + 2).min(EH) {
-                    for sj in j..(j + 2).min(EW) {
-                        let at = (si * EW + sj) * CHANNELS + c;
+                for si in i..(i + 2).min(eh) {
+                    for sj in j..(j + 2).min(ew) {
+                        let at = (si * ew + sj) * CHANNELS + c;
                         if tr.activated[at] > best.0 {
                             best = (tr.activated[at], at);
                         }
                     }
                 }
-                let o = (i * EW + j) * CHANNELS + c;
+                let o = (i * ew + j) * CHANNELS + c;
                 (tr.pooled[o], tr.argmax[o]) = best;
             }
         }
     }
-    tr.hidden = dense(&tr.pooled, tensor(p, 2), tensor(p, 3))
+    tr.hidden = dense(&tr.pooled, tensor(2), tensor(3))
         .into_iter()
         .map(f64::tanh)
         .collect();
-    tr.latent = dense(&tr.hidden, tensor(p, 4), tensor(p, 5));
+    tr.latent = dense(&tr.hidden, tensor(4), tensor(5));
 }
 
 /// The whole autoencoder on one scaled trajectory.
-pub fn forward(p: &[f64], input: &[f64], tr: &mut Trace) {
-    encode_into(p, input, tr);
-    tr.dec_hidden = dense(&tr.latent, tensor(p, 6), tensor(p, 7))
+pub fn forward(d: Dims, p: &[f64], input: &[f64], tr: &mut Trace) {
+    let tensor = |t| d.tensor(p, t);
+    encode_into(d, p, input, tr);
+    tr.dec_hidden = dense(&tr.latent, tensor(6), tensor(7))
         .into_iter()
         .map(f64::tanh)
         .collect();
-    tr.expanded = dense(&tr.dec_hidden, tensor(p, 8), tensor(p, 9))
+    tr.expanded = dense(&tr.dec_hidden, tensor(8), tensor(9))
         .into_iter()
         .map(f64::tanh)
         .collect();
-    // Reshaped to a 1-channel 50×2 image: element (i, j) is expanded[i·2 + j].
-    tr.deconv1 = DECONV1.forward(&tr.expanded, tensor(p, 10), tensor(p, 11));
-    tr.deconv2 = DECONV2.forward(&tr.deconv1, tensor(p, 12), tensor(p, 13));
-    tr.output = dense(&tr.deconv2, tensor(p, 14), tensor(p, 15));
+    // Reshaped to a 1-channel cols×rows image (50×2): element (i, j) is
+    // expanded[i·rows + j].
+    tr.deconv1 = d.deconv1().forward(&tr.expanded, tensor(10), tensor(11));
+    tr.deconv2 = d.deconv2().forward(&tr.deconv1, tensor(12), tensor(13));
+    tr.output = dense(&tr.deconv2, tensor(14), tensor(15));
 }
 
-/// The section-9 autoencoder as a [`super::Network`].
+/// The section-9 autoencoder as a [`super::Network`], over trajectories of `dims`.
 #[derive(Clone, Copy, Debug)]
-pub struct Autoencoder;
+pub struct Autoencoder {
+    pub dims: Dims,
+}
 
 impl super::Network for Autoencoder {
     fn parameter_count(&self) -> usize {
-        PARAMETERS
+        self.dims.parameter_count()
     }
 
     fn latent_dim(&self) -> usize {
@@ -373,17 +411,17 @@ impl super::Network for Autoencoder {
     }
 
     fn initial_parameters(&self, mut rng: &mut dyn rand::RngCore) -> Vec<f64> {
-        initial_parameters(&mut rng)
+        self.dims.initial_parameters(&mut rng)
     }
 
     fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let mut tr = Trace::default();
-        forward(p, input, &mut tr);
+        forward(self.dims, p, input, &mut tr);
         (tr.latent, tr.output)
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        encode(p, input).to_vec()
+        encode(self.dims, p, input).to_vec()
     }
 
     fn gradient(
@@ -395,16 +433,16 @@ impl super::Network for Autoencoder {
         grads: &mut [f64],
     ) -> f64 {
         let mut tr = Trace::default();
-        forward(p, input, &mut tr);
-        backward(p, &tr, target, weight, grads);
+        forward(self.dims, p, input, &mut tr);
+        backward(self.dims, p, &tr, target, weight, grads);
         squared_error(&tr.output, target)
     }
 }
 
 /// The latent code of one scaled trajectory.
-pub fn encode(p: &[f64], input: &[f64]) -> [f64; LATENT] {
+pub fn encode(d: Dims, p: &[f64], input: &[f64]) -> [f64; LATENT] {
     let mut tr = Trace::default();
-    encode_into(p, input, &mut tr);
+    encode_into(d, p, input, &mut tr);
     [tr.latent[0], tr.latent[1]]
 }
 
@@ -417,20 +455,15 @@ pub fn squared_error(output: &[f64], target: &[f64]) -> f64 {
         .sum()
 }
 
-/// The gradient slices of a layer's kernel `t` and its bias `t + 1` (stored next to it).
-fn layer_grads(g: &mut [f64], t: usize) -> (&mut [f64], &mut [f64]) {
-    g[OFFSETS[t]..range(t + 1).end].split_at_mut(range(t).len())
-}
-
 /// `dy ⊙ (1 − y²)`: back through a tanh whose output was `y`.
 fn tanh_backward(dy: &[f64], y: &[f64]) -> Vec<f64> {
     dy.iter().zip(y).map(|(d, y)| d * (1.0 - y * y)).collect()
 }
 
 /// Adds `weight · ∂(squared error)/∂parameters` of the traced sample to `grads`.
-pub fn backward(p: &[f64], tr: &Trace, target: &[f64], weight: f64, grads: &mut [f64]) {
+pub fn backward(d: Dims, p: &[f64], tr: &Trace, target: &[f64], weight: f64, grads: &mut [f64]) {
     let d_out = squared_error_gradient(&tr.output, target, weight);
-    backward_output(p, tr, &d_out, grads, None);
+    backward_output(d, p, tr, &d_out, grads, None);
 }
 
 /// `weight · ∂/∂output` of the squared error summed over the outputs.
@@ -446,84 +479,80 @@ pub fn squared_error_gradient(output: &[f64], target: &[f64], weight: f64) -> Ve
 /// gradient to `grads` and, if given, the input's to `d_input` (for a network that feeds
 /// this autoencoder).
 pub fn backward_output(
+    dims: Dims,
     p: &[f64],
     tr: &Trace,
     d_out: &[f64],
     grads: &mut [f64],
     d_input: Option<&mut [f64]>,
 ) {
-    let mut d_deconv2 = vec![0.0; INPUT];
-    let (dk, db) = layer_grads(grads, 14);
-    dense_backward(
-        &tr.deconv2,
-        tensor(p, 14),
-        d_out,
-        Some(&mut d_deconv2),
-        dk,
-        db,
-    );
-    let mut d_deconv1 = vec![0.0; DH * DW * CHANNELS];
-    let (dk, db) = layer_grads(grads, 12);
-    DECONV2.backward(
+    let tensor = |t| dims.tensor(p, t);
+    let (input, pooled) = (dims.input(), dims.pooled());
+    let mut d_deconv2 = vec![0.0; input];
+    let (dk, db) = dims.layer_grads(grads, 14);
+    dense_backward(&tr.deconv2, tensor(14), d_out, Some(&mut d_deconv2), dk, db);
+    let mut d_deconv1 = vec![0.0; pooled];
+    let (dk, db) = dims.layer_grads(grads, 12);
+    dims.deconv2().backward(
         &tr.deconv1,
-        tensor(p, 12),
+        tensor(12),
         &d_deconv2,
         Some(&mut d_deconv1),
         dk,
         db,
     );
-    let mut d_expanded = vec![0.0; INPUT];
-    let (dk, db) = layer_grads(grads, 10);
-    DECONV1.backward(
+    let mut d_expanded = vec![0.0; input];
+    let (dk, db) = dims.layer_grads(grads, 10);
+    dims.deconv1().backward(
         &tr.expanded,
-        tensor(p, 10),
+        tensor(10),
         &d_deconv1,
         Some(&mut d_expanded),
         dk,
         db,
     );
     let mut d_dec_hidden = vec![0.0; HIDDEN];
-    let (dk, db) = layer_grads(grads, 8);
+    let (dk, db) = dims.layer_grads(grads, 8);
     dense_backward(
         &tr.dec_hidden,
-        tensor(p, 8),
+        tensor(8),
         &tanh_backward(&d_expanded, &tr.expanded),
         Some(&mut d_dec_hidden),
         dk,
         db,
     );
     let mut d_latent = vec![0.0; LATENT];
-    let (dk, db) = layer_grads(grads, 6);
+    let (dk, db) = dims.layer_grads(grads, 6);
     dense_backward(
         &tr.latent,
-        tensor(p, 6),
+        tensor(6),
         &tanh_backward(&d_dec_hidden, &tr.dec_hidden),
         Some(&mut d_latent),
         dk,
         db,
     );
     let mut d_hidden = vec![0.0; HIDDEN];
-    let (dk, db) = layer_grads(grads, 4);
+    let (dk, db) = dims.layer_grads(grads, 4);
     dense_backward(
         &tr.hidden,
-        tensor(p, 4),
+        tensor(4),
         &d_latent,
         Some(&mut d_hidden),
         dk,
         db,
     );
-    let mut d_pooled = vec![0.0; POOLED];
-    let (dk, db) = layer_grads(grads, 2);
+    let mut d_pooled = vec![0.0; pooled];
+    let (dk, db) = dims.layer_grads(grads, 2);
     dense_backward(
         &tr.pooled,
-        tensor(p, 2),
+        tensor(2),
         &tanh_backward(&d_hidden, &tr.hidden),
         Some(&mut d_pooled),
         dk,
         db,
     );
     // Max-pool routes each gradient to its window's maximum; leaky ReLU scales negatives.
-    let mut d_conv = vec![0.0; POOLED];
+    let mut d_conv = vec![0.0; pooled];
     for (o, &at) in tr.argmax.iter().enumerate() {
         d_conv[at] += d_pooled[o];
     }
@@ -532,8 +561,9 @@ pub fn backward_output(
             *d *= LEAK;
         }
     }
-    let (dk, db) = layer_grads(grads, 0);
-    ENCODER_CONV.backward(&tr.input, tensor(p, 0), &d_conv, d_input, dk, db);
+    let (dk, db) = dims.layer_grads(grads, 0);
+    dims.encoder_conv()
+        .backward(&tr.input, tensor(0), &d_conv, d_input, dk, db);
 }
 
 #[cfg(test)]
@@ -554,12 +584,24 @@ mod tests {
             + (24 + 2)
             + (24 + 1)
             + (10_000 + 100);
-        assert_eq!(PARAMETERS, by_hand);
-        assert_eq!(PARAMETERS, 11_809);
+        let d = Dims::POINTS;
+        assert_eq!(d.parameter_count(), by_hand);
+        assert_eq!(d.parameter_count(), 11_809);
+        // 3 channels of 25 steps: the dense layers follow the 75 values.
+        let three = Dims { rows: 3, cols: 25 };
+        let by_hand = (24 + 2)
+            + (150 * 5 + 5)
+            + (10 + 2)
+            + (10 + 5)
+            + (5 * 75 + 75)
+            + (24 + 2)
+            + (24 + 1)
+            + (75 * 75 + 75);
+        assert_eq!(three.parameter_count(), by_hand);
         let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let p = initial_parameters(&mut rng);
+        let p = d.initial_parameters(&mut rng);
         let mut tr = Trace::default();
-        forward(&p, &vec![0.1; INPUT], &mut tr);
+        forward(d, &p, &vec![0.1; 100], &mut tr);
         assert_eq!(
             (
                 tr.conv.len(),
@@ -580,13 +622,13 @@ mod tests {
             (5, 100, 200, 100, 100)
         );
         // Kernels within ±√(1/Σshape), biases zero.
-        let conv = &p[range(0)];
+        let conv = &p[d.range(0)];
         assert!(
             conv.iter().all(|v| v.abs() <= (1.0f64 / 11.0).sqrt())
                 && conv.iter().any(|v| *v != 0.0)
         );
-        assert!(p[range(15)].iter().all(|v| *v == 0.0));
-        let out = &p[range(14)];
+        assert!(p[d.range(15)].iter().all(|v| *v == 0.0));
+        let out = &p[d.range(14)];
         assert!(out.iter().all(|v| v.abs() <= (1.0f64 / 200.0).sqrt()));
     }
 
@@ -594,13 +636,15 @@ mod tests {
     fn same_padding_is_tensorflows() {
         // A kernel with a single 1 at (di, dj) shifts the image by (di − 0, dj − 2): output
         // (i, j) reads input (i + di, j + dj − 2).
-        let x: Vec<f64> = (0..EH * EW).map(|v| v as f64).collect();
+        let Dims { rows: eh, cols: ew } = Dims::POINTS;
+        let (dh, dw) = (ew, eh);
+        let x: Vec<f64> = (0..eh * ew).map(|v| v as f64).collect();
         let mut k = vec![0.0; KH * KW];
         k[KW + 5] = 1.0; // di = 1, dj = 5
-        let single: Conv<1, 1, false> = Conv { h: EH, w: EW };
+        let single: Conv<1, 1, false> = Conv { h: eh, w: ew };
         let y = single.forward(&x, &k, &[0.0]);
-        assert_eq!(y[3], x[EW + 6]); // (0, 3) reads (1, 6)
-        assert_eq!(y[EW + 3], 0.0); // row 2 is the bottom padding
+        assert_eq!(y[3], x[ew + 6]); // (0, 3) reads (1, 6)
+        assert_eq!(y[ew + 3], 0.0); // row 2 is the bottom padding
         assert_eq!(y[47], 0.0); // (0, 47) reads column 50: right padding
         let mut k = vec![0.0; KH * KW];
         k[0] = 1.0; // di = 0, dj = 0: reads (i, j − 2)
@@ -611,13 +655,13 @@ mod tests {
         let k: Vec<f64> = (0..KH * KW * 2)
             .map(|_| rng.random_range(-1.0..1.0))
             .collect();
-        let x: Vec<f64> = (0..DH * DW * 2)
+        let x: Vec<f64> = (0..dh * dw * 2)
             .map(|_| rng.random_range(-1.0..1.0))
             .collect();
-        let z: Vec<f64> = (0..DH * DW).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let conv: Conv<2, 1, false> = Conv { h: DH, w: DW };
+        let z: Vec<f64> = (0..dh * dw).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let conv: Conv<2, 1, false> = Conv { h: dh, w: dw };
         let cx = conv.forward(&x, &k, &[0.0]);
-        let dz = DECONV1.forward(&z, &k, &[0.0, 0.0]);
+        let dz = Dims::POINTS.deconv1().forward(&z, &k, &[0.0, 0.0]);
         let lhs: f64 = cx.iter().zip(&z).map(|(a, b)| a * b).sum();
         let rhs: f64 = x.iter().zip(&dz).map(|(a, b)| a * b).sum();
         assert!((lhs - rhs).abs() < 1e-12, "{lhs} vs {rhs}");
@@ -625,8 +669,14 @@ mod tests {
 
     #[test]
     fn gradients_match_finite_differences_in_every_layer() {
+        for d in [Dims::POINTS, Dims { rows: 3, cols: 7 }] {
+            gradients_match_finite_differences(d);
+        }
+    }
+
+    fn gradients_match_finite_differences(d: Dims) {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
-        let p = initial_parameters(&mut rng);
+        let p = d.initial_parameters(&mut rng);
         // Give the biases values too, so their gradients are not a special case.
         let mut p = p;
         for v in p.iter_mut() {
@@ -634,20 +684,21 @@ mod tests {
                 *v = rng.random_range(-0.1..0.1);
             }
         }
-        let input: Vec<f64> = (0..INPUT).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let target: Vec<f64> = (0..INPUT).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let n = d.input();
+        let input: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let target: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
         let loss = |p: &[f64]| {
             let mut tr = Trace::default();
-            forward(p, &input, &mut tr);
+            forward(d, p, &input, &mut tr);
             squared_error(&tr.output, &target)
         };
         let mut tr = Trace::default();
-        forward(&p, &input, &mut tr);
-        let mut grads = vec![0.0; PARAMETERS];
-        backward(&p, &tr, &target, 1.0, &mut grads);
-        for (t, (name, _)) in TENSORS.iter().enumerate() {
+        forward(d, &p, &input, &mut tr);
+        let mut grads = vec![0.0; d.parameter_count()];
+        backward(d, &p, &tr, &target, 1.0, &mut grads);
+        for (t, (name, _)) in d.tensors().iter().enumerate() {
             // Up to 6 parameters of each tensor, spread over it.
-            let r = range(t);
+            let r = d.range(t);
             let step = (r.len() / 6).max(1);
             for i in r.clone().step_by(step).take(6) {
                 let h = 1e-5;
@@ -660,7 +711,7 @@ mod tests {
                 let tolerance = 1e-8 + 1e-5 * numeric.abs();
                 assert!(
                     (numeric - grads[i]).abs() < tolerance,
-                    "{} [{}]: analytic {} numeric {}",
+                    "{d:?} {} [{}]: analytic {} numeric {}",
                     name,
                     i - r.start,
                     grads[i],

@@ -1577,17 +1577,21 @@ impl Layer {
     }
 }
 
-/// Dense(H→2) on every step's h_t (`hs`, [T, H]), in block layout: x̂_t at t, ŷ_t at T + t;
-/// appended to `out`.
+/// Dense(H→C) on every step's h_t (`hs`, [T, H]), in block layout: channel c of step t at
+/// c·T + t (x̂_t at t, ŷ_t at T + t for the built-in tasks' C = 2); appended to `out`. The
+/// channels C are the bias's length.
 fn project(hs: &[f64], k: &[f64], b: &[f64], hidden: usize, out: &mut Vec<f64>) {
-    let steps = hs.len() / hidden;
+    let (steps, channels) = (hs.len() / hidden, b.len());
     let at = out.len();
-    out.resize(at + 2 * steps, 0.0);
+    out.resize(at + channels * steps, 0.0);
     let out = &mut out[at..];
+    let mut v = vec![0.0; channels];
     for (t, h) in hs.chunks_exact(hidden).enumerate() {
-        let mut xy = [b[0], b[1]];
-        add_product(&mut xy, h, k, 2);
-        (out[t], out[steps + t]) = (xy[0], xy[1]);
+        v.copy_from_slice(b);
+        add_product(&mut v, h, k, channels);
+        for (c, &vc) in v.iter().enumerate() {
+            out[c * steps + t] = vc;
+        }
     }
 }
 
@@ -1600,20 +1604,31 @@ fn project_backward(
     hidden: usize,
     d_h: &mut Vec<f64>,
 ) {
-    let steps = hs.len() / hidden;
+    let (steps, channels) = (hs.len() / hidden, db.len());
     let at = d_h.len();
     d_h.resize(at + hs.len(), 0.0);
-    let (k, dk) = (k.as_chunks::<2>().0, dk.as_chunks_mut::<2>().0);
+    let mut d = vec![0.0; channels];
     for (t, (h, dh)) in hs
         .chunks_exact(hidden)
         .zip(d_h[at..].chunks_exact_mut(hidden))
         .enumerate()
     {
-        let d = [d_out[t], d_out[steps + t]];
-        (db[0], db[1]) = (db[0] + d[0], db[1] + d[1]);
-        for (((dh, &h), k), dk) in dh.iter_mut().zip(h).zip(k).zip(dk.iter_mut()) {
-            *dh = k[0] * d[0] + k[1] * d[1];
-            (dk[0], dk[1]) = (dk[0] + h * d[0], dk[1] + h * d[1]);
+        for (c, dc) in d.iter_mut().enumerate() {
+            *dc = d_out[c * steps + t];
+        }
+        for (dbc, dc) in db.iter_mut().zip(&d) {
+            *dbc += dc;
+        }
+        let rows = k.chunks_exact(channels).zip(dk.chunks_exact_mut(channels));
+        for ((dh, &h), (k, dk)) in dh.iter_mut().zip(h).zip(rows) {
+            // Term by term in channel order: k₀d₀ + k₁d₁ for the built-in tasks.
+            *dh = k[0] * d[0];
+            for c in 1..channels {
+                *dh += k[c] * d[c];
+            }
+            for (dkc, dc) in dk.iter_mut().zip(&d) {
+                *dkc += h * dc;
+            }
         }
     }
 }
@@ -1640,6 +1655,9 @@ pub struct Frontend {
     pub hidden: usize,
     /// Grid step q of the tokens, in scaled units.
     pub quantisation: f64,
+    /// Channels C of a step (2, x and y, for the built-in tasks): C one-hot tokens in, C
+    /// values out.
+    pub channels: usize,
 }
 
 /// A [`Frontend`]'s forward pass over a batch of B trajectories (one for
@@ -1665,6 +1683,7 @@ impl Frontend {
             cell,
             hidden: HIDDEN,
             quantisation: QUANTISATION,
+            channels: 2,
         }
     }
 
@@ -1698,24 +1717,25 @@ impl Frontend {
     fn layer(&self) -> Layer {
         Layer {
             cell: self.cell,
-            input: 2 * self.levels(),
+            input: self.channels * self.levels(),
             hidden: self.hidden,
         }
     }
 
     fn sizes(&self) -> [usize; 3] {
-        [self.layer().parameter_count(), 2 * self.hidden, 2]
+        let c = self.channels;
+        [self.layer().parameter_count(), c * self.hidden, c]
     }
 
     /// The flat parameter layout.
     pub fn tensors(&self) -> Vec<Tensor> {
         let mut shapes = self.layer().shapes(self.cell.name());
-        shapes.push(("output_kernel".into(), vec![self.hidden, 2]));
-        shapes.push(("output_bias".into(), vec![2]));
+        shapes.push(("output_kernel".into(), vec![self.hidden, self.channels]));
+        shapes.push(("output_bias".into(), vec![self.channels]));
         layout(shapes)
     }
 
-    /// (2·levels + H + 1)·G·H + 2H + 2.
+    /// (C·levels + H + 1)·G·H + C·H + C (C = 2 channels for the built-in tasks).
     pub fn parameter_count(&self) -> usize {
         self.sizes().iter().sum()
     }
@@ -1736,22 +1756,22 @@ impl Frontend {
     /// length or a wrong parameter count.
     pub fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> FrontendTrace {
         assert_eq!(p.len(), self.parameter_count(), "wrong parameter count");
-        let len = common_length(inputs);
-        assert_eq!(len % 2, 0, "a trajectory has an even length");
-        let (q, levels) = (self.quantisation, self.levels());
+        let (len, channels) = (common_length(inputs), self.channels);
+        assert_eq!(len % channels, 0, "a trajectory holds whole steps");
+        let (q, levels, steps) = (self.quantisation, self.levels(), len / channels);
+        // Step t's tokens, channel after channel: row c·levels + token of its value.
         let active = inputs
             .iter()
             .flat_map(|input| {
-                let (xs, ys) = input.split_at(len / 2);
-                xs.iter()
-                    .zip(ys)
-                    .flat_map(|(&x, &y)| [token(x, q, levels), levels + token(y, q, levels)])
+                (0..steps).flat_map(move |t| {
+                    (0..channels).map(move |c| c * levels + token(input[c * steps + t], q, levels))
+                })
             })
             .collect();
         let [lp, k, b] = split(p, self.sizes());
         let one_hot = Input::OneHot {
             active,
-            per_step: 2,
+            per_step: channels,
         };
         let recurrent = self.layer().forward_batch(lp, one_hot, inputs.len(), None);
         let mut output = Vec::with_capacity(inputs.len() * len);
@@ -1785,7 +1805,7 @@ impl Frontend {
         );
         let [lp, k, _] = split(p, self.sizes());
         let [lg, dk, db] = split_mut(grads, self.sizes());
-        let per_sample = 2 * tr.recurrent.steps();
+        let per_sample = self.channels * tr.recurrent.steps();
         let mut d_h = buffer(tr.batch() * tr.recurrent.steps() * self.hidden);
         for s in 0..tr.batch() {
             let d = &d_outputs[s * per_sample..][..per_sample];
@@ -1812,6 +1832,9 @@ pub struct Seq2seq {
     pub hidden: usize,
     /// The descriptor's dimension.
     pub latent: usize,
+    /// Channels C of a step (2, x and y, for the built-in tasks): the encoder's input and
+    /// the reconstruction's per step.
+    pub channels: usize,
 }
 
 /// A [`Seq2seq`]'s forward pass over a batch of B trajectories (one for
@@ -1845,7 +1868,7 @@ impl Seq2seq {
     fn encoder(&self) -> Layer {
         Layer {
             cell: Cell::Lstm,
-            input: 2,
+            input: self.channels,
             hidden: self.hidden,
         }
     }
@@ -1865,8 +1888,8 @@ impl Seq2seq {
             h * l,
             l,
             self.decoder().parameter_count(),
-            2 * h,
-            2,
+            self.channels * h,
+            self.channels,
         ]
     }
 
@@ -1877,12 +1900,13 @@ impl Seq2seq {
         shapes.push(("latent_kernel".into(), vec![h, l]));
         shapes.push(("latent_bias".into(), vec![l]));
         shapes.extend(self.decoder().shapes("decoder"));
-        shapes.push(("output_kernel".into(), vec![h, 2]));
-        shapes.push(("output_bias".into(), vec![2]));
+        shapes.push(("output_kernel".into(), vec![h, self.channels]));
+        shapes.push(("output_bias".into(), vec![self.channels]));
         layout(shapes)
     }
 
-    /// (2 + H + 1)·4H + (H + 1)·latent + (latent + H + 1)·4H + 2H + 2.
+    /// (C + H + 1)·4H + (H + 1)·latent + (latent + H + 1)·4H + C·H + C (C = 2 for the
+    /// built-in tasks).
     pub fn parameter_count(&self) -> usize {
         self.sizes().iter().sum()
     }
@@ -1896,14 +1920,15 @@ impl Seq2seq {
     /// its trace and the latent vectors, [B, latent].
     fn encoder_pass(&self, p: &[f64], inputs: &[&[f64]]) -> (Trace, Vec<f64>) {
         assert_eq!(p.len(), self.parameter_count(), "wrong parameter count");
-        let len = common_length(inputs);
-        assert_eq!(len % 2, 0, "a trajectory has an even length");
+        let (len, channels) = (common_length(inputs), self.channels);
+        assert_eq!(len % channels, 0, "a trajectory holds whole steps");
         let [ep, k, b, ..] = split(p, self.sizes());
+        let t_max = len / channels;
+        // Block layout to one dense step after another: (x_t, y_t, …).
         let steps = inputs
             .iter()
             .flat_map(|input| {
-                let (xs, ys) = input.split_at(len / 2);
-                xs.iter().zip(ys).flat_map(|(&x, &y)| [x, y])
+                (0..t_max).flat_map(move |t| (0..channels).map(move |c| input[c * t_max + t]))
             })
             .collect();
         let encoder = self
@@ -1949,7 +1974,7 @@ impl Seq2seq {
         let decoder = self
             .decoder()
             .forward_batch(dp, Input::Dense(repeated), inputs.len(), None);
-        let mut output = Vec::with_capacity(inputs.len() * 2 * steps);
+        let mut output = Vec::with_capacity(inputs.len() * self.channels * steps);
         for s in 0..inputs.len() {
             project(decoder.hidden_states(s), k, b, self.hidden, &mut output);
         }
@@ -1987,7 +2012,8 @@ impl Seq2seq {
         let [eg, dlk, dlb, dg, dok, dob] = split_mut(grads, self.sizes());
         let mut d_h = buffer(batch * steps * hn);
         for s in 0..batch {
-            let d = &d_outputs[s * 2 * steps..][..2 * steps];
+            let per_sample = self.channels * steps;
+            let d = &d_outputs[s * per_sample..][..per_sample];
             let hs = tr.decoder.hidden_states(s);
             project_backward(hs, ok, d, [&mut *dok, &mut *dob], hn, &mut d_h);
         }
@@ -2280,6 +2306,7 @@ mod tests {
                 cell,
                 hidden: 4,
                 quantisation: 0.25,
+                channels: 2,
             };
             frontend.validate().expect("valid settings");
             let p = uniform(&mut rng, frontend.parameter_count(), 1.0);
@@ -2301,6 +2328,7 @@ mod tests {
                 cell,
                 hidden: 9,
                 quantisation: QUANTISATION,
+                channels: 2,
             };
             let p = frontend.initial_parameters(&mut rng);
             let input = uniform(&mut rng, 2 * STEPS, 1.0);
@@ -2337,7 +2365,11 @@ mod tests {
         // Small (every parameter, 6 steps), then full length with a sample of each tensor.
         for (hidden, latent, steps, per_tensor) in [(3, 2, 6, usize::MAX), (6, 3, STEPS, 12)] {
             let mut rng = ChaCha8Rng::seed_from_u64(11 + hidden as u64);
-            let model = Seq2seq { hidden, latent };
+            let model = Seq2seq {
+                hidden,
+                latent,
+                channels: 2,
+            };
             model.validate().expect("valid settings");
             let mut p = model.initial_parameters(&mut rng);
             // Non-zero biases, so their gradients are not a special case.
@@ -2383,6 +2415,7 @@ mod tests {
                 cell,
                 hidden: 5,
                 quantisation: 0.5,
+                channels: 2,
             };
             let p = uniform(&mut rng, frontend.parameter_count(), 0.8);
             let mut one_hot = vec![0.0; 4 * 10];
@@ -2415,7 +2448,11 @@ mod tests {
     fn seq2seq_encodes_the_final_cell_state_and_decodes_from_it() {
         let mut rng = ChaCha8Rng::seed_from_u64(16);
         let (hidden, latent, steps) = (4, 3, 7);
-        let model = Seq2seq { hidden, latent };
+        let model = Seq2seq {
+            hidden,
+            latent,
+            channels: 2,
+        };
         let p = uniform(&mut rng, model.parameter_count(), 0.8);
         let tensors = model.tensors();
         let input = uniform(&mut rng, 2 * steps, 1.0);
@@ -2465,6 +2502,7 @@ mod tests {
         let model = Seq2seq {
             hidden: 3,
             latent: 2,
+            channels: 2,
         };
         let p = model.initial_parameters(&mut rng);
         let input = uniform(&mut rng, 8, 1.0);
@@ -2494,6 +2532,7 @@ mod tests {
         let model = Seq2seq {
             hidden: HIDDEN,
             latent: 2,
+            channels: 2,
         };
         assert_eq!(model.parameter_count(), 67_072 + 258 + 67_072 + 258);
         for tensors in [lstm.tensors(), model.tensors()] {
@@ -2616,6 +2655,7 @@ mod tests {
                     cell,
                     hidden,
                     quantisation: 0.05,
+                    channels: 2,
                 };
                 let p = uniform(&mut rng, frontend.parameter_count(), 0.3);
                 for batch in [1, 3, 17] {
@@ -2645,7 +2685,11 @@ mod tests {
     fn seq2seq_batches_equal_single_samples_bit_for_bit() {
         for (hidden, steps) in SHAPES {
             let mut rng = ChaCha8Rng::seed_from_u64(30 + hidden as u64);
-            let model = Seq2seq { hidden, latent: 3 };
+            let model = Seq2seq {
+                hidden,
+                latent: 3,
+                channels: 2,
+            };
             let p = uniform(&mut rng, model.parameter_count(), 0.3);
             for batch in [1, 3, 17] {
                 let what = format!("H={hidden} B={batch}");
@@ -2784,6 +2828,7 @@ mod tests {
                 cell,
                 hidden: HIDDEN,
                 quantisation: 0.05,
+                channels: 2,
             };
             let p = uniform(&mut rng, frontend.parameter_count(), 0.3);
             let inputs = batch_of(&mut rng, 9, 2 * STEPS);
@@ -2809,6 +2854,7 @@ mod tests {
             cell: Cell::Gru,
             hidden: 5,
             quantisation: 0.5,
+            channels: 2,
         };
         let p = vec![0.1; frontend.parameter_count()];
         let tr = frontend.forward_batch(&p, &[]);
@@ -2819,6 +2865,7 @@ mod tests {
         let model = Seq2seq {
             hidden: 4,
             latent: 2,
+            channels: 2,
         };
         let p = vec![0.1; model.parameter_count()];
         assert!(model.encode_batch(&p, &[]).is_empty());

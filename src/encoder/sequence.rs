@@ -18,15 +18,17 @@ use std::sync::{Arc, Mutex, Weak};
 
 use rand::RngCore;
 
-use super::network::{self, squared_error, squared_error_gradient, Trace, INPUT, LATENT};
+use super::network::{self, squared_error, squared_error_gradient, Dims, Trace, LATENT};
 use super::recurrent::{Frontend, Seq2seq};
 use super::thesis_code::{Frozen, ThesisCode};
 use super::Network;
 
-/// A recurrent front end under the section-9 autoencoder (`lstm`, `gru`).
+/// A recurrent front end under the section-9 autoencoder (`lstm`, `gru`), for trajectories
+/// of `dims` (channels × steps; the front end's channels are `dims.rows`).
 #[derive(Clone, Debug)]
 pub struct RecurrentAe {
     pub frontend: Frontend,
+    pub dims: Dims,
 }
 
 impl RecurrentAe {
@@ -38,7 +40,7 @@ impl RecurrentAe {
 
 impl Network for RecurrentAe {
     fn parameter_count(&self) -> usize {
-        self.frontend.parameter_count() + network::PARAMETERS
+        self.frontend.parameter_count() + self.dims.parameter_count()
     }
 
     fn latent_dim(&self) -> usize {
@@ -47,7 +49,7 @@ impl Network for RecurrentAe {
 
     fn initial_parameters(&self, mut rng: &mut dyn RngCore) -> Vec<f64> {
         let mut p = self.frontend.initial_parameters(rng);
-        p.extend(network::initial_parameters(&mut rng));
+        p.extend(self.dims.initial_parameters(&mut rng));
         p
     }
 
@@ -59,7 +61,7 @@ impl Network for RecurrentAe {
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
         let (pf, pa) = self.split(p);
         let front = self.frontend.forward(pf, input);
-        network::encode(pa, &front.output).to_vec()
+        network::encode(self.dims, pa, &front.output).to_vec()
     }
 
     fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
@@ -67,10 +69,10 @@ impl Network for RecurrentAe {
         let front = self.frontend.forward_batch(pf, inputs);
         front
             .output
-            .chunks_exact(INPUT)
+            .chunks_exact(self.dims.input())
             .map(|values| {
                 let mut tr = Trace::default();
-                network::forward(pa, values, &mut tr);
+                network::forward(self.dims, pa, values, &mut tr);
                 (tr.latent, tr.output)
             })
             .collect()
@@ -92,14 +94,14 @@ impl Network for RecurrentAe {
         let mut loss = 0.0;
         for ((values, target), d) in front
             .output
-            .chunks_exact(INPUT)
+            .chunks_exact(self.dims.input())
             .zip(targets)
-            .zip(d_front.chunks_exact_mut(INPUT))
+            .zip(d_front.chunks_exact_mut(self.dims.input()))
         {
             let mut tr = Trace::default();
-            network::forward(pa, values, &mut tr);
+            network::forward(self.dims, pa, values, &mut tr);
             let d_out = squared_error_gradient(&tr.output, target, weight);
-            network::backward_output(pa, &tr, &d_out, ga, Some(d));
+            network::backward_output(self.dims, pa, &tr, &d_out, ga, Some(d));
             loss += squared_error(&tr.output, target);
         }
         self.frontend.backward_batch(pf, &front, &d_front, gf);
@@ -116,6 +118,12 @@ impl Network for RecurrentAe {
     ) -> f64 {
         self.gradient_batch(p, &[input], &[target], weight, grads)
     }
+}
+
+/// The length of the batch's trajectories (a reconstruction is as long as its input); 1 for
+/// an empty batch, whose outputs are empty.
+fn common_len(inputs: &[&[f64]]) -> usize {
+    inputs.first().map_or(1, |i| i.len().max(1))
 }
 
 /// The LSTM sequence-to-sequence autoencoder (`seq2seq`).
@@ -150,7 +158,7 @@ impl Network for Seq2seqAe {
         let tr = self.net.forward_batch(p, inputs);
         tr.latent
             .chunks_exact(self.net.latent)
-            .zip(tr.output.chunks_exact(INPUT))
+            .zip(tr.output.chunks_exact(common_len(inputs)))
             .map(|(z, y)| (z.to_vec(), y.to_vec()))
             .collect()
     }
@@ -166,7 +174,7 @@ impl Network for Seq2seqAe {
         let tr = self.net.forward_batch(p, inputs);
         let mut d_out = Vec::with_capacity(tr.output.len());
         let mut loss = 0.0;
-        for (y, t) in tr.output.chunks_exact(INPUT).zip(targets) {
+        for (y, t) in tr.output.chunks_exact(common_len(inputs)).zip(targets) {
             d_out.extend(squared_error_gradient(y, t, weight));
             loss += squared_error(y, t);
         }
@@ -218,17 +226,20 @@ impl ThesisCodeAe {
     }
 }
 
+/// The thesis code's autoencoder: the section-9 network on the built-in tasks' 2×50.
+const THESIS_CODE_AE: network::Autoencoder = network::Autoencoder { dims: Dims::POINTS };
+
 impl Network for ThesisCodeAe {
     fn parameter_count(&self) -> usize {
-        network::PARAMETERS
+        THESIS_CODE_AE.parameter_count()
     }
 
     fn latent_dim(&self) -> usize {
         LATENT
     }
 
-    fn initial_parameters(&self, mut rng: &mut dyn RngCore) -> Vec<f64> {
-        network::initial_parameters(&mut rng)
+    fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64> {
+        THESIS_CODE_AE.initial_parameters(rng)
     }
 
     /// The argmax-decoded trajectories: the autoencoder's input.
@@ -237,11 +248,11 @@ impl Network for ThesisCodeAe {
     }
 
     fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        network::Autoencoder.forward(p, input)
+        THESIS_CODE_AE.forward(p, input)
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        network::encode(p, input).to_vec()
+        THESIS_CODE_AE.encode(p, input)
     }
 
     fn gradient(
@@ -252,7 +263,7 @@ impl Network for ThesisCodeAe {
         weight: f64,
         grads: &mut [f64],
     ) -> f64 {
-        network::Autoencoder.gradient(p, input, target, weight, grads)
+        THESIS_CODE_AE.gradient(p, input, target, weight, grads)
     }
 }
 
@@ -283,7 +294,9 @@ mod tests {
                     cell,
                     hidden: 6,
                     quantisation: 0.05,
+                    channels: 2,
                 },
+                dims: Dims::POINTS,
             };
             let p = perturbed(&net, &mut rng);
             check_gradient(&net, &p, &trajectory(0.7, 0.9), 400);
@@ -303,6 +316,7 @@ mod tests {
             net: Seq2seq {
                 hidden: 5,
                 latent: 3,
+                channels: 2,
             },
         };
         let p = perturbed(&net, &mut rng);
@@ -379,7 +393,7 @@ mod tests {
         let before = lstm.parameters.clone();
         let report = train(&mut lstm, &data, &config, false, &mut rng);
         assert!(report.abandoned.is_none());
-        let front = shape.frontend(EncoderKind::Lstm).parameter_count();
+        let front = shape.frontend(EncoderKind::Lstm, 2).parameter_count();
         let moved = (0..front)
             .filter(|&i| lstm.parameters[i] != before[i])
             .count();
@@ -394,7 +408,7 @@ mod tests {
         let decoded_before = net.prepare(&thesis.parameters, &refs);
         let ae_before = thesis.parameters.clone();
         train(&mut thesis, &data, &config, false, &mut rng);
-        assert_eq!(thesis.parameters.len(), network::PARAMETERS);
+        assert_eq!(thesis.parameters.len(), Dims::POINTS.parameter_count());
         assert_ne!(thesis.parameters, ae_before);
         let after = ThesisCodeAe::shared(&shape.thesis_code(), thesis.frozen_seed);
         assert_eq!(after.frozen.lstm_parameters(), lstm_before.as_slice());
