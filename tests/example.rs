@@ -37,3 +37,93 @@ fn a_task_of_its_own_runs_incremental_aurora_through_ask_and_tell() {
     assert!((reach.ground_truth[1] - (s.sin() + g.sin())).abs() < 1e-12);
     assert_eq!(reach.sensory[74], 0.7);
 }
+
+mod refusals {
+    use std::sync::Arc;
+
+    use aurora::descriptor::Variant;
+    use aurora::encoder::EncoderKind;
+    use aurora::search::settings::Preset;
+    use aurora::search::{worker_pool, Error, Search, Settings};
+    use aurora::task::{Evaluation, Layout, SensoryShape, Task};
+
+    use super::planar_arm::PlanarArm;
+
+    /// A task with sensory data but no ground truth.
+    struct Blind;
+
+    impl Task for Blind {
+        fn genotype_len(&self) -> usize {
+            1
+        }
+        fn gene_bounds(&self) -> (f64, f64) {
+            (0.0, 1.0)
+        }
+        fn evaluate(&self, genes: &[f64]) -> Option<Evaluation> {
+            Some(Evaluation {
+                sensory: vec![genes[0]; 4],
+                ground_truth: [0.0; 2],
+            })
+        }
+        fn sensory_shape(&self) -> SensoryShape {
+            SensoryShape {
+                steps: 4,
+                channels: 1,
+                layout: Layout::Blocks,
+            }
+        }
+        fn key(&self) -> String {
+            "blind".into()
+        }
+    }
+
+    fn search(
+        task: Arc<dyn Task>,
+        variant: Variant,
+        encoder: Option<EncoderKind>,
+    ) -> Result<Search, Error> {
+        let settings = Settings::defaults(Preset::Thesis, variant, encoder, &task.budget());
+        Search::new(settings, task, worker_pool(1).unwrap())
+    }
+
+    #[test]
+    fn what_a_task_cannot_do_is_refused_in_one_line() {
+        let arm: Arc<dyn Task> = Arc::new(PlanarArm);
+        let err = search(
+            arm.clone(),
+            Variant::Incremental,
+            Some(EncoderKind::LstmThesisCode),
+        )
+        .err()
+        .expect("refused")
+        .to_string();
+        assert!(
+            err.contains("`lstm-thesis-code`") && err.contains("25 steps of 3 channels"),
+            "{err}"
+        );
+        assert!(!err.contains('\n'));
+        // Every other encoder takes the arm's shape.
+        for kind in [
+            EncoderKind::Ae,
+            EncoderKind::Mlp,
+            EncoderKind::Lstm,
+            EncoderKind::Gru,
+            EncoderKind::Seq2seq,
+        ] {
+            assert!(
+                search(arm.clone(), Variant::Incremental, Some(kind)).is_ok(),
+                "{kind:?}"
+            );
+        }
+        let blind: Arc<dyn Task> = Arc::new(Blind);
+        assert_eq!(
+            search(blind.clone(), Variant::Handcoded, None).err(),
+            Some(Error::NoGroundTruth)
+        );
+        let genotype = search(blind, Variant::Genotype, None).unwrap();
+        assert_eq!(
+            genotype.with_reference(&[[0.0, 0.0]]).err(),
+            Some(Error::NoReferenceSpace)
+        );
+    }
+}
