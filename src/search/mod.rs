@@ -694,7 +694,33 @@ impl Search {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::experiment::config::{Config, Preset};
+    use crate::encoder::EncoderKind;
+    use crate::task::ballistic::Ballistic;
+    use settings::Preset;
+
+    /// A preset's settings for a variant, with the preset's ballistic task.
+    struct Config {
+        search: Settings,
+        task: Arc<dyn Task>,
+    }
+
+    impl Config {
+        fn preset(preset: Preset, variant: Variant) -> Self {
+            let task: Arc<dyn Task> = match preset {
+                Preset::Thesis => Arc::new(Ballistic::thesis()),
+                Preset::Cully2019 => Arc::new(Ballistic::cully2019()),
+            };
+            let encoder = variant.is_learned().then_some(EncoderKind::Ae);
+            Self {
+                search: Settings::defaults(preset, variant, encoder, &task.budget()),
+                task,
+            }
+        }
+
+        fn task(&self) -> Arc<dyn Task> {
+            self.task.clone()
+        }
+    }
     use crate::metrics::reference::{self, ReferenceSpec};
     use crate::metrics::GroundTruthHistogram;
 
