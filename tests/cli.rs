@@ -282,6 +282,42 @@ fn an_existing_run_is_kept_unless_forced() {
         std::fs::read_to_string(other.join("notes.txt")).unwrap(),
         "keep me"
     );
+    // Nor one whose config.toml is not an aurora configuration.
+    std::fs::write(other.join("config.toml"), "title = \"x\"\n").unwrap();
+    let out = command(&[
+        "run",
+        "--generations",
+        "5",
+        "--out",
+        other.to_str().unwrap(),
+        "-q",
+        "--force",
+    ])
+    .output()
+    .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a run directory"));
+    assert_eq!(read(&other, "config.toml"), "title = \"x\"\n");
+    assert_eq!(read(&other, "notes.txt"), "keep me");
+    // In a run directory, --force replaces the run's files and keeps the user's own.
+    std::fs::write(dir.join("notes.txt"), "mine").unwrap();
+    std::fs::create_dir(dir.join("plots")).unwrap();
+    std::fs::write(dir.join("model-3.json.bak"), "mine too").unwrap();
+    run_ok(&[
+        "run",
+        "--generations",
+        "5",
+        "--seed",
+        "3",
+        "--out",
+        d,
+        "-q",
+        "--force",
+    ]);
+    assert_eq!(read(&dir, "notes.txt"), "mine");
+    assert_eq!(read(&dir, "model-3.json.bak"), "mine too");
+    assert!(dir.join("plots").is_dir());
+    assert!(read(&dir, "config.toml").contains("seed = 3"));
 }
 
 #[test]

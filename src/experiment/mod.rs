@@ -96,7 +96,7 @@ pub enum RunError {
     #[error("run directory {} already exists", .0.display())]
     Exists(PathBuf),
     /// The directory holds files but no run, so nothing may replace them.
-    #[error("{} is not empty and holds no config.toml, so it is not a run directory; refusing to overwrite it", .0.display())]
+    #[error("{} is not empty and holds no aurora config.toml, so it is not a run directory; refusing to overwrite it", .0.display())]
     NotARunDirectory(PathBuf),
     /// There is no run to resume.
     #[error("{} holds no run (no config.toml)", .0.display())]
@@ -135,9 +135,39 @@ pub fn default_run_dir(config: &Config) -> PathBuf {
     dir
 }
 
+/// Whether `dir` holds a run: a `config.toml` that reads as an aurora configuration.
+fn holds_a_run(dir: &Path) -> bool {
+    std::fs::read_to_string(dir.join("config.toml")).is_ok_and(|t| Config::parse(&t).is_ok())
+}
+
+/// Whether an entry of a run directory is one a run writes (so `--force` may remove it):
+/// the files and folders of the README's run-directory layout, and the temporary files of
+/// their atomic writes.
+fn written_by_a_run(name: &str) -> bool {
+    const NAMES: &[&str] = &[
+        "config.toml",
+        "metrics.csv",
+        "archive.csv",
+        "reference.csv",
+        "log.txt",
+        "figures",
+        "archives",
+        "checkpoints",
+    ];
+    let numbered = |prefix: &str, suffix: &str| {
+        name.strip_prefix(prefix)
+            .and_then(|n| n.strip_suffix(suffix))
+            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+    };
+    NAMES.contains(&name)
+        || numbered("training-", ".csv")
+        || numbered("model-", ".json")
+        || (name.starts_with('.') && name.contains(".tmp-"))
+}
+
 /// Makes `dir` ready to hold a new run and locks it, refusing to touch existing results
 /// unless `force` is given, and even then only a directory that holds a run and that no live
-/// process is writing.
+/// process is writing; `force` removes only what a run writes, never a user's own files.
 fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
     let mut holds_files = false;
     if dir.exists() {
@@ -148,7 +178,7 @@ fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
             if !force {
                 return Err(RunError::Exists(dir.into()).into());
             }
-            if !dir.join("config.toml").exists() {
+            if !holds_a_run(dir) {
                 return Err(RunError::NotARunDirectory(dir.into()).into());
             }
         }
@@ -158,7 +188,9 @@ fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
     if holds_files {
         // The lock file stays: removing it would let a later process lock a new file
         // while this one still holds the old.
-        for entry in entries_but_lock(dir)? {
+        let ours =
+            entries_but_lock(dir)?.filter(|e| e.file_name().to_str().is_some_and(written_by_a_run));
+        for entry in ours {
             let path = entry.path();
             // A link is removed, never followed.
             if entry.file_type().is_ok_and(|t| t.is_dir()) {
