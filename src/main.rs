@@ -456,6 +456,14 @@ fn dispatch(cli: Cli) -> Result<()> {
             install_interrupt_handler()?;
             match resume(&args.dir, &args.exec.options())? {
                 Some(summary) => args.exec.figures(&summary.dir)?,
+                // A run killed while its figures were drawn is complete without them.
+                None if !args.exec.no_figures && !aurora::plot::figures_complete(&args.dir) => {
+                    args.exec.figures(&args.dir)?;
+                    println!(
+                        "{} is already complete; its figures were missing and are drawn now",
+                        args.dir.display()
+                    );
+                }
                 None => println!(
                     "{} is already complete; nothing to resume",
                     args.dir.display()

@@ -38,8 +38,9 @@ fn png_info(path: &Path) -> ((u32, u32), usize) {
 }
 
 /// Checks that `written` is exactly `dir/figures/<stem>.{png,svg}` for `stems` (nothing else
-/// in the folder, so no temporary file is left behind), that each PNG has the size of its
-/// kind of figure and is not blank, and that each SVG is an SVG document.
+/// in the folder but `index.txt`, which lists them, so no temporary file is left behind),
+/// that each PNG has the size of its kind of figure and is not blank, and that each SVG is
+/// an SVG document.
 fn check_figures(dir: &Path, written: &[PathBuf], stems: &[String]) {
     let figures = dir.join("figures");
     let expected: BTreeSet<PathBuf> = stems
@@ -53,7 +54,15 @@ fn check_figures(dir: &Path, written: &[PathBuf], stems: &[String]) {
         .unwrap()
         .map(|e| e.unwrap().path())
         .collect();
-    assert_eq!(on_disk, expected);
+    let mut with_index = expected.clone();
+    with_index.insert(figures.join("index.txt"));
+    assert_eq!(on_disk, with_index);
+    let index: BTreeSet<PathBuf> = std::fs::read_to_string(figures.join("index.txt"))
+        .unwrap()
+        .lines()
+        .map(|name| figures.join(name))
+        .collect();
+    assert_eq!(index, expected);
     for stem in stems {
         let scatter =
             stem == "reference" || stem.starts_with("ground-truth-") || stem.starts_with("latent-");
@@ -109,6 +118,31 @@ fn a_real_run_gets_every_figure() {
         let again = draw_run(&dir).unwrap();
         check_figures(&dir, &again, &stems);
     }
+}
+
+#[test]
+fn resuming_a_complete_run_whose_figures_were_cut_short_draws_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("cut");
+    aurora_run(&dir, "genotype");
+    let figures = dir.join("figures");
+    let all: BTreeSet<PathBuf> = std::fs::read_dir(&figures)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    // As a SIGKILL while drawing leaves it: some figures, no index.
+    std::fs::remove_file(figures.join("index.txt")).unwrap();
+    std::fs::remove_file(figures.join("size.png")).unwrap();
+    let out = run_ok(&["resume", dir.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("figures were missing and are drawn now"));
+    let now: BTreeSet<PathBuf> = std::fs::read_dir(&figures)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(now, all);
+    // With every figure in place, nothing more happens.
+    let out = run_ok(&["resume", dir.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("nothing to resume"));
 }
 
 /// A metrics row: generation, size, klc_x, klc_y, klc_mean, coverage, seconds, rmse.

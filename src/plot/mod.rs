@@ -9,7 +9,9 @@
 //!   its ground-truth distance from the origin, the same colour in both;
 //! - `size`, `klc` (x, y and mean), `coverage`, and `rmse` with its 50-generation moving
 //!   average when `metrics.csv` has RMSE values;
-//! - `loss-g<G>` for each `training-<G>.csv`: training and validation loss per epoch.
+//! - `loss-g<G>` for each `training-<G>.csv`: training and validation loss per epoch;
+//! - last, `index.txt`: the names of the files drawn, one per line. A folder without it was
+//!   not drawn to the end ([`figures_complete`]).
 //!
 //! [`compare`] groups several runs by (variant, encoder) and draws one figure per metric
 //! (`size`, `klc_x`, `klc_y`, `klc_mean`, `coverage`, `rmse`, and the moving averages
@@ -41,6 +43,14 @@ use anyhow::Result;
 /// the file and what is wrong with it.
 pub fn draw_run(dir: &Path) -> Result<Vec<PathBuf>> {
     run::draw_run(dir)
+}
+
+/// The file `draw_run` writes into `figures/` after every figure.
+const FIGURE_INDEX: &str = "index.txt";
+
+/// Whether the run in `dir` has all its figures: `draw_run` ran to its end.
+pub fn figures_complete(dir: &Path) -> bool {
+    dir.join("figures").join(FIGURE_INDEX).is_file()
 }
 
 /// Draws the comparison figures of the runs in `dirs` and writes `summary.csv` into `out`

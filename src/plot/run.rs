@@ -53,6 +53,14 @@ pub(crate) fn draw_run(dir: &Path) -> Result<Vec<PathBuf>> {
         let stem = format!("loss-g{generation}");
         written.extend(save(&loss_curves(title, &log), &out, &stem)?);
     }
+    // Written last: its presence says every figure is drawn.
+    let names: String = written
+        .iter()
+        .filter_map(|p| p.file_name()?.to_str())
+        .map(|n| format!("{n}\n"))
+        .collect();
+    let index = out.join(super::FIGURE_INDEX);
+    crate::files::atomic_write(&index, names.as_bytes())?;
     Ok(written)
 }
 
