@@ -279,9 +279,12 @@ struct EncodeArgs {
     /// skipped.
     #[arg(long, value_name = "FILE")]
     input: PathBuf,
-    /// Output CSV [default: standard output].
+    /// Output CSV [default: standard output]; never the model or the input file.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
+    /// Replace the output file if it exists.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Args)]
@@ -295,6 +298,9 @@ struct ReferenceArgs {
     /// Output CSV (columns gt0,gt1).
     #[arg(long, value_name = "FILE", default_value = "reference.csv")]
     out: PathBuf,
+    /// Replace the output file if it exists.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Args)]
@@ -422,6 +428,32 @@ fn hint(e: &anyhow::Error) -> Option<String> {
         ),
         RunError::NotADirectory(_) | RunError::NotARunDirectory(_) => return None,
     })
+}
+
+/// Refuses an output file that is one of `inputs`, a directory, or (without `force`) an
+/// existing file: an output never replaces a file it did not write unasked.
+fn check_output(out: &Path, force: bool, inputs: &[&Path]) -> Result<(), UsageError> {
+    let same = |a: &Path, b: &Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(a), Ok(b)) if a == b);
+    if let Some(input) = inputs.iter().find(|i| same(out, i)) {
+        return Err(UsageError(format!(
+            "--out {} is the same file as the input {}; choose another --out",
+            out.display(),
+            input.display()
+        )));
+    }
+    if out.is_dir() {
+        return Err(UsageError(format!(
+            "--out {} is a directory; give a file name",
+            out.display()
+        )));
+    }
+    if out.exists() && !force {
+        return Err(UsageError(format!(
+            "--out {} already exists; pass --force to replace it or choose another --out",
+            out.display()
+        )));
+    }
+    Ok(())
 }
 
 /// Clap's error without the usage block and the pointer to --help, on one line.
@@ -566,6 +598,9 @@ fn dispatch(cli: Cli) -> Result<()> {
             );
         }
         Command::Encode(args) => {
+            if let Some(out) = &args.out {
+                check_output(out, args.force, &[&args.model, &args.input])?;
+            }
             let model = Model::load(&args.model)?;
             let csv = model.encode_csv(&args.input)?;
             match &args.out {
@@ -574,6 +609,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             }
         }
         Command::Reference(args) => {
+            check_output(&args.out, args.force, &[])?;
             let config = Config::defaults(args.preset, args.task, Variant::Handcoded, None);
             let points = reference_points(&config)?;
             atomic_write(&args.out, reference::to_csv(&points).as_bytes())?;

@@ -149,6 +149,8 @@ fn check_encode(dir: &Path, model: &str, scratch: &Path) {
         input_path.to_str().unwrap(),
         "--out",
         out_path.to_str().unwrap(),
+        // The scratch folder's own file of an earlier call.
+        "--force",
     ]);
     let encoded = csv_rows(&std::fs::read_to_string(&out_path).unwrap());
     assert_eq!(encoded.len(), members.len());
@@ -179,6 +181,63 @@ fn encode_reproduces_the_archive_descriptors() {
     .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("a trajectory has 100"));
+    // Non-finite cells are refused with their line and column.
+    let row = |bad: &str| {
+        let mut v: Vec<String> = (0..100).map(|i| format!("{}", i as f64 / 10.0)).collect();
+        v[6] = bad.into();
+        v.join(",")
+    };
+    for bad in ["NaN", "inf", "-inf"] {
+        std::fs::write(&input_path, format!("{}\n{}\n", row("0.5"), row(bad))).unwrap();
+        let out = encode(&model, &input_path, &[]);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("line 2, column 7") && err.contains("not a finite number"),
+            "{err}"
+        );
+    }
+    // --out never overwrites the model, the input, or (without --force) any existing file.
+    std::fs::write(&input_path, format!("{}\n", row("0.5"))).unwrap();
+    let model_bytes = std::fs::read(&model).unwrap();
+    for victim in [&model, &input_path] {
+        let out = encode(
+            &model,
+            &input_path,
+            &["--out", victim.to_str().unwrap(), "--force"],
+        );
+        assert_eq!(out.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("is the same file as the input"));
+    }
+    assert_eq!(std::fs::read(&model).unwrap(), model_bytes);
+    let existing = t.path().join("mine.csv");
+    std::fs::write(&existing, "my notes").unwrap();
+    let out = encode(&model, &input_path, &["--out", existing.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("pass --force"));
+    assert_eq!(std::fs::read_to_string(&existing).unwrap(), "my notes");
+    let out = encode(
+        &model,
+        &input_path,
+        &["--out", existing.to_str().unwrap(), "--force"],
+    );
+    assert_eq!(out.status.code(), Some(0));
+    assert!(std::fs::read_to_string(&existing)
+        .unwrap()
+        .starts_with("bd0,bd1\n"));
+}
+
+/// `aurora encode` of a model and an input, with more flags.
+fn encode(model: &Path, input: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "encode",
+        "--model",
+        model.to_str().unwrap(),
+        "--input",
+        input.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    command(&args).output().unwrap()
 }
 
 /// A short incremental run of a recurrent encoder with 6 hidden units.

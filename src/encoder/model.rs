@@ -238,6 +238,16 @@ impl Model {
                     .into())
                 }
             };
+            if let Some(c) = values.iter().position(|v| !v.is_finite()) {
+                return Err(UsageError(format!(
+                    "{} line {}, column {}: {} is not a finite number; a trajectory holds finite values only",
+                    input.display(),
+                    i + 1,
+                    c + 1,
+                    values[c]
+                ))
+                .into());
+            }
             let expected = self.scaler.shape().len();
             if values.len() != expected {
                 return Err(UsageError(format!(
