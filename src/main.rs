@@ -134,8 +134,9 @@ struct ExecArgs {
     /// No progress bar or summary.
     #[arg(long, short)]
     quiet: bool,
-    /// Evaluation threads per run; results do not depend on it [default: one per core].
-    #[arg(long, value_name = "N", default_value_t = 0)]
+    /// Evaluation threads per run, at most 64 or 4 per core; results do not depend on it
+    /// [default: one per core].
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = thread_count)]
     threads: usize,
     /// Generations between checkpoints (0: none); a killed run resumes from the last one.
     #[arg(long, value_name = "K", default_value_t = 100)]
@@ -311,8 +312,8 @@ struct BenchArgs {
     /// Repetitions of each run; the median is reported.
     #[arg(long, default_value_t = 3)]
     repeats: usize,
-    /// Evaluation threads [default: one per core].
-    #[arg(long, default_value_t = 0)]
+    /// Evaluation threads, at most 64 or 4 per core [default: one per core].
+    #[arg(long, default_value_t = 0, value_parser = thread_count)]
     threads: usize,
     /// What to measure (repeatable); `learned-run` takes minutes.
     #[arg(long, value_delimiter = ',', default_values = ["core", "encoder"])]
@@ -428,6 +429,23 @@ fn hint(e: &anyhow::Error) -> Option<String> {
         ),
         RunError::NotADirectory(_) | RunError::NotARunDirectory(_) => return None,
     })
+}
+
+/// A `--threads` value: 0 (one per core) up to 64 or 4 per core, whichever is more. More
+/// threads than that only cost their start-up (10 000 threads make a 50-generation run take
+/// minutes instead of a fraction of a second).
+fn thread_count(s: &str) -> Result<usize, String> {
+    let n: usize = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a thread count"))?;
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let limit = (4 * cores).max(64);
+    if n > limit {
+        return Err(format!(
+            "{n} threads is more than this machine can use (at most {limit}: 64 or 4 per core, {cores} cores here); results do not depend on the thread count"
+        ));
+    }
+    Ok(n)
 }
 
 /// Refuses an output file that is one of `inputs`, a directory, or (without `force`) an

@@ -222,6 +222,22 @@ fn bad_input_gets_one_line_and_exit_code_2() {
         ),
         (vec!["run", "--set", "x"], "KEY=VALUE"),
         (vec!["reference", "--preset", "nope"], "cully2019"),
+        (vec!["run", "--threads", "10000"], "at most"),
+        (vec!["bench", "--threads", "10000"], "at most"),
+        (
+            vec![
+                "run",
+                "--task",
+                "air-hockey",
+                "--set",
+                "air_hockey.time_step=1e-9",
+            ],
+            "air_hockey.time_step must be at least 0.001",
+        ),
+        (
+            vec!["run", "--set", "ballistic.gene_mn=0.05"],
+            "unknown setting `ballistic.gene_mn`",
+        ),
     ];
     for (args, expect) in cases {
         let out = command(&args).output().unwrap();
@@ -342,4 +358,32 @@ fn reference_command_writes_and_counts() {
     assert!((12_000..25_000).contains(&sizes[0]), "thesis: {}", sizes[0]);
     // cully2019 maps the genes to [0.1, 0.9]: a smaller part of the space, fewer points.
     assert!(sizes[1] < sizes[0], "{sizes:?}");
+}
+
+#[test]
+fn settings_under_which_no_controller_lives_are_refused_before_anything_is_written() {
+    let t = tmp();
+    for setting in ["ballistic.gene_max=0.1", "ballistic.gene_scale=0"] {
+        let dir = path(t.path(), "dead");
+        let start = std::time::Instant::now();
+        let out = command(&[
+            "run",
+            "-q",
+            "--set",
+            setting,
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{setting}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("no initial population exists") && err.contains("[ballistic]"),
+            "{err}"
+        );
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(!dir.exists(), "{setting}: a run directory was made");
+        assert!(start.elapsed() < std::time::Duration::from_secs(60));
+    }
 }

@@ -20,6 +20,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::files::{atomic_write, enum_name};
 use crate::metrics::reference;
 use crate::search::{GenerationStats, Search, SearchState, TrainingEvent};
+use crate::UsageError;
 use checkpoint::Checkpoint;
 use config::Config;
 use lock::{RunLock, LOCK_FILE};
@@ -262,12 +263,25 @@ pub fn is_complete(dir: &Path) -> bool {
 }
 
 /// Loads the reference of a configuration and writes it into the run directory.
-fn write_reference(config: &Config, dir: &Path) -> Result<Vec<[f64; 2]>> {
-    let points = reference_points(config)?;
+fn write_reference(dir: &Path, points: &[[f64; 2]]) -> Result<()> {
     atomic_write(
         &dir.join("reference.csv"),
-        reference::to_csv(&points).as_bytes(),
-    )?;
+        reference::to_csv(points).as_bytes(),
+    )
+}
+
+/// The reference distribution of a configuration, refusing one under which no controller of
+/// the task's reference design is alive: its initial population could never be drawn.
+fn live_reference(config: &Config) -> Result<Vec<[f64; 2]>> {
+    let points = reference_points(config)?;
+    if points.is_empty() {
+        let table = enum_name(&config.task).replace('-', "_");
+        return Err(UsageError(format!(
+            "no controller of the task's reference design ({} per gene or in all) is alive under these settings, so no initial population exists; check the [{table}] settings",
+            config.reference_grid
+        ))
+        .into());
+    }
     Ok(points)
 }
 
@@ -293,13 +307,14 @@ fn search(
 /// Runs a configuration to the end and writes its run directory.
 pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
     let start = Instant::now();
+    let reference = live_reference(config)?;
     let dir = options
         .out
         .clone()
         .unwrap_or_else(|| default_run_dir(config));
     let _lock = prepare_run_dir(&dir, options.force)?;
     atomic_write(&dir.join("config.toml"), config.to_toml().as_bytes())?;
-    let reference = write_reference(config, &dir)?;
+    write_reference(&dir, &reference)?;
     let search = search(config, &reference, options.threads, None)?;
     drive(&dir, config, search, Progress::default(), start, options)
 }
@@ -350,7 +365,8 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
             )
         }
     };
-    let reference = write_reference(&config, dir)?;
+    let reference = live_reference(&config)?;
+    write_reference(dir, &reference)?;
     let search = search(&config, &reference, options.threads, state)?;
     drive(dir, &config, search, progress, start, options).map(Some)
 }
@@ -392,7 +408,18 @@ fn drive(
     bar.set_position(search.generation);
     let mut generations = || -> Result<()> {
         if !search.is_initialised() {
-            search.initialise();
+            // Batch by batch, so that a signal stops even a slow start (pretraining, or
+            // settings under which few controllers live).
+            while !search.is_initialised() {
+                if STOP.load(Ordering::SeqCst) {
+                    return Err(Interrupted {
+                        dir: dir.into(),
+                        generation: 0,
+                    }
+                    .into());
+                }
+                search.step();
+            }
             for event in search.take_trainings() {
                 record_training(dir, &event, &mut log, &bar)?;
             }

@@ -119,6 +119,11 @@ pub fn cached(task: &dyn Task, key: &str, spec: &ReferenceSpec) -> Result<Vec<[f
         }
     }
     let points = build(task, spec);
+    // An empty reference (settings under which nothing lives) is not cached: a cached
+    // file without points reads as damaged.
+    if points.is_empty() {
+        return Ok(points);
+    }
     // The cache is an optimisation: failing to write it must not stop a run.
     if let Err(e) = std::fs::create_dir_all(cache_dir())
         .map_err(anyhow::Error::from)

@@ -64,6 +64,10 @@ const ARM_GROUP: Group = Group::GROUP_1;
 const PUCK_GROUP: Group = Group::GROUP_2;
 const WALL_GROUP: Group = Group::GROUP_3;
 
+/// The finest physics step accepted (s): 100 steps per 0.1 s record, 20 times the default
+/// cost of an episode.
+pub const MIN_TIME_STEP: f64 = 0.001;
+
 /// The air-hockey task and its simulation settings (the `[air_hockey]` config table).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -115,6 +119,17 @@ impl AirHockey {
 
     /// Checks the settings, naming the one to fix.
     pub fn validate(&self) -> Result<(), String> {
+        // Finer steps cost time in proportion and change nothing the records can show.
+        for (key, step) in [
+            ("time_step", self.time_step),
+            ("phase1_time_step", self.phase1_time_step),
+        ] {
+            if step < MIN_TIME_STEP {
+                return Err(format!(
+                    "air_hockey.{key} must be at least {MIN_TIME_STEP} s (got {step}); finer steps only slow an episode down"
+                ));
+            }
+        }
         if self.phase1_steps().is_none() {
             return Err(format!(
                 "air_hockey.phase1_time_step must divide the 5 s of phase 1, e.g. 0.1 or 0.02 (got {})",
