@@ -417,3 +417,35 @@ fn a_write_failure_stops_the_run_resumably() {
     run_ok(&["resume", dir.to_str().unwrap(), "-q"]);
     assert_eq!(fingerprint(&dir), expected);
 }
+
+#[test]
+fn a_resume_whose_config_toml_was_edited_is_refused_naming_the_keys() {
+    let t = tempfile::tempdir().unwrap();
+    let expected = fingerprint(&reference_run(t.path()));
+    let dir = t.path().join("edited");
+    let mut child = start_run(&dir, "100000");
+    let _ = child.kill();
+    child.wait().unwrap();
+    if dir.join("archive.csv").exists() {
+        return; // It finished before the kill: nothing to resume.
+    }
+    let original = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    let edited = original
+        .replace("seed = 1\n", "seed = 7\n")
+        .replace("gene_min = 0.001\n", "gene_min = 0.01\n");
+    assert_ne!(edited, original);
+    std::fs::write(dir.join("config.toml"), &edited).unwrap();
+    let saved = checkpoints(&dir);
+    let out = command(&["resume", dir.to_str().unwrap(), "-q"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("(ballistic.gene_min, seed)"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert_eq!(checkpoints(&dir), saved);
+    // Undone, the edit resumes to the uninterrupted run's files.
+    std::fs::write(dir.join("config.toml"), &original).unwrap();
+    run_ok(&["resume", dir.to_str().unwrap(), "-q"]);
+    assert_eq!(fingerprint(&dir), expected);
+}

@@ -344,7 +344,7 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
     }
     let (config, progress, state) = match checkpoint::latest_good(dir)? {
         Some(c) => (
-            Config::parse(&c.config_toml)?,
+            checkpoint_config(dir, &c.config_toml)?,
             Progress {
                 records: c.records.into_owned(),
                 log: c.log.into_owned(),
@@ -369,6 +369,44 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
     write_reference(dir, &reference)?;
     let search = search(&config, &reference, options.threads, state)?;
     drive(dir, &config, search, progress, start, options).map(Some)
+}
+
+/// The configuration a checkpoint was saved with, refused when the run's `config.toml` now
+/// says otherwise (the checkpoint's settings would silently win over the file).
+fn checkpoint_config(dir: &Path, saved: &str) -> Result<Config> {
+    let config = Config::parse(saved)?;
+    let file = Config::resolve(Some(&dir.join("config.toml")), toml::Table::new())?;
+    if file != config {
+        let as_table = |c: &Config| toml::Table::try_from(c).expect("a config serialises");
+        let mut changed = Vec::new();
+        changed_keys(&as_table(&config), &as_table(&file), "", &mut changed);
+        return Err(UsageError(format!(
+            "{} differs from the settings the run was checkpointed with ({}); undo the edit to resume, or start a new run with the edited file",
+            dir.join("config.toml").display(),
+            changed.join(", ")
+        ))
+        .into());
+    }
+    Ok(config)
+}
+
+/// The dotted keys whose values differ between two configuration tables.
+fn changed_keys(a: &toml::Table, b: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    for key in keys {
+        let path = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        match (a.get(key), b.get(key)) {
+            (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => {
+                changed_keys(x, y, &path, out)
+            }
+            (x, y) if x != y => out.push(path),
+            _ => {}
+        }
+    }
 }
 
 /// Runs the remaining generations of a search, checkpointing as it goes, and writes the
