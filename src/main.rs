@@ -187,8 +187,8 @@ struct SettingsArgs {
     /// Bundle of defaults: the thesis's system or Cully's original code [default: thesis].
     #[arg(long)]
     preset: Option<Preset>,
-    /// Seed of the run [default: 1].
-    #[arg(long)]
+    /// Seed of the run, 0 to 2^63 − 1 (TOML's integers) [default: 1].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=i64::MAX as u64))]
     seed: Option<u64>,
     /// Number of generations [default: 5000].
     #[arg(long, value_name = "N")]

@@ -223,6 +223,14 @@ fn bad_input_gets_one_line_and_exit_code_2() {
         (vec!["run", "--set", "x"], "KEY=VALUE"),
         (vec!["reference", "--preset", "nope"], "cully2019"),
         (vec!["run", "--threads", "10000"], "at most"),
+        (
+            vec!["run", "--seed", "18446744073709551615"],
+            "0..=9223372036854775807",
+        ),
+        (
+            vec!["run", "--set", "ballistic.gene_scale=nan"],
+            "ballistic.gene_scale must be a finite number (got NaN)",
+        ),
         (vec!["bench", "--threads", "10000"], "at most"),
         (
             vec![

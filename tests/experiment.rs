@@ -252,6 +252,60 @@ fn corrupt_checkpoints_fall_back_and_foreign_versions_are_refused() {
 }
 
 #[test]
+fn with_every_checkpoint_damaged_or_none_a_resume_runs_again_from_config_toml() {
+    let t = tempfile::tempdir().unwrap();
+    let expected = fingerprint(&reference_run(t.path()));
+    let dir = t.path().join("damaged");
+    let mut args = RUN.to_vec();
+    args.extend(["--out", dir.to_str().unwrap()]);
+    let mut child = spawn(&args);
+    wait_for_checkpoints(&mut child, &dir, 2);
+    let _ = child.kill();
+    child.wait().unwrap();
+    if dir.join("archive.csv").exists() {
+        return; // finished before the kill: nothing to damage on this machine
+    }
+    let cps = checkpoints(&dir);
+    assert_eq!(cps.len(), 2);
+    for cp in &cps {
+        // A flipped payload byte: the checksum no longer matches.
+        let mut bytes = std::fs::read(cp).unwrap();
+        *bytes.last_mut().unwrap() ^= 0xff;
+        std::fs::write(cp, bytes).unwrap();
+    }
+    // The second warning does not promise a checkpoint before it.
+    let out = run_ok(&["resume", dir.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();
+    assert_eq!(warnings.len(), 2, "{err}");
+    assert!(
+        warnings[0].ends_with("trying the checkpoint before it"),
+        "{err}"
+    );
+    assert!(warnings[1].ends_with("it was the last checkpoint"), "{err}");
+    assert!(err.contains("running it again from generation 0"), "{err}");
+    assert_eq!(fingerprint(&dir), expected);
+
+    // `checkpoints` as a file (not the run's folder) is removed and the run runs again.
+    let dir = t.path().join("file");
+    let mut args = RUN.to_vec();
+    args.extend(["--out", dir.to_str().unwrap()]);
+    let mut child = spawn(&args);
+    wait_for_checkpoints(&mut child, &dir, 1);
+    let _ = child.kill();
+    child.wait().unwrap();
+    if dir.join("archive.csv").exists() {
+        return;
+    }
+    std::fs::remove_dir_all(dir.join("checkpoints")).unwrap();
+    std::fs::write(dir.join("checkpoints"), "not a folder").unwrap();
+    let out = run_ok(&["resume", dir.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("is not a folder"), "{err}");
+    assert_eq!(fingerprint(&dir), expected);
+}
+
+#[test]
 fn sweeps_skip_complete_runs_and_continue_stopped_ones() {
     let t = tempfile::tempdir().unwrap();
     let sweep = t.path().join("sweep.toml");

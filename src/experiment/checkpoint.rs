@@ -179,15 +179,29 @@ impl Writer {
 /// The newest checkpoint that reads back intact; damaged ones are reported on stderr and
 /// skipped. A checkpoint of another format version stops the search with an error.
 pub fn latest_good(run_dir: &Path) -> Result<Option<Checkpoint<'static>>> {
-    for (_, path) in list(run_dir)? {
+    let dir = checkpoint_dir(run_dir);
+    if dir.exists() && !dir.is_dir() {
+        // The run's own name for its checkpoint folder: not something of the user's.
+        eprintln!(
+            "warning: {} is not a folder; removing it (the run has no usable checkpoint)",
+            dir.display()
+        );
+        std::fs::remove_file(&dir).with_context(|| format!("cannot remove {}", dir.display()))?;
+        return Ok(None);
+    }
+    let found = list(run_dir)?;
+    for (i, (_, path)) in found.iter().enumerate() {
         let name = path.display().to_string();
-        let bytes = std::fs::read(&path).with_context(|| format!("cannot read {name}"))?;
+        let bytes = std::fs::read(path).with_context(|| format!("cannot read {name}"))?;
         match decode(&bytes, &name) {
             Ok(c) => return Ok(Some(c)),
             Err(e @ CheckpointError::Version { .. }) => {
                 return Err(UsageError(e.to_string()).into())
             }
-            Err(e) => eprintln!("warning: {e}; trying the checkpoint before it"),
+            Err(e) if i + 1 < found.len() => {
+                eprintln!("warning: {e}; trying the checkpoint before it")
+            }
+            Err(e) => eprintln!("warning: {e}; it was the last checkpoint"),
         }
     }
     Ok(None)

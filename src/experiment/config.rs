@@ -274,8 +274,16 @@ impl Config {
             ));
         }
         let b = &self.ballistic;
-        let finite = [b.gene_min, b.gene_max, b.gene_offset, b.gene_scale];
-        if finite.iter().any(|v| !v.is_finite()) || b.gene_min >= b.gene_max {
+        let values = [
+            ("gene_min", b.gene_min),
+            ("gene_max", b.gene_max),
+            ("gene_offset", b.gene_offset),
+            ("gene_scale", b.gene_scale),
+        ];
+        if let Some((key, v)) = values.iter().find(|(_, v)| !v.is_finite()) {
+            return fail(format!("ballistic.{key} must be a finite number (got {v})"));
+        }
+        if b.gene_min >= b.gene_max {
             return fail(format!(
                 "ballistic.gene_min must be below ballistic.gene_max (got [{}, {}])",
                 b.gene_min, b.gene_max
