@@ -398,6 +398,12 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    // These commands only read what the user names (and write figures or a CSV): an error
+    // that is no failure of the machine is a missing or damaged input.
+    let reads_inputs = matches!(
+        cli.command,
+        Command::Plot(_) | Command::Compare(_) | Command::Analyse(_) | Command::Encode(_)
+    );
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -407,14 +413,32 @@ fn main() -> ExitCode {
             }
             let hint = hint(&e).map(|h| format!("; {h}")).unwrap_or_default();
             eprintln!("error: {}{hint}", one_line(&format!("{e:#}")));
-            let usage = e.downcast_ref::<UsageError>().is_some()
-                || e.downcast_ref::<RunError>().is_some_and(RunError::is_usage);
-            if usage {
+            if is_usage(&e, reads_inputs) {
                 ExitCode::from(2)
             } else {
                 ExitCode::FAILURE
             }
         }
+    }
+}
+
+/// Exit code 2 (the user must fix something: a flag, a value, a missing or damaged file, a
+/// path that cannot be what it is used as) rather than 1 (the machine failed: disk full,
+/// permissions).
+fn is_usage(e: &anyhow::Error, reads_inputs: bool) -> bool {
+    use std::io::ErrorKind;
+    if e.downcast_ref::<UsageError>().is_some()
+        || e.downcast_ref::<RunError>().is_some_and(RunError::is_usage)
+    {
+        return true;
+    }
+    let io = e.chain().find_map(|c| c.downcast_ref::<std::io::Error>());
+    match io {
+        Some(io) => matches!(
+            io.kind(),
+            ErrorKind::NotFound | ErrorKind::NotADirectory | ErrorKind::IsADirectory
+        ),
+        None => reads_inputs,
     }
 }
 

@@ -395,3 +395,38 @@ fn settings_under_which_no_controller_lives_are_refused_before_anything_is_writt
         assert!(start.elapsed() < std::time::Duration::from_secs(60));
     }
 }
+
+#[test]
+fn a_missing_or_damaged_input_exits_2_like_every_other_mistake() {
+    let t = tmp();
+    let empty = path(t.path(), "empty");
+    std::fs::create_dir(&empty).unwrap();
+    let damaged = path(t.path(), "damaged");
+    std::fs::create_dir(&damaged).unwrap();
+    std::fs::write(damaged.join("config.toml"), "variant = 3\n").unwrap();
+    std::fs::write(damaged.join("metrics.csv"), "not,a,header\n").unwrap();
+    let file = path(t.path(), "afile.txt");
+    std::fs::write(&file, "x").unwrap();
+    let (e, d, f) = (
+        empty.to_str().unwrap(),
+        damaged.to_str().unwrap(),
+        file.to_str().unwrap(),
+    );
+    let under_file = format!("{f}/sub");
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["plot", e],
+        vec!["plot", d],
+        vec!["compare", e, "--out", "cmp-out"],
+        vec!["compare", d, "--out", "cmp-out"],
+        vec!["analyse", "latent-fill", e],
+        vec!["analyse", "shuffle", d],
+        vec!["encode", "--model", "missing.json", "--input", f],
+        vec!["run", "-q", "--generations", "3", "--out", &under_file],
+    ];
+    for args in cases {
+        let out = command(&args).current_dir(t.path()).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    }
+}
