@@ -19,6 +19,7 @@ use aurora::experiment::{
 };
 use aurora::files::{atomic_write, enum_name, one_line};
 use aurora::metrics::reference;
+use aurora::plot::CompareError;
 use aurora::search::curiosity::Weights;
 use aurora::UsageError;
 
@@ -241,9 +242,12 @@ struct CompareArgs {
     /// Run directories (several seeds of one variant are pooled).
     #[arg(required = true)]
     dirs: Vec<PathBuf>,
-    /// Where the figures and summary.csv go.
+    /// Where the figures and summary.csv go (never inside a run directory).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// Replace the comparison an earlier call wrote into DIR.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Subcommand)]
@@ -429,6 +433,7 @@ fn is_usage(e: &anyhow::Error, reads_inputs: bool) -> bool {
     use std::io::ErrorKind;
     if e.downcast_ref::<UsageError>().is_some()
         || e.downcast_ref::<RunError>().is_some_and(RunError::is_usage)
+        || e.downcast_ref::<CompareError>().is_some()
     {
         return true;
     }
@@ -444,6 +449,18 @@ fn is_usage(e: &anyhow::Error, reads_inputs: bool) -> bool {
 
 /// What the CLI's user can do about a runner's error, in the CLI's own flags and commands.
 fn hint(e: &anyhow::Error) -> Option<String> {
+    if let Some(c) = e.downcast_ref::<CompareError>() {
+        return match c {
+            CompareError::Incomplete(dir) => Some(format!(
+                "finish it with `aurora resume {}` or leave it out",
+                dir.display()
+            )),
+            CompareError::Exists(_) => {
+                Some("pass --force to replace it or choose another --out".into())
+            }
+            _ => None,
+        };
+    }
     Some(match e.downcast_ref::<RunError>()? {
         RunError::Exists(_) => "pass --force to overwrite it or choose another --out".into(),
         RunError::NoRun(dir) => format!("start one with `aurora run --out {}`", dir.display()),
@@ -612,7 +629,8 @@ fn dispatch(cli: Cli) -> Result<()> {
             let dirs = sweep.execute(&args.out, args.jobs, &args.exec.options(), &|dir| {
                 args.exec.figures(dir)
             })?;
-            print!("{}", aurora::plot::compare(&dirs, &args.out)?);
+            // The sweep's own folder: its comparison is redrawn on every call.
+            print!("{}", aurora::plot::compare(&dirs, &args.out, true)?);
             println!(
                 "comparison figures and summary.csv written to {}",
                 args.out.display()
@@ -627,7 +645,10 @@ fn dispatch(cli: Cli) -> Result<()> {
             );
         }
         Command::Compare(args) => {
-            print!("{}", aurora::plot::compare(&args.dirs, &args.out)?);
+            print!(
+                "{}",
+                aurora::plot::compare(&args.dirs, &args.out, args.force)?
+            );
             println!("figures and summary.csv written to {}", args.out.display());
         }
         Command::Analyse(AnalyseCommand::LatentFill { dir, per_gene }) => {

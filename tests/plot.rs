@@ -273,6 +273,8 @@ fn summary_run(
     ];
     let config = format!("variant = \"{variant}\"\nseed = {seed}\n");
     write_run(dir, &config, &rows, variant == "genotype");
+    // A complete run: its archive is written.
+    std::fs::write(dir.join("archive.csv"), archive_csv(3)).unwrap();
 }
 
 fn parse_summary(text: &str) -> Vec<Vec<String>> {
@@ -305,7 +307,7 @@ fn summary_medians_and_quartiles_match_hand_computed_values() {
     dirs.insert(1, handcoded);
 
     let out = tmp.path().join("comparison");
-    let table = compare(&dirs, &out).unwrap();
+    let table = compare(&dirs, &out, false).unwrap();
     let summary = parse_summary(&std::fs::read_to_string(out.join("summary.csv")).unwrap());
     assert_eq!(
         summary[0].join(","),
@@ -396,7 +398,7 @@ fn summary_medians_and_quartiles_match_hand_computed_values() {
 
     // Without any RMSE there is no RMSE figure, and its summary cells stay empty.
     let only = tmp.path().join("only-handcoded");
-    compare(&dirs[1..2], &only).unwrap();
+    compare(&dirs[1..2], &only, false).unwrap();
     assert!(!only.join("rmse.png").exists() && !only.join("rmse-ma50.png").exists());
     assert!(only.join("klc_mean-ma50.png").exists());
 }
@@ -407,6 +409,7 @@ fn bad_input_is_an_error_naming_the_file() {
     let dir = tmp.path().join("run");
     let rows = [(0, 5, 1.0, 1.0, 1.0, 0.1, 0.5, None)];
     write_run(&dir, "variant = \"genotype\"\nseed = 1\n", &rows, false);
+    std::fs::write(dir.join("archive.csv"), archive_csv(2)).unwrap();
     let metrics = dir.join("metrics.csv");
     let message = |e: anyhow::Error| format!("{e:#}");
 
@@ -416,7 +419,8 @@ fn bad_input_is_an_error_naming_the_file() {
         e.contains(&format!("cannot read {}", metrics.display())),
         "{e}"
     );
-    let e = message(compare(std::slice::from_ref(&dir), &tmp.path().join("out")).unwrap_err());
+    let e =
+        message(compare(std::slice::from_ref(&dir), &tmp.path().join("out"), false).unwrap_err());
     assert!(e.contains(&metrics.display().to_string()), "{e}");
 
     let without_klc_mean = METRICS_HEADER.replace(",klc_mean", "");
@@ -448,6 +452,7 @@ fn bad_input_is_an_error_naming_the_file() {
 
     // Good metrics, but no reference or archive yet.
     write_run(&dir, "variant = \"genotype\"\nseed = 1\n", &rows, false);
+    std::fs::remove_file(dir.join("archive.csv")).unwrap();
     let e = message(draw_run(&dir).unwrap_err());
     assert!(e.contains("reference.csv"), "{e}");
     std::fs::write(dir.join("reference.csv"), "gt0,gt1\n0,0\n").unwrap();
@@ -469,7 +474,8 @@ fn bad_input_is_an_error_naming_the_file() {
         format!("{}: missing key variant", dir.join("config.toml").display())
     );
     std::fs::remove_file(dir.join("config.toml")).unwrap();
-    let e = message(compare(std::slice::from_ref(&dir), &tmp.path().join("out")).unwrap_err());
+    let e =
+        message(compare(std::slice::from_ref(&dir), &tmp.path().join("out"), false).unwrap_err());
     assert!(
         e.contains(&format!(
             "cannot read {}",
@@ -478,8 +484,67 @@ fn bad_input_is_an_error_naming_the_file() {
         "{e}"
     );
 
-    let e = compare(&[], &tmp.path().join("out"))
+    let e = compare(&[], &tmp.path().join("out"), false)
         .unwrap_err()
         .to_string();
     assert_eq!(e, "no run directories to compare");
+}
+
+#[test]
+fn compare_refuses_duplicates_mixed_tasks_incomplete_runs_and_foreign_outputs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    let (a, b) = (runs.join("a"), runs.join("b"));
+    summary_run(&a, "genotype", 1, (10, 0.3, 0.5, 3.0), None);
+    summary_run(&b, "genotype", 2, (20, 0.2, 0.6, 2.0), None);
+    let out = tmp.path().join("cmp");
+    let refused = |dirs: &[PathBuf], out: &Path| {
+        let e = compare(dirs, out, false).unwrap_err();
+        assert!(
+            e.downcast_ref::<aurora::plot::CompareError>().is_some(),
+            "{e:#}"
+        );
+        format!("{e:#}")
+    };
+    // The same run twice, even spelled differently.
+    let again = runs.join("b/../a");
+    let e = refused(&[a.clone(), b.clone(), again], &out);
+    assert!(e.contains("is given twice"), "{e}");
+    // Runs of two tasks.
+    let hockey = runs.join("hockey");
+    summary_run(&hockey, "genotype", 3, (20, 0.2, 0.6, 2.0), None);
+    let config = std::fs::read_to_string(hockey.join("config.toml")).unwrap();
+    std::fs::write(
+        hockey.join("config.toml"),
+        format!("task = \"air-hockey\"\n{config}"),
+    )
+    .unwrap();
+    let e = refused(&[a.clone(), hockey], &out);
+    assert!(
+        e.contains("different tasks") && e.contains("air-hockey"),
+        "{e}"
+    );
+    // An incomplete run.
+    let unfinished = runs.join("unfinished");
+    summary_run(&unfinished, "genotype", 4, (20, 0.2, 0.6, 2.0), None);
+    std::fs::remove_file(unfinished.join("archive.csv")).unwrap();
+    let e = refused(&[a.clone(), unfinished], &out);
+    assert!(e.contains("is not complete"), "{e}");
+    // Never into a run directory.
+    let e = refused(&[a.clone(), b.clone()], &a.join("cmp"));
+    assert!(e.contains("inside the run directory"), "{e}");
+    assert!(!a.join("cmp").exists());
+    // An earlier comparison is replaced only when asked.
+    compare(&[a.clone(), b.clone()], &out, false).unwrap();
+    std::fs::write(out.join("summary.csv"), "mine").unwrap();
+    let e = refused(&[a.clone(), b.clone()], &out);
+    assert!(e.contains("already holds a comparison"), "{e}");
+    assert_eq!(
+        std::fs::read_to_string(out.join("summary.csv")).unwrap(),
+        "mine"
+    );
+    compare(&[a, b], &out, true).unwrap();
+    assert!(std::fs::read_to_string(out.join("summary.csv"))
+        .unwrap()
+        .starts_with("variant,"));
 }

@@ -81,11 +81,100 @@ impl Group {
     }
 }
 
+/// Why runs cannot be compared, or not into that folder.
+#[derive(Debug, thiserror::Error)]
+pub enum CompareError {
+    #[error("{} is given twice; each run counts once", .0.display())]
+    Duplicate(PathBuf),
+    #[error("the runs are of different tasks ({0}); compare runs of one task")]
+    MixedTasks(String),
+    #[error("{} is not complete (it has no archive.csv), so it has no final values", .0.display())]
+    Incomplete(PathBuf),
+    #[error("{} is inside the run directory {}; a comparison goes outside the runs", out.display(), run.display())]
+    InsideRun { out: PathBuf, run: PathBuf },
+    #[error("{} already holds a comparison (summary.csv)", .0.display())]
+    Exists(PathBuf),
+}
+
+/// The folder a path names once made absolute and resolved as far as it exists (so that a
+/// folder not yet created still compares with the runs').
+fn resolved(path: &Path) -> PathBuf {
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut existing = absolute.as_path();
+    let mut rest = Vec::new();
+    while !existing.exists() {
+        match (existing.parent(), existing.file_name()) {
+            (Some(parent), Some(name)) => {
+                rest.push(name.to_os_string());
+                existing = parent;
+            }
+            _ => break,
+        }
+    }
+    let mut out = existing
+        .canonicalize()
+        .unwrap_or_else(|_| existing.to_path_buf());
+    out.extend(rest.iter().rev());
+    out
+}
+
+/// Refuses what cannot be compared (a run given twice, runs of different tasks, an
+/// incomplete run) and a folder the comparison must not write (inside a run, or holding a
+/// comparison already unless `replace`).
+fn check(dirs: &[PathBuf], ids: &[RunIdentity], out: &Path, replace: bool) -> Result<()> {
+    let runs: Vec<PathBuf> = dirs.iter().map(|d| resolved(d)).collect();
+    for (i, run) in runs.iter().enumerate() {
+        if runs[..i].contains(run) {
+            return Err(CompareError::Duplicate(dirs[i].clone()).into());
+        }
+    }
+    let mut tasks: BTreeMap<&str, Vec<String>> = BTreeMap::new();
+    for (dir, id) in dirs.iter().zip(ids) {
+        tasks
+            .entry(&id.task)
+            .or_default()
+            .push(dir.display().to_string());
+    }
+    if tasks.len() > 1 {
+        let list: Vec<String> = tasks
+            .iter()
+            .map(|(task, dirs)| format!("{task}: {}", dirs.join(", ")))
+            .collect();
+        return Err(CompareError::MixedTasks(list.join("; ")).into());
+    }
+    if let Some(dir) = dirs.iter().find(|d| !d.join("archive.csv").is_file()) {
+        return Err(CompareError::Incomplete(dir.clone()).into());
+    }
+    let target = resolved(out);
+    let inside = runs
+        .iter()
+        .zip(dirs)
+        .find(|(run, _)| target.starts_with(run))
+        .map(|(_, dir)| dir.clone())
+        .or_else(|| {
+            // Nor into a run directory that is not among the compared ones.
+            target
+                .ancestors()
+                .find(|a| a.join("config.toml").is_file() && a.join("metrics.csv").is_file())
+                .map(Path::to_path_buf)
+        });
+    if let Some(run) = inside {
+        return Err(CompareError::InsideRun {
+            out: out.to_path_buf(),
+            run,
+        }
+        .into());
+    }
+    if !replace && out.join("summary.csv").exists() {
+        return Err(CompareError::Exists(out.to_path_buf()).into());
+    }
+    Ok(())
+}
+
 /// Reads the runs and groups them by (variant, encoder), groups in order of first appearance.
-fn groups(dirs: &[PathBuf]) -> Result<Vec<Group>> {
+fn groups(dirs: &[PathBuf], ids: Vec<RunIdentity>) -> Result<Vec<Group>> {
     let mut groups: Vec<Group> = Vec::new();
-    for dir in dirs {
-        let id = RunIdentity::read(dir)?;
+    for (dir, id) in dirs.iter().zip(ids) {
         let metrics = Metrics::read(dir)?;
         match groups
             .iter_mut()
@@ -103,9 +192,14 @@ fn groups(dirs: &[PathBuf]) -> Result<Vec<Group>> {
     Ok(groups)
 }
 
-pub(crate) fn compare(dirs: &[PathBuf], out: &Path) -> Result<String> {
+pub(crate) fn compare(dirs: &[PathBuf], out: &Path, replace: bool) -> Result<String> {
     anyhow::ensure!(!dirs.is_empty(), "no run directories to compare");
-    let groups = groups(dirs)?;
+    let ids = dirs
+        .iter()
+        .map(|d| RunIdentity::read(d))
+        .collect::<Result<Vec<_>>>()?;
+    check(dirs, &ids, out, replace)?;
+    let groups = groups(dirs, ids)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let identity = |series: &[(u64, f64)]| series.to_vec();
     let average = |series: &[(u64, f64)]| trailing_mean(series, MOVING_AVERAGE_GENERATIONS);

@@ -26,6 +26,7 @@
 
 pub mod analyse;
 mod compare;
+pub use compare::CompareError;
 mod figure;
 mod glyphs;
 mod run;
@@ -55,7 +56,9 @@ pub fn figures_complete(dir: &Path) -> bool {
 
 /// Draws the comparison figures of the runs in `dirs` and writes `summary.csv` into `out`
 /// (created if absent); returns the summary as a text table for the terminal. Reads each
-/// run's `config.toml` and `metrics.csv`.
-pub fn compare(dirs: &[PathBuf], out: &Path) -> Result<String> {
-    compare::compare(dirs, out)
+/// run's `config.toml` and `metrics.csv`. Refuses ([`CompareError`]) a run given twice, runs
+/// of different tasks, an incomplete run, an `out` inside a run directory, and an `out`
+/// that already holds a comparison unless `replace`.
+pub fn compare(dirs: &[PathBuf], out: &Path, replace: bool) -> Result<String> {
+    compare::compare(dirs, out, replace)
 }
