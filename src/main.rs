@@ -1,9 +1,9 @@
 //! The `aurora` command line: a thin layer over the library's experiment runner.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 
 use aurora::archive::threshold::ThresholdRule;
@@ -13,7 +13,8 @@ use aurora::encoder::model::Model;
 use aurora::experiment::bench::{bench, BenchOptions, Suite};
 use aurora::experiment::config::{merge, one_line, read_table, Config, Preset, TaskName};
 use aurora::experiment::output::atomic_write;
-use aurora::experiment::sweep::Sweep;
+use aurora::experiment::slurm;
+use aurora::experiment::sweep::{self, RunState, Sweep};
 use aurora::experiment::{
     enum_name, install_interrupt_handler, reference_points, resume, run, Interrupted, RunOptions,
 };
@@ -42,7 +43,8 @@ enum Command {
     Run(RunArgs),
     /// Continue a stopped or killed run from its last checkpoint.
     Resume(ResumeArgs),
-    /// Run a grid of settings crossed with seeds; a stopped sweep continues where it stopped.
+    /// Run a grid of settings crossed with seeds, here or as a Slurm job array; a stopped
+    /// sweep continues where it stopped.
     Sweep(SweepArgs),
     /// Reproduce the thesis's experiment: every variant for several seeds.
     Reproduce(ReproduceArgs),
@@ -86,18 +88,65 @@ struct ResumeArgs {
 }
 
 #[derive(Args)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true,
+    after_help = "On Slurm: `aurora sweep --config S --out DIR --backend slurm` submits one array task \
+                  per run; `aurora sweep status DIR` shows where each run stands; the same command \
+                  again submits only what is missing."
+)]
 struct SweepArgs {
+    #[command(subcommand)]
+    action: Option<SweepAction>,
     /// Sweep file: `seeds = N`, a [base] table of settings and a [grid] table of lists.
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
+    #[arg(long, value_name = "FILE", required = true)]
+    config: Option<PathBuf>,
     /// Sweep directory; runs go to DIR/runs/<name>.
-    #[arg(long, value_name = "DIR")]
-    out: PathBuf,
-    /// Runs at once [default: one per core].
+    #[arg(long, value_name = "DIR", required = true)]
+    out: Option<PathBuf>,
+    /// Runs at once [default: one per core; slurm: the array's %N limit, none by default].
     #[arg(long, value_name = "N", default_value_t = 0)]
     jobs: usize,
+    /// Where the runs go: threads of this process, or a Slurm job array with one task per
+    /// run (DIR/slurm/sweep.sbatch, submitted with sbatch; --threads is each task's CPUs,
+    /// 1 by default).
+    #[arg(long, value_enum, default_value_t = Backend::Local)]
+    backend: Backend,
+    /// An sbatch option for the job array, as an #SBATCH line (repeatable), e.g.
+    /// --sbatch-arg=--partition=short --sbatch-arg=--time=4:00:00 --sbatch-arg=--mem=2G.
+    #[arg(long = "sbatch-arg", value_name = "OPTION", allow_hyphen_values = true)]
+    sbatch_args: Vec<String>,
+    /// Write the job script and print the sbatch command without submitting (slurm).
+    #[arg(long)]
+    dry_run: bool,
     #[command(flatten)]
     exec: ExecArgs,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Backend {
+    Local,
+    Slurm,
+}
+
+#[derive(Subcommand)]
+enum SweepAction {
+    /// One line per run (complete, running, stopped at generation G, failed, not started)
+    /// and the totals; exit status 0 only when every run is complete.
+    Status {
+        /// The sweep directory (--out of `aurora sweep`).
+        dir: PathBuf,
+    },
+    /// Start, resume or skip one run of the sweep in DIR: what each Slurm array task runs.
+    Task {
+        /// The sweep directory (--out of `aurora sweep`).
+        dir: PathBuf,
+        /// The run's index in the sweep (0-based; the array task id).
+        #[arg(long, value_name = "I")]
+        index: usize,
+        #[command(flatten)]
+        exec: ExecArgs,
+    },
 }
 
 #[derive(Args)]
@@ -382,7 +431,7 @@ fn main() -> ExitCode {
         }
     };
     match dispatch(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) if e.is::<Interrupted>() => {
             eprintln!("{e}");
             ExitCode::from(130)
@@ -410,7 +459,85 @@ fn clap_one_line(rendered: &str) -> String {
     format!("{} (see --help)", kept.join(" "))
 }
 
-fn dispatch(cli: Cli) -> Result<()> {
+/// The sweep written into a sweep directory.
+fn read_sweep_dir(dir: &Path) -> Result<Sweep> {
+    let file = dir.join("sweep.toml");
+    if !file.is_file() {
+        return Err(UsageError(format!(
+            "{} holds no sweep (no sweep.toml); start one with `aurora sweep --config FILE --out {}`",
+            dir.display(),
+            dir.display()
+        ))
+        .into());
+    }
+    Ok(Sweep::read(&file)?)
+}
+
+/// `aurora sweep --backend slurm`: writes the sweep and its job script into `out` and
+/// submits one array task per run that is neither complete nor running.
+fn submit_to_slurm(sweep: &Sweep, config: &Path, out: &Path, args: &SweepArgs) -> Result<()> {
+    let out = std::path::absolute(out)
+        .map_err(|e| UsageError(format!("--out {}: {e}", out.display())))?;
+    slurm::check_inputs(&out, &args.sbatch_args)?;
+    // Refused before anything is written.
+    let sbatch = if args.dry_run {
+        None
+    } else {
+        Some(slurm::find_sbatch()?)
+    };
+    sweep.check_folder(&out)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    atomic_write(&out.join("sweep.toml"), &std::fs::read(config)?)?;
+    let states = sweep::states(sweep, &out)?;
+    let indices: Vec<usize> = (0..states.len())
+        .filter(|&i| !matches!(states[i], RunState::Complete | RunState::Running(_)))
+        .collect();
+    if indices.is_empty() {
+        println!(
+            "all {} runs are complete or running; nothing to submit (`aurora sweep status {}`)",
+            states.len(),
+            out.display()
+        );
+        return Ok(());
+    }
+    let array = slurm::JobArray {
+        out: out.clone(),
+        exe: std::env::current_exe().context("cannot locate the aurora binary")?,
+        indices,
+        jobs: args.jobs,
+        threads: args.exec.threads.max(1),
+        checkpoint_every: args.exec.checkpoint_every,
+        keep_checkpoints: args.exec.keep_checkpoints,
+        figures: !args.exec.no_figures,
+        sbatch_args: args.sbatch_args.clone(),
+    };
+    let script = array.write()?;
+    let tasks = format!(
+        "{} of {} runs as array tasks {}",
+        array.indices.len(),
+        states.len(),
+        slurm::array_spec(&array.indices, array.jobs)
+    );
+    let Some(sbatch) = sbatch else {
+        println!(
+            "{tasks} written to {}; submit them with: sbatch --parsable {}",
+            script.display(),
+            script.display()
+        );
+        return Ok(());
+    };
+    let job = slurm::submit(&sbatch, &script)?;
+    println!("submitted job {job}: {tasks}");
+    println!(
+        "watch it with `squeue -j {job}` and `aurora sweep status {}`; logs in {}; \
+         the same command again submits only what is missing",
+        out.display(),
+        out.join("slurm").join("logs").display()
+    );
+    Ok(())
+}
+
+fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Run(args) => {
             let s = &args.settings;
@@ -434,16 +561,48 @@ fn dispatch(cli: Cli) -> Result<()> {
                 );
             }
         }
-        Command::Sweep(args) => {
-            let sweep = Sweep::read(&args.config)?;
+        Command::Sweep(SweepArgs {
+            action: Some(SweepAction::Status { dir }),
+            ..
+        }) => {
+            let sweep = read_sweep_dir(&dir)?;
+            let states = sweep::states(&sweep, &dir)?;
+            print!("{}", sweep::status_report(&sweep, &states));
+            if states.iter().any(|s| *s != RunState::Complete) {
+                return Ok(ExitCode::FAILURE);
+            }
+        }
+        Command::Sweep(SweepArgs {
+            action: Some(SweepAction::Task { dir, index, exec }),
+            ..
+        }) => {
+            let sweep = read_sweep_dir(&dir)?;
             install_interrupt_handler()?;
-            std::fs::create_dir_all(&args.out)?;
-            atomic_write(&args.out.join("sweep.toml"), &std::fs::read(&args.config)?)?;
-            let dirs = sweep.execute(&args.out, args.jobs, &args.exec.options())?;
+            if sweep.execute_one(&dir, index, &exec.options())?.is_none() {
+                println!("run {index} is already complete; nothing to do");
+            }
+        }
+        Command::Sweep(args) => {
+            let config = args.config.clone().expect("clap requires --config");
+            let out = args.out.clone().expect("clap requires --out");
+            let sweep = Sweep::read(&config)?;
+            if let Backend::Slurm = args.backend {
+                return submit_to_slurm(&sweep, &config, &out, &args).map(|()| ExitCode::SUCCESS);
+            }
+            if args.dry_run || !args.sbatch_args.is_empty() {
+                return Err(UsageError(
+                    "--dry-run and --sbatch-arg go with --backend slurm".into(),
+                )
+                .into());
+            }
+            install_interrupt_handler()?;
+            std::fs::create_dir_all(&out)?;
+            atomic_write(&out.join("sweep.toml"), &std::fs::read(&config)?)?;
+            let dirs = sweep.execute(&out, args.jobs, &args.exec.options())?;
             println!(
                 "{} runs complete in {}; `aurora compare` draws any set of them",
                 dirs.len(),
-                args.out.join("runs").display()
+                out.join("runs").display()
             );
         }
         Command::Reproduce(args) => {
@@ -551,5 +710,5 @@ fn dispatch(cli: Cli) -> Result<()> {
             suites: args.suite,
         })?,
     }
-    Ok(())
+    Ok(ExitCode::SUCCESS)
 }

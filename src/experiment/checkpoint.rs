@@ -175,6 +175,11 @@ impl Writer {
     }
 }
 
+/// The generation of a run's newest checkpoint, by its file name (not read: for reports).
+pub fn newest_generation(run_dir: &Path) -> Result<Option<u64>> {
+    Ok(list(run_dir)?.first().map(|(g, _)| *g))
+}
+
 /// The newest checkpoint that reads back intact; damaged ones are reported on stderr and
 /// skipped. A checkpoint of another format version stops the search with an error.
 pub fn latest_good(run_dir: &Path) -> Result<Option<Checkpoint<'static>>> {
@@ -265,6 +270,7 @@ mod tests {
             .map(|(g, _)| g)
             .collect();
         assert_eq!(kept, vec![300, 200]);
+        assert_eq!(newest_generation(dir.path()).unwrap(), Some(300));
         assert_eq!(
             latest_good(dir.path()).unwrap().unwrap().search.generation,
             300
@@ -279,5 +285,6 @@ mod tests {
         );
         remove_all(dir.path()).unwrap();
         assert!(latest_good(dir.path()).unwrap().is_none());
+        assert_eq!(newest_generation(dir.path()).unwrap(), None);
     }
 }

@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod config;
 pub mod output;
+pub mod slurm;
 pub mod sweep;
 
 pub mod checkpoint;

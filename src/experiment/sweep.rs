@@ -29,7 +29,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::config::{one_line, read_toml_file, Config};
-use super::{is_complete, resume, run, RunOptions, RunSummary, STOP};
+use super::{checkpoint, is_complete, lock, resume, run, slurm, RunOptions, RunSummary, STOP};
 use crate::UsageError;
 
 /// One run of a sweep: its directory name and its settings (as flags over `base`).
@@ -37,6 +37,41 @@ use crate::UsageError;
 pub struct SweepRun {
     pub name: String,
     pub config: Config,
+}
+
+impl SweepRun {
+    /// Refuses a run directory that holds a run with other settings than this one's.
+    fn check(&self, runs_dir: &Path) -> Result<()> {
+        let dir = runs_dir.join(&self.name);
+        let config_file = dir.join("config.toml");
+        if config_file.exists() {
+            let existing = std::fs::read_to_string(&config_file)
+                .with_context(|| format!("cannot read {}", config_file.display()))?;
+            if Config::parse(&existing).ok().as_ref() != Some(&self.config) {
+                return Err(UsageError(format!(
+                    "{} holds a run with other settings than this sweep's; use another --out",
+                    dir.display()
+                ))
+                .into());
+            }
+        }
+        Ok(())
+    }
+
+    /// Starts the run in `runs_dir/<name>`, resumes it if it was stopped, or skips it
+    /// (`Ok(None)`) if it is complete. `options.out` is ignored.
+    fn start_or_resume(&self, runs_dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
+        let dir = runs_dir.join(&self.name);
+        let options = RunOptions {
+            out: Some(dir.clone()),
+            ..options.clone()
+        };
+        if dir.join("config.toml").exists() {
+            resume(&dir, &options)
+        } else {
+            run(&self.config, &options).map(Some)
+        }
+    }
 }
 
 /// A parsed sweep file: every run it stands for.
@@ -219,6 +254,37 @@ impl Sweep {
         Self::from_table(read_toml_file(path, "sweep file")?)
     }
 
+    /// Refuses a sweep folder `out` if any of its run directories holds other settings.
+    pub fn check_folder(&self, out: &Path) -> Result<()> {
+        let runs_dir = out.join("runs");
+        self.runs.iter().try_for_each(|r| r.check(&runs_dir))
+    }
+
+    /// Starts, resumes or skips run `index` of the sweep written into `out` (what one array
+    /// task of a cluster backend does). `Ok(None)`: it was already complete.
+    pub fn execute_one(
+        &self,
+        out: &Path,
+        index: usize,
+        options: &RunOptions,
+    ) -> Result<Option<RunSummary>> {
+        let Some(r) = self.runs.get(index) else {
+            return Err(UsageError(format!(
+                "--index {index} is out of range: the sweep in {} has {} runs (0 to {})",
+                out.display(),
+                self.runs.len(),
+                self.runs.len() - 1
+            ))
+            .into());
+        };
+        let runs_dir = out.join("runs");
+        r.check(&runs_dir)?;
+        if !options.quiet {
+            eprintln!("run {index}: {}", runs_dir.join(&r.name).display());
+        }
+        r.start_or_resume(&runs_dir, options)
+    }
+
     /// Runs every run not yet complete, `jobs` at a time (0: one per core), each into
     /// `out/runs/<name>`; complete ones are skipped and stopped ones resumed. Returns the
     /// run directories in sweep order.
@@ -227,21 +293,7 @@ impl Sweep {
         std::fs::create_dir_all(&runs_dir)
             .with_context(|| format!("cannot create {}", runs_dir.display()))?;
         // Refuse before running anything if a directory holds other settings.
-        for r in &self.runs {
-            let dir = runs_dir.join(&r.name);
-            let config_file = dir.join("config.toml");
-            if config_file.exists() {
-                let existing = std::fs::read_to_string(&config_file)
-                    .with_context(|| format!("cannot read {}", config_file.display()))?;
-                if Config::parse(&existing).ok().as_ref() != Some(&r.config) {
-                    return Err(UsageError(format!(
-                        "{} holds a run with other settings than this sweep's; use another --out",
-                        dir.display()
-                    ))
-                    .into());
-                }
-            }
-        }
+        self.check_folder(out)?;
         let todo: Vec<&SweepRun> = self
             .runs
             .iter()
@@ -284,19 +336,12 @@ impl Sweep {
             if STOP.load(Ordering::SeqCst) {
                 break;
             }
-            let dir = runs_dir.join(&r.name);
             let run_options = RunOptions {
-                out: Some(dir.clone()),
                 quiet: true,
                 threads: 1,
                 ..options.clone()
             };
-            let result: Result<Option<RunSummary>> = if dir.join("config.toml").exists() {
-                resume(&dir, &run_options)
-            } else {
-                run(&r.config, &run_options).map(Some)
-            };
-            match result {
+            match r.start_or_resume(&runs_dir, &run_options) {
                 Ok(Some(s)) => bar.println(format!(
                     "done {}: archive {}, KLC mean {:.4}, {:.1} s",
                     r.name, s.last.size, s.last.klc_mean, s.last.seconds
@@ -335,6 +380,99 @@ impl Sweep {
         }
         Ok(self.runs.iter().map(|r| runs_dir.join(&r.name)).collect())
     }
+}
+
+/// Where one run of a sweep stands, as `aurora sweep status` reports it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum RunState {
+    /// Its `archive.csv` is written.
+    Complete,
+    /// A live process holds its lock.
+    Running(lock::Holder),
+    /// Started, and stopped (a signal, a kill, a time limit) after its newest checkpoint, if
+    /// it has one; `sweep` or a resubmission resumes it from there.
+    Stopped {
+        generation: Option<u64>,
+    },
+    /// Stopped with an error: the last line of its array task's log.
+    Failed(String),
+    NotStarted,
+}
+
+impl RunState {
+    /// Reads the state of the run in `dir`; `log` is the log of the cluster task that ran it
+    /// (a local sweep has none).
+    pub fn of(dir: &Path, log: &Path) -> Result<Self> {
+        if is_complete(dir) {
+            return Ok(Self::Complete);
+        }
+        if let Some(holder) = lock::holder(dir)? {
+            return Ok(Self::Running(holder));
+        }
+        if !dir.join("config.toml").exists() {
+            return Ok(Self::NotStarted);
+        }
+        let last_line = std::fs::read_to_string(log).ok().and_then(|text| {
+            text.lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .map(str::to_string)
+        });
+        // aurora's own errors, and Slurm's when it killed the task (out of memory, a time
+        // limit reached without the warning's checkpoint).
+        match last_line {
+            Some(line) if line.starts_with("error:") || line.starts_with("slurmstepd") => {
+                Ok(Self::Failed(line.trim().to_string()))
+            }
+            _ => Ok(Self::Stopped {
+                generation: checkpoint::newest_generation(dir)?,
+            }),
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Self::Complete => "complete".into(),
+            Self::Running(holder) => match holder.describe() {
+                Some(who) => format!("running ({who})"),
+                None => "running".into(),
+            },
+            Self::Stopped {
+                generation: Some(g),
+            } => format!("stopped at generation {g}"),
+            Self::Stopped { generation: None } => "stopped before its first checkpoint".into(),
+            Self::Failed(line) => format!("failed: {line}"),
+            Self::NotStarted => "not started".into(),
+        }
+    }
+}
+
+/// The state of every run of the sweep in `out`, in sweep order.
+pub fn states(sweep: &Sweep, out: &Path) -> Result<Vec<RunState>> {
+    let runs_dir = out.join("runs");
+    (sweep.runs.iter().enumerate())
+        .map(|(i, r)| RunState::of(&runs_dir.join(&r.name), &slurm::task_log(out, i)))
+        .collect()
+}
+
+/// `aurora sweep status`: one line per run, then the totals.
+pub fn status_report(sweep: &Sweep, states: &[RunState]) -> String {
+    let width = sweep.runs.iter().map(|r| r.name.len()).max().unwrap_or(0);
+    let mut text = String::new();
+    for (r, state) in sweep.runs.iter().zip(states) {
+        text += &format!("{:width$}  {}\n", r.name, state.describe());
+    }
+    let count = |f: fn(&RunState) -> bool| states.iter().filter(|s| f(s)).count();
+    text += &format!(
+        "{} runs: {} complete, {} running, {} stopped, {} failed, {} not started\n",
+        states.len(),
+        count(|s| matches!(s, RunState::Complete)),
+        count(|s| matches!(s, RunState::Running(_))),
+        count(|s| matches!(s, RunState::Stopped { .. })),
+        count(|s| matches!(s, RunState::Failed(_))),
+        count(|s| matches!(s, RunState::NotStarted)),
+    );
+    text
 }
 
 #[cfg(test)]

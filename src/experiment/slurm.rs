@@ -1,0 +1,291 @@
+//! The Slurm backend of `aurora sweep`: one task of a job array per run directory.
+//!
+//! Each array task runs `aurora sweep task DIR --index I`, which starts, resumes or skips run
+//! I of the sweep written into DIR, so the run directory's checkpoints, resume and lock make
+//! the cluster's failures harmless: a preempted, killed or requeued task resumes from its
+//! last checkpoint, and submitting the sweep again runs only what is missing. The script
+//! asks Slurm for SIGTERM [`WARNING_SECONDS`] before the time limit, which makes a run
+//! write a checkpoint and exit; its task is requeueable (`--requeue`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result};
+
+use super::config::one_line;
+use super::output::atomic_write;
+use crate::UsageError;
+
+/// Seconds before its time limit at which a task is sent SIGTERM (`--signal=B:TERM@…`):
+/// enough for the generation under way, a training included, and its checkpoint. Slurm
+/// sends it up to a minute late.
+pub const WARNING_SECONDS: u64 = 300;
+
+/// The job script of the sweep in `out`.
+pub fn script_path(out: &Path) -> PathBuf {
+    out.join("slurm").join("sweep.sbatch")
+}
+
+/// The log of run `index`'s array task (its output and errors; a requeued task appends).
+pub fn task_log(out: &Path, index: usize) -> PathBuf {
+    out.join("slurm").join("logs").join(format!("{index}.out"))
+}
+
+/// A job array over some runs of a sweep, and how each task runs.
+#[derive(Clone, Debug)]
+pub struct JobArray {
+    /// The sweep folder, absolute (the tasks may start anywhere).
+    pub out: PathBuf,
+    /// The `aurora` binary the tasks run, absolute.
+    pub exe: PathBuf,
+    /// The runs to submit (their indices in the sweep), ascending.
+    pub indices: Vec<usize>,
+    /// Tasks running at once; 0: as many as Slurm allows.
+    pub jobs: usize,
+    /// Evaluation threads per run, and the CPUs each task asks for.
+    pub threads: usize,
+    pub checkpoint_every: u64,
+    pub keep_checkpoints: bool,
+    pub figures: bool,
+    /// sbatch options passed through (partition, account, time, memory …).
+    pub sbatch_args: Vec<String>,
+}
+
+/// Slurm's array syntax for ascending indices, runs of consecutive ones as ranges, with
+/// `%jobs` when the concurrency is limited: `0-3%2`, `1,4-6`.
+pub fn array_spec(indices: &[usize], jobs: usize) -> String {
+    let mut parts = Vec::new();
+    let mut i = 0;
+    while i < indices.len() {
+        let mut j = i;
+        while j + 1 < indices.len() && indices[j + 1] == indices[j] + 1 {
+            j += 1;
+        }
+        parts.push(if j == i {
+            indices[i].to_string()
+        } else {
+            format!("{}-{}", indices[i], indices[j])
+        });
+        i = j + 1;
+    }
+    let mut spec = parts.join(",");
+    if jobs > 0 {
+        spec += &format!("%{jobs}");
+    }
+    spec
+}
+
+/// A word quoted for the shell.
+fn quoted(path: &Path) -> String {
+    format!("'{}'", path.display().to_string().replace('\'', r"'\''"))
+}
+
+impl JobArray {
+    /// The job script: `#SBATCH` lines, then the one command each task runs.
+    pub fn script(&self) -> String {
+        let slurm_dir = self.out.join("slurm");
+        let name = self
+            .out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let mut lines = vec![
+            "#!/bin/bash".to_string(),
+            format!(
+                "# aurora sweep {}: one array task per run of its sweep.toml.",
+                self.out.display()
+            ),
+            "# Written by `aurora sweep --backend slurm`; each task starts, resumes or skips its run,".into(),
+            "# so submitting this again (or requeueing a task) finishes only what is missing.".into(),
+            format!("#SBATCH --job-name=aurora-{name}"),
+            format!("#SBATCH --array={}", array_spec(&self.indices, self.jobs)),
+            "#SBATCH --ntasks=1".into(),
+            format!("#SBATCH --cpus-per-task={}", self.threads),
+            format!("#SBATCH --chdir={}", self.out.display()),
+            format!("#SBATCH --output={}", slurm_dir.join("logs").join("%a.out").display()),
+            "#SBATCH --open-mode=append".into(),
+            "#SBATCH --requeue".into(),
+            format!("#SBATCH --signal=B:TERM@{WARNING_SECONDS}"),
+        ];
+        lines.extend(self.sbatch_args.iter().map(|a| format!("#SBATCH {a}")));
+        let mut command = format!(
+            "exec {} sweep task {} --index \"${{SLURM_ARRAY_TASK_ID:-$PBS_ARRAY_INDEX}}\" --threads {} --checkpoint-every {}",
+            quoted(&self.exe),
+            quoted(&self.out),
+            self.threads,
+            self.checkpoint_every
+        );
+        if self.keep_checkpoints {
+            command += " --keep-checkpoints";
+        }
+        if !self.figures {
+            command += " --no-figures";
+        }
+        lines.push(command);
+        lines.join("\n") + "\n"
+    }
+
+    /// Writes the script (and the logs' folder) and returns its path.
+    pub fn write(&self) -> Result<PathBuf> {
+        let logs = self.out.join("slurm").join("logs");
+        std::fs::create_dir_all(&logs)
+            .with_context(|| format!("cannot create {}", logs.display()))?;
+        let path = script_path(&self.out);
+        atomic_write(&path, self.script().as_bytes())?;
+        Ok(path)
+    }
+}
+
+/// Refuses what cannot go into an `#SBATCH` line: a sweep folder whose path holds
+/// whitespace, quotes or `%` (Slurm's file-name patterns), and pass-through arguments that
+/// are not options.
+pub fn check_inputs(out: &Path, sbatch_args: &[String]) -> Result<(), UsageError> {
+    let text = out.display().to_string();
+    if text
+        .chars()
+        .any(|c| c.is_whitespace() || "'\"\\%".contains(c))
+    {
+        return Err(UsageError(format!(
+            "--out {text}: the Slurm backend needs a path without whitespace, quotes, backslashes or %"
+        )));
+    }
+    for a in sbatch_args {
+        if !a.starts_with('-') || a.contains('\n') {
+            return Err(UsageError(format!(
+                "--sbatch-arg {a:?}: expected one sbatch option, e.g. --sbatch-arg=--partition=short"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// `sbatch` on PATH, or the one-line error that says it is missing.
+pub fn find_sbatch() -> Result<PathBuf, UsageError> {
+    std::env::var_os("PATH")
+        .iter()
+        .flat_map(std::env::split_paths)
+        .map(|dir| dir.join("sbatch"))
+        .find(|p| p.is_file())
+        .ok_or_else(|| {
+            UsageError(
+                "sbatch is not on PATH: run this on a Slurm login node, or use --dry-run to only write the job script"
+                    .into(),
+            )
+        })
+}
+
+/// Submits the script with `sbatch --parsable` and returns the job id; a failing sbatch is
+/// reported with its own message.
+pub fn submit(sbatch: &Path, script: &Path) -> Result<String> {
+    let output = Command::new(sbatch)
+        .arg("--parsable")
+        .arg(script)
+        .output()
+        .with_context(|| format!("cannot start {}", sbatch.display()))?;
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    if !output.status.success() {
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let message = if stderr.trim().is_empty() {
+            stdout
+        } else {
+            stderr
+        };
+        return Err(UsageError(format!(
+            "sbatch failed ({}), nothing submitted: {}",
+            output.status,
+            one_line(message.trim())
+        ))
+        .into());
+    }
+    // `--parsable` prints `jobid` or `jobid;cluster`.
+    let id = stdout.trim().split(';').next().unwrap_or_default();
+    anyhow::ensure!(
+        !id.is_empty() && id.chars().all(|c| c.is_ascii_digit()),
+        "sbatch printed no job id: {}",
+        one_line(stdout.trim())
+    );
+    Ok(id.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn array(indices: Vec<usize>, jobs: usize) -> JobArray {
+        JobArray {
+            out: PathBuf::from("/shared/sweeps/s1"),
+            exe: PathBuf::from("/home/me/bin/aurora"),
+            indices,
+            jobs,
+            threads: 4,
+            checkpoint_every: 50,
+            keep_checkpoints: false,
+            figures: true,
+            sbatch_args: vec!["--partition=short".into(), "--time=2:00:00".into()],
+        }
+    }
+
+    #[test]
+    fn array_specs_list_ranges_and_the_concurrency() {
+        assert_eq!(array_spec(&[0, 1, 2, 3], 2), "0-3%2");
+        assert_eq!(array_spec(&[0, 1, 2, 3], 0), "0-3");
+        assert_eq!(array_spec(&[1, 3, 4, 5, 9], 0), "1,3-5,9");
+        assert_eq!(array_spec(&[7], 3), "7%3");
+    }
+
+    #[test]
+    fn the_script_holds_the_array_the_resources_and_the_task_command() {
+        let script = array(vec![0, 1, 2, 3], 2).script();
+        let lines: Vec<&str> = script.lines().collect();
+        assert_eq!(lines[0], "#!/bin/bash");
+        let directives: Vec<&str> = lines
+            .iter()
+            .filter_map(|l| l.strip_prefix("#SBATCH "))
+            .collect();
+        assert_eq!(
+            directives,
+            [
+                "--job-name=aurora-s1",
+                "--array=0-3%2",
+                "--ntasks=1",
+                "--cpus-per-task=4",
+                "--chdir=/shared/sweeps/s1",
+                "--output=/shared/sweeps/s1/slurm/logs/%a.out",
+                "--open-mode=append",
+                "--requeue",
+                "--signal=B:TERM@300",
+                // Passed through last, so that they can override the ones above.
+                "--partition=short",
+                "--time=2:00:00",
+            ]
+        );
+        assert_eq!(
+            *lines.last().unwrap(),
+            "exec '/home/me/bin/aurora' sweep task '/shared/sweeps/s1' --index \"${SLURM_ARRAY_TASK_ID:-$PBS_ARRAY_INDEX}\" --threads 4 --checkpoint-every 50"
+        );
+        let mut other = array(vec![2, 5], 0);
+        other.keep_checkpoints = true;
+        other.figures = false;
+        other.exe = PathBuf::from("/opt/it's/aurora");
+        let script = other.script();
+        assert!(script.contains("#SBATCH --array=2,5\n"), "{script}");
+        assert!(
+            script.ends_with(" --checkpoint-every 50 --keep-checkpoints --no-figures\n"),
+            "{script}"
+        );
+        assert!(script.contains("exec '/opt/it'\\''s/aurora' "), "{script}");
+    }
+
+    #[test]
+    fn paths_and_arguments_that_cannot_be_directives_are_refused() {
+        let ok = Path::new("/shared/s1");
+        assert!(check_inputs(ok, &["--mem=4G".into()]).is_ok());
+        for bad in ["/shared/my sweep", "/shared/s%1", "/shared/it's"] {
+            let err = check_inputs(Path::new(bad), &[]).unwrap_err();
+            assert!(err.0.starts_with(&format!("--out {bad}:")), "{}", err.0);
+        }
+        let err = check_inputs(ok, &["partition=short".into()]).unwrap_err();
+        assert!(err.0.contains("expected one sbatch option"), "{}", err.0);
+        assert!(check_inputs(ok, &["--time=1\n#SBATCH --x".into()]).is_err());
+    }
+}
