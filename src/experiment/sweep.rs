@@ -534,6 +534,39 @@ mod tests {
     }
 
     #[test]
+    fn run_states_come_from_the_run_directory_its_lock_and_its_log() {
+        let t = tempfile::tempdir().unwrap();
+        let (dir, log) = (t.path().join("run"), t.path().join("0.out"));
+        let state = || RunState::of(&dir, &log).unwrap();
+        assert_eq!(state(), RunState::NotStarted);
+        std::fs::create_dir(&dir).unwrap();
+        let lock = lock::RunLock::acquire(&dir).unwrap();
+        assert!(matches!(state(), RunState::Running(h) if h.pid == Some(std::process::id())));
+        // A lock file alone is what a run killed before writing its config leaves.
+        drop(lock);
+        assert_eq!(state(), RunState::NotStarted);
+        std::fs::write(dir.join("config.toml"), "").unwrap();
+        assert_eq!(state(), RunState::Stopped { generation: None });
+        std::fs::create_dir(dir.join("checkpoints")).unwrap();
+        std::fs::write(dir.join("checkpoints").join("g00000040.ckpt"), "").unwrap();
+        std::fs::write(&log, "run 0: x\ninterrupted after generation 40; …\n").unwrap();
+        assert_eq!(
+            state(),
+            RunState::Stopped {
+                generation: Some(40)
+            }
+        );
+        assert_eq!(state().describe(), "stopped at generation 40");
+        std::fs::write(&log, "run 0: x\nerror: cannot write x: disk full\n\n").unwrap();
+        assert_eq!(
+            state(),
+            RunState::Failed("error: cannot write x: disk full".into())
+        );
+        std::fs::write(dir.join("archive.csv"), "").unwrap();
+        assert_eq!(state(), RunState::Complete);
+    }
+
+    #[test]
     fn bad_sweeps_are_named() {
         assert!(sweep("seeds = 0\n").unwrap_err().0.contains("seeds"));
         assert!(sweep("[grid]\nrule = \"thesis\"\n")
