@@ -103,6 +103,41 @@ fn last_line(path: &Path) -> String {
     text.lines().last().unwrap_or_default().to_string()
 }
 
+/// For `test`, unless Slurm is missing: writes the sweep `text` into a new folder T, runs it
+/// on local threads into `T/local`, and returns T and the arguments that submit it to Slurm
+/// into `T/cluster` with the options `extra`.
+fn local_sweep_and_submission(
+    test: &str,
+    text: &str,
+    extra: &[&str],
+) -> Option<(tempfile::TempDir, Vec<String>)> {
+    if !slurm_available(test) {
+        return None;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path();
+    let sweep = write_sweep(t, text);
+    let s = sweep.to_str().unwrap();
+    run_ok(&[
+        "sweep",
+        "--config",
+        s,
+        "--out",
+        t.join("local").to_str().unwrap(),
+        "-q",
+    ]);
+    let cluster = t.join("cluster");
+    let mut args = vec!["sweep", "--config", s, "--out", cluster.to_str().unwrap()];
+    args.extend(["--backend", "slurm"]);
+    args.extend(extra);
+    Some((dir, args.into_iter().map(str::to_string).collect()))
+}
+
+/// Runs aurora with `args` and insists that it succeeds.
+fn run_args(args: &[String]) -> Output {
+    run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
 const NAMES: [&str; 4] = [
     "variant=handcoded_seed=1",
     "variant=handcoded_seed=2",
@@ -112,37 +147,15 @@ const NAMES: [&str; 4] = [
 
 #[test]
 fn a_slurm_sweep_writes_the_local_backends_archives() {
-    if !slurm_available("a_slurm_sweep_writes_the_local_backends_archives") {
-        return;
-    }
-    let t = tempfile::tempdir().unwrap();
-    let sweep = write_sweep(
-        t.path(),
+    let Some((t, submit)) = local_sweep_and_submission(
+        "a_slurm_sweep_writes_the_local_backends_archives",
         "seeds = 2\n[base]\ngenerations = 40\n[grid]\nvariant = [\"handcoded\", \"genotype\"]\n",
-    );
+        &["--jobs", "2"],
+    ) else {
+        return;
+    };
     let (local, cluster) = (t.path().join("local"), t.path().join("cluster"));
-    let s = sweep.to_str().unwrap();
-    run_ok(&[
-        "sweep",
-        "--config",
-        s,
-        "--out",
-        local.to_str().unwrap(),
-        "-q",
-    ]);
-    let c = cluster.to_str().unwrap();
-    let submit = [
-        "sweep",
-        "--config",
-        s,
-        "--out",
-        c,
-        "--backend",
-        "slurm",
-        "--jobs",
-        "2",
-    ];
-    let job = job_id(&run_ok(&submit));
+    let job = job_id(&run_args(&submit));
     let script = common::read(&cluster.join("slurm"), "sweep.sbatch");
     assert!(script.contains("\n#SBATCH --array=0-3%2\n"), "{script}");
     wait_until("the array job finishes", Duration::from_secs(180), || {
@@ -158,7 +171,7 @@ fn a_slurm_sweep_writes_the_local_backends_archives() {
         assert_eq!(archive(&cluster, name), archive(&local, name), "{name}");
     }
     // Everything is complete: submitting again submits nothing.
-    let again = run_ok(&submit);
+    let again = run_args(&submit);
     assert!(
         String::from_utf8_lossy(&again.stdout).contains("nothing to submit"),
         "{again:?}"
@@ -167,36 +180,17 @@ fn a_slurm_sweep_writes_the_local_backends_archives() {
 
 #[test]
 fn tasks_stopped_by_sigterm_resume_to_the_uninterrupted_archives() {
-    if !slurm_available("tasks_stopped_by_sigterm_resume_to_the_uninterrupted_archives") {
-        return;
-    }
-    let t = tempfile::tempdir().unwrap();
     // Long enough to be caught mid-run: several seconds a run.
-    let sweep = write_sweep(t.path(), "seeds = 2\n[base]\ngenerations = 8000\n");
-    let s = sweep.to_str().unwrap();
+    let Some((t, submit)) = local_sweep_and_submission(
+        "tasks_stopped_by_sigterm_resume_to_the_uninterrupted_archives",
+        "seeds = 2\n[base]\ngenerations = 8000\n",
+        &["--checkpoint-every", "50"],
+    ) else {
+        return;
+    };
     let names = ["seed=1", "seed=2"];
-    let local = t.path().join("local");
-    run_ok(&[
-        "sweep",
-        "--config",
-        s,
-        "--out",
-        local.to_str().unwrap(),
-        "-q",
-    ]);
-    let cluster = t.path().join("cluster");
-    let submit = [
-        "sweep",
-        "--config",
-        s,
-        "--out",
-        cluster.to_str().unwrap(),
-        "--backend",
-        "slurm",
-        "--checkpoint-every",
-        "50",
-    ];
-    let job = job_id(&run_ok(&submit));
+    let (local, cluster) = (t.path().join("local"), t.path().join("cluster"));
+    let job = job_id(&run_args(&submit));
     let runs = cluster.join("runs");
     wait_until(
         "both runs write a checkpoint after generation 100",
@@ -248,7 +242,7 @@ fn tasks_stopped_by_sigterm_resume_to_the_uninterrupted_archives() {
         || status(&cluster).1[0].ends_with("  complete"),
     );
     // Submitting the sweep again runs only the run still missing.
-    let again = run_ok(&submit);
+    let again = run_args(&submit);
     assert!(
         String::from_utf8_lossy(&again.stdout).contains(": 1 of 2 runs as array tasks 1\n"),
         "{again:?}"
