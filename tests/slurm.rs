@@ -365,6 +365,18 @@ fn bad_slurm_submissions_are_refused_in_one_line_and_submit_nothing() {
         "{printed:?}"
     );
     assert!(script.exists() && !recording.join("calls").exists());
+    // The script runs its task where PBS Pro would (`qsub -J`: the index in PBS_ARRAY_INDEX,
+    // the #SBATCH lines comments).
+    let cache = Path::new(env!("CARGO_TARGET_TMPDIR")).join("aurora-cache");
+    let pbs = Command::new("bash")
+        .arg(&script)
+        .env_remove("SLURM_ARRAY_TASK_ID")
+        .env("PBS_ARRAY_INDEX", "0")
+        .env("AURORA_CACHE_DIR", cache)
+        .output()
+        .unwrap();
+    assert!(pbs.status.success(), "{pbs:?}");
+    assert!(dry.join("runs").join("run").join("archive.csv").exists());
     // Status and task on a folder without a sweep, and a task index beyond the sweep.
     let err = refused(&["sweep", "status", empty.to_str().unwrap()], &empty);
     assert!(err.contains("holds no sweep"), "{err}");

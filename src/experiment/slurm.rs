@@ -81,7 +81,9 @@ fn quoted(path: &Path) -> String {
 }
 
 impl JobArray {
-    /// The job script: `#SBATCH` lines, then the one command each task runs.
+    /// The job script: `#SBATCH` lines, then the one command each task runs. The index
+    /// falls back on PBS Pro's and Torque's array variables, so that the same script runs
+    /// under `qsub -J` (or `-t`), which reads `#SBATCH` lines as comments.
     pub fn script(&self) -> String {
         let slurm_dir = self.out.join("slurm");
         let name = self
@@ -109,7 +111,7 @@ impl JobArray {
         ];
         lines.extend(self.sbatch_args.iter().map(|a| format!("#SBATCH {a}")));
         let mut command = format!(
-            "exec {} sweep task {} --index \"${{SLURM_ARRAY_TASK_ID:-$PBS_ARRAY_INDEX}}\" --threads {} --checkpoint-every {}",
+            "exec {} sweep task {} --index \"${{SLURM_ARRAY_TASK_ID:-${{PBS_ARRAY_INDEX:-$PBS_ARRAYID}}}}\" --threads {} --checkpoint-every {}",
             quoted(&self.exe),
             quoted(&self.out),
             self.threads,
@@ -261,7 +263,7 @@ mod tests {
         );
         assert_eq!(
             *lines.last().unwrap(),
-            "exec '/home/me/bin/aurora' sweep task '/shared/sweeps/s1' --index \"${SLURM_ARRAY_TASK_ID:-$PBS_ARRAY_INDEX}\" --threads 4 --checkpoint-every 50"
+            "exec '/home/me/bin/aurora' sweep task '/shared/sweeps/s1' --index \"${SLURM_ARRAY_TASK_ID:-${PBS_ARRAY_INDEX:-$PBS_ARRAYID}}\" --threads 4 --checkpoint-every 50"
         );
         let mut other = array(vec![2, 5], 0);
         other.keep_checkpoints = true;
