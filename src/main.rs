@@ -578,8 +578,16 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
         }) => {
             let sweep = read_sweep_dir(&dir)?;
             install_interrupt_handler()?;
-            if sweep.execute_one(&dir, index, &exec.options())?.is_none() {
-                println!("run {index} is already complete; nothing to do");
+            slurm::watch_time_limit()?;
+            match sweep.execute_one(&dir, index, &exec.options()) {
+                Ok(Some(_)) => {}
+                Ok(None) => println!("run {index} is already complete; nothing to do"),
+                Err(e) if e.is::<Interrupted>() && slurm::time_limit_near() => {
+                    eprintln!("{e}");
+                    slurm::requeue_self()?;
+                    return Ok(ExitCode::from(130));
+                }
+                Err(e) => return Err(e),
             }
         }
         Command::Sweep(args) => {

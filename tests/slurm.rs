@@ -45,14 +45,20 @@ fn slurm(program: &str, args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
-/// Whether Slurm has no task of `job` left pending or running.
-fn job_done(job: &str) -> bool {
+/// The states of the tasks of `job` (a job, an array or one of its tasks) that Slurm has
+/// pending or running, one a line.
+fn task_states(job: &str) -> String {
     let out = Command::new("squeue")
-        .args(["-h", "-j", job, "-o", "%i %T"])
+        .args(["-h", "-j", job, "-o", "%T"])
         .output()
         .unwrap();
     // Once Slurm forgets a finished job, squeue refuses its id.
-    !out.status.success() || out.stdout.iter().all(u8::is_ascii_whitespace)
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+/// Whether Slurm has no task of `job` left pending or running.
+fn job_done(job: &str) -> bool {
+    task_states(job).is_empty()
 }
 
 /// The job id from `aurora sweep --backend slurm`'s first line, `submitted job N: …`.
@@ -207,31 +213,40 @@ fn tasks_stopped_by_sigterm_resume_to_the_uninterrupted_archives() {
         lines[..2].iter().all(|l| l.contains("  running (pid ")),
         "{lines:?}"
     );
-    // The warning Slurm sends before a time limit, or a preemption's: to the batch step,
-    // which is the aurora process itself.
-    slurm("scancel", &["--signal=TERM", "--batch", &job]);
-    wait_until("the stopped tasks end", Duration::from_secs(60), || {
-        job_done(&job)
-    });
+    // Signals go to the batch step, which is the aurora process itself. Task 0 gets the
+    // warning Slurm sends before a time limit (SIGUSR1): it stops and requeues itself. Task 1
+    // gets SIGTERM, a preemption's or a user's: it stops, and stays stopped.
+    let (task0, task1) = (format!("{job}_0"), format!("{job}_1"));
+    slurm("scancel", &["--signal=USR1", "--batch", &task0]);
+    slurm("scancel", &["--signal=TERM", "--batch", &task1]);
+    wait_until(
+        "task 1 ends and task 0 waits in the queue again",
+        Duration::from_secs(60),
+        || job_done(&task1) && task_states(&task0) == "PENDING",
+    );
+    let logs = cluster.join("slurm").join("logs");
+    let log0 = common::read(&logs, "0.out");
+    assert!(
+        log0.contains("\ninterrupted after generation")
+            && log0.contains(&format!("\ntime limit near: requeueing job {task0}, ")),
+        "{log0}"
+    );
+    let log1 = last_line(&logs.join("1.out"));
+    assert!(
+        log1.starts_with("interrupted after generation"),
+        "task 1 was not stopped mid-run: {log1}"
+    );
     let (code, lines) = status(&cluster);
     assert_eq!(code, Some(1), "{lines:?}");
     for (i, name) in names.iter().enumerate() {
-        let log = last_line(&cluster.join("slurm").join("logs").join(format!("{i}.out")));
-        assert!(
-            log.starts_with("interrupted after generation"),
-            "{name} was not stopped mid-run: {log}"
-        );
         let g = newest_checkpoint(&runs.join(name)).unwrap();
         assert!(
-            lines[i].ends_with(&format!("  stopped at generation {g}")),
+            lines[i].contains(&format!("  stopped at generation {g}")),
             "{lines:?}"
         );
         assert!(!runs.join(name).join("archive.csv").exists());
     }
-    // Task 0 requeued (as a preemption would; Slurm delays a requeued task by two
-    // minutes, so it is made eligible now) resumes its run.
-    let task0 = format!("{job}_0");
-    slurm("scontrol", &["requeue", &task0]);
+    // Slurm holds a requeued task back for two minutes: it is made eligible now.
     slurm(
         "scontrol",
         &["update", &format!("JobId={task0}"), "StartTime=now"],

@@ -3,23 +3,77 @@
 //! Each array task runs `aurora sweep task DIR --index I`, which starts, resumes or skips run
 //! I of the sweep written into DIR, so the run directory's checkpoints, resume and lock make
 //! the cluster's failures harmless: a preempted, killed or requeued task resumes from its
-//! last checkpoint, and submitting the sweep again runs only what is missing. The script
-//! asks Slurm for SIGTERM [`WARNING_SECONDS`] before the time limit, which makes a run
-//! write a checkpoint and exit; its task is requeueable (`--requeue`).
+//! last checkpoint, and submitting the sweep again runs only what is missing.
+//!
+//! Two signals stop a run after its current generation, with a checkpoint. SIGTERM is a
+//! preemption (Slurm requeues the task itself, `--requeue`) or a user's `scancel`, which must
+//! stick. SIGUSR1 is the warning the script asks for [`WARNING_SECONDS`] before the time
+//! limit (`--signal=B:USR1@…`): the task then requeues itself, and resumes when Slurm starts
+//! it again.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 
 use super::config::one_line;
 use super::output::atomic_write;
+use super::STOP;
 use crate::UsageError;
 
-/// Seconds before its time limit at which a task is sent SIGTERM (`--signal=B:TERM@…`):
-/// enough for the generation under way, a training included, and its checkpoint. Slurm
-/// sends it up to a minute late.
+/// Seconds before its time limit at which a task is warned (SIGUSR1): enough for the
+/// generation under way, a training included, and its checkpoint. Slurm sends it up to a
+/// minute early.
 pub const WARNING_SECONDS: u64 = 300;
+
+/// Set by the time-limit warning.
+static TIME_LIMIT_NEAR: AtomicBool = AtomicBool::new(false);
+
+/// Routes the time-limit warning (SIGUSR1) to [`STOP`], and remembers it for
+/// [`requeue_self`].
+pub fn watch_time_limit() -> Result<()> {
+    for flag in [&STOP, &TIME_LIMIT_NEAR] {
+        signal_hook::flag::register(signal_hook::consts::SIGUSR1, flag)
+            .context("cannot install the SIGUSR1 handler")?;
+    }
+    Ok(())
+}
+
+/// Whether the time-limit warning has come.
+pub fn time_limit_near() -> bool {
+    TIME_LIMIT_NEAR.load(Ordering::SeqCst)
+}
+
+/// Puts this array task back in Slurm's queue (`scontrol requeue JOB_TASK`) once its
+/// run has stopped for the time limit, saying so on stderr (the task's log).
+pub fn requeue_self() -> Result<()> {
+    let var = |name| std::env::var(name).ok();
+    // An array task by its array's id and its index (`12_3`), as squeue shows it.
+    let job = match (var("SLURM_ARRAY_JOB_ID"), var("SLURM_ARRAY_TASK_ID")) {
+        (Some(array), Some(task)) => format!("{array}_{task}"),
+        _ => match var("SLURM_JOB_ID") {
+            Some(job) => job,
+            None => {
+                eprintln!("not a Slurm job, so not requeued: submit the sweep again to continue");
+                return Ok(());
+            }
+        },
+    };
+    // Printed first: the requeue ends this process.
+    eprintln!("time limit near: requeueing job {job}, which resumes the run when it starts again");
+    let out = Command::new("scontrol")
+        .args(["requeue", &job])
+        .output()
+        .context("cannot run scontrol to requeue the task; submit the sweep again to continue")?;
+    anyhow::ensure!(
+        out.status.success(),
+        "scontrol requeue {job} failed ({}): {}; submit the sweep again to continue",
+        out.status,
+        one_line(String::from_utf8_lossy(&out.stderr).trim())
+    );
+    Ok(())
+}
 
 /// The job script of the sweep in `out`.
 pub fn script_path(out: &Path) -> PathBuf {
@@ -107,7 +161,7 @@ impl JobArray {
             format!("#SBATCH --output={}", slurm_dir.join("logs").join("%a.out").display()),
             "#SBATCH --open-mode=append".into(),
             "#SBATCH --requeue".into(),
-            format!("#SBATCH --signal=B:TERM@{WARNING_SECONDS}"),
+            format!("#SBATCH --signal=B:USR1@{WARNING_SECONDS}"),
         ];
         lines.extend(self.sbatch_args.iter().map(|a| format!("#SBATCH {a}")));
         let mut command = format!(
@@ -255,7 +309,7 @@ mod tests {
                 "--output=/shared/sweeps/s1/slurm/logs/%a.out",
                 "--open-mode=append",
                 "--requeue",
-                "--signal=B:TERM@300",
+                "--signal=B:USR1@300",
                 // Passed through last, so that they can override the ones above.
                 "--partition=short",
                 "--time=2:00:00",

@@ -390,9 +390,11 @@ pub enum RunState {
     /// A live process holds its lock.
     Running(lock::Holder),
     /// Started, and stopped (a signal, a kill, a time limit) after its newest checkpoint, if
-    /// it has one; `sweep` or a resubmission resumes it from there.
+    /// it has one; `sweep` or a resubmission resumes it from there. `slurm`: Slurm's last
+    /// word in the task's log, when it had the last word (it killed the task).
     Stopped {
         generation: Option<u64>,
+        slurm: Option<String>,
     },
     /// Stopped with an error: the last line of its array task's log.
     Failed(String),
@@ -418,14 +420,12 @@ impl RunState {
                 .find(|l| !l.trim().is_empty())
                 .map(str::to_string)
         });
-        // aurora's own errors, and Slurm's when it killed the task (out of memory, a time
-        // limit reached without the warning's checkpoint).
         match last_line {
-            Some(line) if line.starts_with("error:") || line.starts_with("slurmstepd") => {
-                Ok(Self::Failed(line.trim().to_string()))
-            }
-            _ => Ok(Self::Stopped {
+            Some(line) if line.starts_with("error:") => Ok(Self::Failed(line.trim().to_string())),
+            line => Ok(Self::Stopped {
                 generation: checkpoint::newest_generation(dir)?,
+                // Out of memory, a cancellation, a time limit reached without a checkpoint.
+                slurm: line.filter(|l| l.starts_with("slurmstepd")),
             }),
         }
     }
@@ -437,10 +437,16 @@ impl RunState {
                 Some(who) => format!("running ({who})"),
                 None => "running".into(),
             },
-            Self::Stopped {
-                generation: Some(g),
-            } => format!("stopped at generation {g}"),
-            Self::Stopped { generation: None } => "stopped before its first checkpoint".into(),
+            Self::Stopped { generation, slurm } => {
+                let mut text = match generation {
+                    Some(g) => format!("stopped at generation {g}"),
+                    None => "stopped before its first checkpoint".into(),
+                };
+                if let Some(line) = slurm {
+                    text += &format!(" ({})", line.trim());
+                }
+                text
+            }
             Self::Failed(line) => format!("failed: {line}"),
             Self::NotStarted => "not started".into(),
         }
@@ -546,17 +552,24 @@ mod tests {
         drop(lock);
         assert_eq!(state(), RunState::NotStarted);
         std::fs::write(dir.join("config.toml"), "").unwrap();
-        assert_eq!(state(), RunState::Stopped { generation: None });
+        assert_eq!(state().describe(), "stopped before its first checkpoint");
         std::fs::create_dir(dir.join("checkpoints")).unwrap();
         std::fs::write(dir.join("checkpoints").join("g00000040.ckpt"), "").unwrap();
         std::fs::write(&log, "run 0: x\ninterrupted after generation 40; …\n").unwrap();
+        assert_eq!(state().describe(), "stopped at generation 40");
+        let killed = "slurmstepd: error: Detected 1 oom_kill event in StepId=7.batch.";
+        std::fs::write(&log, format!("run 0: x\n{killed}\n")).unwrap();
         assert_eq!(
             state(),
             RunState::Stopped {
-                generation: Some(40)
+                generation: Some(40),
+                slurm: Some(killed.into())
             }
         );
-        assert_eq!(state().describe(), "stopped at generation 40");
+        assert_eq!(
+            state().describe(),
+            format!("stopped at generation 40 ({killed})")
+        );
         std::fs::write(&log, "run 0: x\nerror: cannot write x: disk full\n\n").unwrap();
         assert_eq!(
             state(),
