@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
 
 use aurora::archive::threshold::ThresholdRule;
@@ -473,70 +473,6 @@ fn read_sweep_dir(dir: &Path) -> Result<Sweep> {
     Ok(Sweep::read(&file)?)
 }
 
-/// `aurora sweep --backend slurm`: writes the sweep and its job script into `out` and
-/// submits one array task per run that is neither complete nor running.
-fn submit_to_slurm(sweep: &Sweep, config: &Path, out: &Path, args: &SweepArgs) -> Result<()> {
-    let out = std::path::absolute(out)
-        .map_err(|e| UsageError(format!("--out {}: {e}", out.display())))?;
-    slurm::check_inputs(&out, &args.sbatch_args)?;
-    // Refused before anything is written.
-    let sbatch = if args.dry_run {
-        None
-    } else {
-        Some(slurm::find_sbatch()?)
-    };
-    sweep.check_folder(&out)?;
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    atomic_write(&out.join("sweep.toml"), &std::fs::read(config)?)?;
-    let states = sweep::states(sweep, &out)?;
-    let indices: Vec<usize> = (0..states.len())
-        .filter(|&i| !matches!(states[i], RunState::Complete | RunState::Running(_)))
-        .collect();
-    if indices.is_empty() {
-        println!(
-            "all {} runs are complete or running; nothing to submit (`aurora sweep status {}`)",
-            states.len(),
-            out.display()
-        );
-        return Ok(());
-    }
-    let array = slurm::JobArray {
-        out: out.clone(),
-        exe: std::env::current_exe().context("cannot locate the aurora binary")?,
-        indices,
-        jobs: args.jobs,
-        threads: args.exec.threads.max(1),
-        checkpoint_every: args.exec.checkpoint_every,
-        keep_checkpoints: args.exec.keep_checkpoints,
-        figures: !args.exec.no_figures,
-        sbatch_args: args.sbatch_args.clone(),
-    };
-    let script = array.write()?;
-    let tasks = format!(
-        "{} of {} runs as array tasks {}",
-        array.indices.len(),
-        states.len(),
-        slurm::array_spec(&array.indices, array.jobs)
-    );
-    let Some(sbatch) = sbatch else {
-        println!(
-            "{tasks} written to {}; submit them with: sbatch --parsable {}",
-            script.display(),
-            script.display()
-        );
-        return Ok(());
-    };
-    let job = slurm::submit(&sbatch, &script)?;
-    println!("submitted job {job}: {tasks}");
-    println!(
-        "watch it with `squeue -j {job}` and `aurora sweep status {}`; logs in {}; \
-         the same command again submits only what is missing",
-        out.display(),
-        out.join("slurm").join("logs").display()
-    );
-    Ok(())
-}
-
 fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Run(args) => {
@@ -595,7 +531,20 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             let out = args.out.clone().expect("clap requires --out");
             let sweep = Sweep::read(&config)?;
             if let Backend::Slurm = args.backend {
-                return submit_to_slurm(&sweep, &config, &out, &args).map(|()| ExitCode::SUCCESS);
+                let settings = slurm::TaskSettings {
+                    jobs: args.jobs,
+                    // A local sweep runs each run on one thread too.
+                    threads: args.exec.threads.max(1),
+                    checkpoint_every: args.exec.checkpoint_every,
+                    keep_checkpoints: args.exec.keep_checkpoints,
+                    figures: !args.exec.no_figures,
+                    sbatch_args: args.sbatch_args,
+                };
+                print!(
+                    "{}",
+                    slurm::submit_sweep(&sweep, &config, &out, settings, args.dry_run)?
+                );
+                return Ok(ExitCode::SUCCESS);
             }
             if args.dry_run || !args.sbatch_args.is_empty() {
                 return Err(UsageError(

@@ -19,6 +19,7 @@ use anyhow::{Context, Result};
 
 use super::config::one_line;
 use super::output::atomic_write;
+use super::sweep::{states, RunState, Sweep};
 use super::STOP;
 use crate::UsageError;
 
@@ -85,15 +86,9 @@ pub fn task_log(out: &Path, index: usize) -> PathBuf {
     out.join("slurm").join("logs").join(format!("{index}.out"))
 }
 
-/// A job array over some runs of a sweep, and how each task runs.
+/// How the tasks of a sweep's job array run: what `aurora sweep --backend slurm` was given.
 #[derive(Clone, Debug)]
-pub struct JobArray {
-    /// The sweep folder, absolute (the tasks may start anywhere).
-    pub out: PathBuf,
-    /// The `aurora` binary the tasks run, absolute.
-    pub exe: PathBuf,
-    /// The runs to submit (their indices in the sweep), ascending.
-    pub indices: Vec<usize>,
+pub struct TaskSettings {
     /// Tasks running at once; 0: as many as Slurm allows.
     pub jobs: usize,
     /// Evaluation threads per run, and the CPUs each task asks for.
@@ -103,6 +98,18 @@ pub struct JobArray {
     pub figures: bool,
     /// sbatch options passed through (partition, account, time, memory …).
     pub sbatch_args: Vec<String>,
+}
+
+/// A job array over some runs of a sweep.
+#[derive(Clone, Debug)]
+pub struct JobArray {
+    /// The sweep folder, absolute (the tasks may start anywhere).
+    pub out: PathBuf,
+    /// The `aurora` binary the tasks run, absolute.
+    pub exe: PathBuf,
+    /// The runs to submit (their indices in the sweep), ascending.
+    pub indices: Vec<usize>,
+    pub settings: TaskSettings,
 }
 
 /// Slurm's array syntax for ascending indices, runs of consecutive ones as ranges, with
@@ -154,27 +161,31 @@ impl JobArray {
             "# Written by `aurora sweep --backend slurm`; each task starts, resumes or skips its run,".into(),
             "# so submitting this again (or requeueing a task) finishes only what is missing.".into(),
             format!("#SBATCH --job-name=aurora-{name}"),
-            format!("#SBATCH --array={}", array_spec(&self.indices, self.jobs)),
+            format!(
+                "#SBATCH --array={}",
+                array_spec(&self.indices, self.settings.jobs)
+            ),
             "#SBATCH --ntasks=1".into(),
-            format!("#SBATCH --cpus-per-task={}", self.threads),
+            format!("#SBATCH --cpus-per-task={}", self.settings.threads),
             format!("#SBATCH --chdir={}", self.out.display()),
             format!("#SBATCH --output={}", slurm_dir.join("logs").join("%a.out").display()),
             "#SBATCH --open-mode=append".into(),
             "#SBATCH --requeue".into(),
             format!("#SBATCH --signal=B:USR1@{WARNING_SECONDS}"),
         ];
-        lines.extend(self.sbatch_args.iter().map(|a| format!("#SBATCH {a}")));
+        let settings = &self.settings;
+        lines.extend(settings.sbatch_args.iter().map(|a| format!("#SBATCH {a}")));
         let mut command = format!(
             "exec {} sweep task {} --index \"${{SLURM_ARRAY_TASK_ID:-${{PBS_ARRAY_INDEX:-$PBS_ARRAYID}}}}\" --threads {} --checkpoint-every {}",
             quoted(&self.exe),
             quoted(&self.out),
-            self.threads,
-            self.checkpoint_every
+            settings.threads,
+            settings.checkpoint_every
         );
-        if self.keep_checkpoints {
+        if settings.keep_checkpoints {
             command += " --keep-checkpoints";
         }
-        if !self.figures {
+        if !settings.figures {
             command += " --no-figures";
         }
         lines.push(command);
@@ -216,7 +227,7 @@ pub fn check_inputs(out: &Path, sbatch_args: &[String]) -> Result<(), UsageError
 }
 
 /// `sbatch` on PATH, or the one-line error that says it is missing.
-pub fn find_sbatch() -> Result<PathBuf, UsageError> {
+fn find_sbatch() -> Result<PathBuf, UsageError> {
     std::env::var_os("PATH")
         .iter()
         .flat_map(std::env::split_paths)
@@ -232,7 +243,7 @@ pub fn find_sbatch() -> Result<PathBuf, UsageError> {
 
 /// Submits the script with `sbatch --parsable` and returns the job id; a failing sbatch is
 /// reported with its own message.
-pub fn submit(sbatch: &Path, script: &Path) -> Result<String> {
+fn submit(sbatch: &Path, script: &Path) -> Result<String> {
     let output = Command::new(sbatch)
         .arg("--parsable")
         .arg(script)
@@ -263,6 +274,64 @@ pub fn submit(sbatch: &Path, script: &Path) -> Result<String> {
     Ok(id.to_string())
 }
 
+/// `aurora sweep --backend slurm`: writes the sweep file into `out` (as the local backend
+/// does) and the job script of the runs neither complete nor running, and submits it
+/// unless `dry_run`. Refuses, before writing anything, a folder with other settings and a
+/// missing sbatch. Returns what to tell the user.
+pub fn submit_sweep(
+    sweep: &Sweep,
+    sweep_file: &Path,
+    out: &Path,
+    settings: TaskSettings,
+    dry_run: bool,
+) -> Result<String> {
+    let out = std::path::absolute(out)
+        .map_err(|e| UsageError(format!("--out {}: {e}", out.display())))?;
+    check_inputs(&out, &settings.sbatch_args)?;
+    let sbatch = if dry_run { None } else { Some(find_sbatch()?) };
+    sweep.check_folder(&out)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    atomic_write(&out.join("sweep.toml"), &std::fs::read(sweep_file)?)?;
+    let runs = states(sweep, &out)?;
+    let indices: Vec<usize> = (0..runs.len())
+        .filter(|&i| !matches!(runs[i], RunState::Complete | RunState::Running(_)))
+        .collect();
+    if indices.is_empty() {
+        return Ok(format!(
+            "all {} runs are complete or running; nothing to submit (`aurora sweep status {}`)\n",
+            runs.len(),
+            out.display()
+        ));
+    }
+    let array = JobArray {
+        out: out.clone(),
+        exe: std::env::current_exe().context("cannot locate the aurora binary")?,
+        indices,
+        settings,
+    };
+    let script = array.write()?;
+    let tasks = format!(
+        "{} of {} runs as array tasks {}",
+        array.indices.len(),
+        runs.len(),
+        array_spec(&array.indices, array.settings.jobs)
+    );
+    let Some(sbatch) = sbatch else {
+        return Ok(format!(
+            "{tasks} written to {}; submit them with: sbatch --parsable {}\n",
+            script.display(),
+            script.display()
+        ));
+    };
+    let job = submit(&sbatch, &script)?;
+    Ok(format!(
+        "submitted job {job}: {tasks}\nwatch it with `squeue -j {job}` and `aurora sweep status {}`; \
+         logs in {}; the same command again submits only what is missing\n",
+        out.display(),
+        out.join("slurm").join("logs").display()
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -272,12 +341,14 @@ mod tests {
             out: PathBuf::from("/shared/sweeps/s1"),
             exe: PathBuf::from("/home/me/bin/aurora"),
             indices,
-            jobs,
-            threads: 4,
-            checkpoint_every: 50,
-            keep_checkpoints: false,
-            figures: true,
-            sbatch_args: vec!["--partition=short".into(), "--time=2:00:00".into()],
+            settings: TaskSettings {
+                jobs,
+                threads: 4,
+                checkpoint_every: 50,
+                keep_checkpoints: false,
+                figures: true,
+                sbatch_args: vec!["--partition=short".into(), "--time=2:00:00".into()],
+            },
         }
     }
 
@@ -320,8 +391,8 @@ mod tests {
             "exec '/home/me/bin/aurora' sweep task '/shared/sweeps/s1' --index \"${SLURM_ARRAY_TASK_ID:-${PBS_ARRAY_INDEX:-$PBS_ARRAYID}}\" --threads 4 --checkpoint-every 50"
         );
         let mut other = array(vec![2, 5], 0);
-        other.keep_checkpoints = true;
-        other.figures = false;
+        other.settings.keep_checkpoints = true;
+        other.settings.figures = false;
         other.exe = PathBuf::from("/opt/it's/aurora");
         let script = other.script();
         assert!(script.contains("#SBATCH --array=2,5\n"), "{script}");
