@@ -185,10 +185,10 @@ fn a_slurm_sweep_writes_the_local_backends_archives() {
 }
 
 #[test]
-fn tasks_stopped_by_sigterm_resume_to_the_uninterrupted_archives() {
+fn tasks_stopped_by_a_signal_resume_to_the_uninterrupted_archives() {
     // Long enough to be caught mid-run: several seconds a run.
     let Some((t, submit)) = local_sweep_and_submission(
-        "tasks_stopped_by_sigterm_resume_to_the_uninterrupted_archives",
+        "tasks_stopped_by_a_signal_resume_to_the_uninterrupted_archives",
         "seeds = 2\n[base]\ngenerations = 8000\n",
         &["--checkpoint-every", "50"],
     ) else {
