@@ -2,7 +2,7 @@
 # A single-node Slurm cluster on this machine, for the tests of `aurora sweep --backend slurm`.
 #
 #   .ci/slurm.sh start   install Slurm and munge from Debian's packages if sbatch is missing,
-#                        start munged, slurmctld and slurmd, and wait until the node is idle
+#                        start munged, slurmctld and slurmd, and wait until the node is up
 #   .ci/slurm.sh stop    stop the daemons this script started
 #
 # Runs as root. Everything it writes lives under $AURORA_SLURM_DIR (/var/tmp/aurora-slurm),
@@ -31,8 +31,9 @@ wait_for() {
 	done
 }
 
-node_idle() {
-	[[ $(sinfo -h -N -o %T 2>/dev/null) == idle ]]
+# The node answers and takes jobs (a job left running from before makes it mixed or allocated).
+node_up() {
+	[[ $(sinfo -h -N -o %T 2>/dev/null) =~ ^(idle|mixed|allocated|completing)$ ]]
 }
 
 # Whether the process in pid file $1 is alive.
@@ -53,7 +54,7 @@ start() {
 	fi
 	if alive "$state/run/slurmctld.pid" && alive "$state/run/slurmd.pid"; then
 		echo "Slurm is already running (started by this script)"
-		wait_for 60 node_idle || die "the node is not idle: $(sinfo -N 2>&1 | tail -n +2)"
+		wait_for 60 node_up || die "the node is not up: $(sinfo -N 2>&1 | tail -n +2)"
 		return
 	fi
 	stop_daemons
@@ -118,7 +119,7 @@ PartitionName=debug Nodes=$host Default=YES MaxTime=INFINITE State=UP
 EOF
 	slurmctld -i || die "slurmctld did not start: $(tail -n 3 "$state/log/slurmctld.log")"
 	slurmd || die "slurmd did not start: $(tail -n 3 "$state/log/slurmd.log")"
-	wait_for 60 node_idle || die "the node did not become idle within 60 s: $(sinfo -N 2>&1 | tail -n +2); see $state/log"
+	wait_for 60 node_up || die "the node did not come up within 60 s: $(sinfo -N 2>&1 | tail -n +2); see $state/log"
 	echo "Slurm $(sinfo -V | cut -d' ' -f2) is up: node $host, $cpus CPUs, partition debug"
 }
 

@@ -4,6 +4,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 mod common;
@@ -109,17 +110,26 @@ fn last_line(path: &Path) -> String {
     text.lines().last().unwrap_or_default().to_string()
 }
 
-/// For `test`, unless Slurm is missing: writes the sweep `text` into a new folder T, runs it
-/// on local threads into `T/local`, and returns T and the arguments that submit it to Slurm
-/// into `T/cluster` with the options `extra`.
-fn local_sweep_and_submission(
-    test: &str,
-    text: &str,
-    extra: &[&str],
-) -> Option<(tempfile::TempDir, Vec<String>)> {
+/// Held by a test while it uses the cluster: one test at a time, so that each test's tasks
+/// start when it expects them to (the single node has few cores).
+static CLUSTER: Mutex<()> = Mutex::new(());
+
+/// A test's hold on the cluster, a folder T holding the sweep `text` run on local threads
+/// into `T/local`, and the arguments that submit it to Slurm into `T/cluster` with the
+/// options `extra`.
+struct ClusterTest {
+    _turn: MutexGuard<'static, ()>,
+    dir: tempfile::TempDir,
+    submit: Vec<String>,
+}
+
+/// The set-up of `test`, or `None` when Slurm is missing.
+fn local_sweep_and_submission(test: &str, text: &str, extra: &[&str]) -> Option<ClusterTest> {
     if !slurm_available(test) {
         return None;
     }
+    // A test that failed while holding it leaves the cluster as usable as before.
+    let turn = CLUSTER.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let t = dir.path();
     let sweep = write_sweep(t, text);
@@ -136,7 +146,11 @@ fn local_sweep_and_submission(
     let mut args = vec!["sweep", "--config", s, "--out", cluster.to_str().unwrap()];
     args.extend(["--backend", "slurm"]);
     args.extend(extra);
-    Some((dir, args.into_iter().map(str::to_string).collect()))
+    Some(ClusterTest {
+        _turn: turn,
+        dir,
+        submit: args.into_iter().map(str::to_string).collect(),
+    })
 }
 
 /// Runs aurora with `args` and insists that it succeeds.
@@ -153,11 +167,16 @@ const NAMES: [&str; 4] = [
 
 #[test]
 fn a_slurm_sweep_writes_the_local_backends_archives() {
-    let Some((t, submit)) = local_sweep_and_submission(
+    let Some(ClusterTest {
+        _turn,
+        dir: t,
+        submit,
+    }) = local_sweep_and_submission(
         "a_slurm_sweep_writes_the_local_backends_archives",
         "seeds = 2\n[base]\ngenerations = 40\n[grid]\nvariant = [\"handcoded\", \"genotype\"]\n",
         &["--jobs", "2"],
-    ) else {
+    )
+    else {
         return;
     };
     let (local, cluster) = (t.path().join("local"), t.path().join("cluster"));
@@ -187,11 +206,16 @@ fn a_slurm_sweep_writes_the_local_backends_archives() {
 #[test]
 fn tasks_stopped_by_a_signal_resume_to_the_uninterrupted_archives() {
     // Long enough to be caught mid-run: several seconds a run.
-    let Some((t, submit)) = local_sweep_and_submission(
+    let Some(ClusterTest {
+        _turn,
+        dir: t,
+        submit,
+    }) = local_sweep_and_submission(
         "tasks_stopped_by_a_signal_resume_to_the_uninterrupted_archives",
         "seeds = 2\n[base]\ngenerations = 8000\n",
         &["--checkpoint-every", "50"],
-    ) else {
+    )
+    else {
         return;
     };
     let names = ["seed=1", "seed=2"];
