@@ -77,7 +77,7 @@ pub fn requeue_self() -> Result<()> {
 }
 
 /// The job script of the sweep in `out`.
-pub fn script_path(out: &Path) -> PathBuf {
+fn script_path(out: &Path) -> PathBuf {
     out.join("slurm").join("sweep.sbatch")
 }
 
@@ -102,19 +102,19 @@ pub struct TaskSettings {
 
 /// A job array over some runs of a sweep.
 #[derive(Clone, Debug)]
-pub struct JobArray {
+struct JobArray {
     /// The sweep folder, absolute (the tasks may start anywhere).
-    pub out: PathBuf,
+    out: PathBuf,
     /// The `aurora` binary the tasks run, absolute.
-    pub exe: PathBuf,
+    exe: PathBuf,
     /// The runs to submit (their indices in the sweep), ascending.
-    pub indices: Vec<usize>,
-    pub settings: TaskSettings,
+    indices: Vec<usize>,
+    settings: TaskSettings,
 }
 
 /// Slurm's array syntax for ascending indices, runs of consecutive ones as ranges, with
 /// `%jobs` when the concurrency is limited: `0-3%2`, `1,4-6`.
-pub fn array_spec(indices: &[usize], jobs: usize) -> String {
+fn array_spec(indices: &[usize], jobs: usize) -> String {
     let mut parts = Vec::new();
     let mut i = 0;
     while i < indices.len() {
@@ -145,7 +145,7 @@ impl JobArray {
     /// The job script: `#SBATCH` lines, then the one command each task runs. The index
     /// falls back on PBS Pro's and Torque's array variables, so that the same script runs
     /// under `qsub -J` (or `-t`), which reads `#SBATCH` lines as comments.
-    pub fn script(&self) -> String {
+    fn script(&self) -> String {
         let slurm_dir = self.out.join("slurm");
         let name = self
             .out
@@ -193,7 +193,7 @@ impl JobArray {
     }
 
     /// Writes the script (and the logs' folder) and returns its path.
-    pub fn write(&self) -> Result<PathBuf> {
+    fn write(&self) -> Result<PathBuf> {
         let logs = self.out.join("slurm").join("logs");
         std::fs::create_dir_all(&logs)
             .with_context(|| format!("cannot create {}", logs.display()))?;
@@ -206,7 +206,7 @@ impl JobArray {
 /// Refuses what cannot go into an `#SBATCH` line: a sweep folder whose path holds
 /// whitespace, quotes or `%` (Slurm's file-name patterns), and pass-through arguments that
 /// are not options.
-pub fn check_inputs(out: &Path, sbatch_args: &[String]) -> Result<(), UsageError> {
+fn check_inputs(out: &Path, sbatch_args: &[String]) -> Result<(), UsageError> {
     let text = out.display().to_string();
     if text
         .chars()

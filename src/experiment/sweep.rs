@@ -1,6 +1,7 @@
 //! Sweeps: a grid of settings crossed with seeds, one run directory each, run several at a
-//! time; a stopped sweep continues where it stopped. `aurora reproduce` is a sweep over the
-//! thesis's variants.
+//! time here (or one array task each on a cluster, `super::slurm`); a stopped sweep continues
+//! where it stopped, and [`RunState`] says where each run stands. `aurora reproduce` is a
+//! sweep over the thesis's variants.
 //!
 //! A sweep file is TOML:
 //!
@@ -411,9 +412,6 @@ impl RunState {
         if let Some(holder) = lock::holder(dir)? {
             return Ok(Self::Running(holder));
         }
-        if !dir.join("config.toml").exists() {
-            return Ok(Self::NotStarted);
-        }
         let last_line = std::fs::read_to_string(log).ok().and_then(|text| {
             text.lines()
                 .rev()
@@ -421,7 +419,9 @@ impl RunState {
                 .map(str::to_string)
         });
         match last_line {
+            // Also before its config is written (an unreadable sweep, a full disk).
             Some(line) if line.starts_with("error:") => Ok(Self::Failed(line.trim().to_string())),
+            _ if !dir.join("config.toml").exists() => Ok(Self::NotStarted),
             line => Ok(Self::Stopped {
                 generation: checkpoint::newest_generation(dir)?,
                 // Out of memory, a cancellation, a time limit reached without a checkpoint.
@@ -545,6 +545,12 @@ mod tests {
         let (dir, log) = (t.path().join("run"), t.path().join("0.out"));
         let state = || RunState::of(&dir, &log).unwrap();
         assert_eq!(state(), RunState::NotStarted);
+        std::fs::write(&log, "run 0: x\nerror: cannot read x.toml\n").unwrap();
+        assert_eq!(
+            state(),
+            RunState::Failed("error: cannot read x.toml".into())
+        );
+        std::fs::remove_file(&log).unwrap();
         std::fs::create_dir(&dir).unwrap();
         let lock = lock::RunLock::acquire(&dir).unwrap();
         assert!(matches!(state(), RunState::Running(h) if h.pid == Some(std::process::id())));
