@@ -195,6 +195,23 @@ fn a_slurm_sweep_writes_the_local_backends_archives() {
     for name in NAMES {
         assert_eq!(archive(&cluster, name), archive(&local, name), "{name}");
     }
+    // `aurora compare` takes the sweep's runs as it takes a local sweep's: one summary row
+    // per variant (variant, encoder, seeds, …), each over its two seeds.
+    let compare = t.path().join("compare");
+    let mut args = vec!["compare", "--out", compare.to_str().unwrap()];
+    let dirs: Vec<PathBuf> = NAMES.iter().map(|n| cluster.join("runs").join(n)).collect();
+    args.extend(dirs.iter().map(|d| d.to_str().unwrap()));
+    run_ok(&args);
+    let summary = common::read(&compare, "summary.csv");
+    let groups: Vec<(&str, &str)> = summary
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let mut cols = l.split(',');
+            Some((cols.next()?, cols.nth(1)?))
+        })
+        .collect();
+    assert_eq!(groups, [("handcoded", "2"), ("genotype", "2")], "{summary}");
     // Everything is complete: submitting again submits nothing.
     let again = run_args(&submit);
     assert!(
