@@ -13,7 +13,8 @@ use aurora::encoder::model::Model;
 use aurora::encoder::EncoderKind;
 use aurora::experiment::bench::{bench, BenchOptions, Suite};
 use aurora::experiment::config::{merge, read_table, Config, Preset, TaskName};
-use aurora::experiment::sweep::Sweep;
+use aurora::experiment::slurm;
+use aurora::experiment::sweep::{self, RunState, Sweep};
 use aurora::experiment::{
     install_interrupt_handler, reference_points, resume, run, Interrupted, RunError, RunOptions,
 };
@@ -44,7 +45,8 @@ enum Command {
     Run(RunArgs),
     /// Continue a stopped or killed run from its last checkpoint.
     Resume(ResumeArgs),
-    /// Run a grid of settings crossed with seeds; a stopped sweep continues where it stopped.
+    /// Run a grid of settings crossed with seeds, here or as a Slurm job array; a stopped
+    /// sweep continues where it stopped.
     Sweep(SweepArgs),
     /// Reproduce the thesis's experiment: every variant for several seeds.
     Reproduce(ReproduceArgs),
@@ -88,18 +90,65 @@ struct ResumeArgs {
 }
 
 #[derive(Args)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true,
+    after_help = "On Slurm: `aurora sweep --config S --out DIR --backend slurm` submits one array task \
+                  per run; `aurora sweep status DIR` shows where each run stands; the same command \
+                  again submits only what is missing."
+)]
 struct SweepArgs {
+    #[command(subcommand)]
+    action: Option<SweepAction>,
     /// Sweep file: `seeds = N`, a [base] table of settings and a [grid] table of lists.
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
+    #[arg(long, value_name = "FILE", required = true)]
+    config: Option<PathBuf>,
     /// Sweep directory; runs go to DIR/runs/<name>.
-    #[arg(long, value_name = "DIR")]
-    out: PathBuf,
-    /// Runs at once [default: one per core].
+    #[arg(long, value_name = "DIR", required = true)]
+    out: Option<PathBuf>,
+    /// Runs at once [default: one per core; slurm: the array's %N limit, none by default].
     #[arg(long, value_name = "N", default_value_t = 0)]
     jobs: usize,
+    /// Where the runs go: threads of this process, or a Slurm job array with one task per
+    /// run (DIR/slurm/sweep.sbatch, submitted with sbatch; --threads is each task's CPUs,
+    /// 1 by default).
+    #[arg(long, value_enum, default_value_t = Backend::Local)]
+    backend: Backend,
+    /// An sbatch option for the job array, as an #SBATCH line (repeatable), e.g.
+    /// --sbatch-arg=--partition=short --sbatch-arg=--time=4:00:00 --sbatch-arg=--mem=2G.
+    #[arg(long = "sbatch-arg", value_name = "OPTION", allow_hyphen_values = true)]
+    sbatch_args: Vec<String>,
+    /// Write the job script and print the sbatch command without submitting (slurm).
+    #[arg(long)]
+    dry_run: bool,
     #[command(flatten)]
     exec: ExecArgs,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Backend {
+    Local,
+    Slurm,
+}
+
+#[derive(Subcommand)]
+enum SweepAction {
+    /// One line per run (complete, running, stopped at generation G, failed, not started)
+    /// and the totals; exit status 0 only when every run is complete.
+    Status {
+        /// The sweep directory (--out of `aurora sweep`).
+        dir: PathBuf,
+    },
+    /// Start, resume or skip one run of the sweep in DIR: what each Slurm array task runs.
+    Task {
+        /// The sweep directory (--out of `aurora sweep`).
+        dir: PathBuf,
+        /// The run's index in the sweep (0-based; the array task id).
+        #[arg(long, value_name = "I")]
+        index: usize,
+        #[command(flatten)]
+        exec: ExecArgs,
+    },
 }
 
 #[derive(Args)]
@@ -409,7 +458,7 @@ fn main() -> ExitCode {
         Command::Plot(_) | Command::Compare(_) | Command::Analyse(_) | Command::Encode(_)
     );
     match dispatch(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             if let Some(i) = e.downcast_ref::<Interrupted>() {
                 eprintln!("{e}: continue it with `aurora resume {}`", i.dir.display());
@@ -527,7 +576,21 @@ fn clap_one_line(rendered: &str) -> String {
     format!("{} (see --help)", kept.join(" "))
 }
 
-fn dispatch(cli: Cli) -> Result<()> {
+/// The sweep written into a sweep directory.
+fn read_sweep_dir(dir: &Path) -> Result<Sweep> {
+    let file = dir.join("sweep.toml");
+    if !file.is_file() {
+        return Err(UsageError(format!(
+            "{} holds no sweep (no sweep.toml); start one with `aurora sweep --config FILE --out {}`",
+            dir.display(),
+            dir.display()
+        ))
+        .into());
+    }
+    Ok(Sweep::read(&file)?)
+}
+
+fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Run(args) => {
             let s = &args.settings;
@@ -561,18 +624,70 @@ fn dispatch(cli: Cli) -> Result<()> {
                 ),
             }
         }
-        Command::Sweep(args) => {
-            let sweep = Sweep::read(&args.config)?;
+        Command::Sweep(SweepArgs {
+            action: Some(SweepAction::Status { dir }),
+            ..
+        }) => {
+            let sweep = read_sweep_dir(&dir)?;
+            let states = sweep::states(&sweep, &dir)?;
+            print!("{}", sweep::status_report(&sweep, &states));
+            if states.iter().any(|s| *s != RunState::Complete) {
+                return Ok(ExitCode::FAILURE);
+            }
+        }
+        Command::Sweep(SweepArgs {
+            action: Some(SweepAction::Task { dir, index, exec }),
+            ..
+        }) => {
+            let sweep = read_sweep_dir(&dir)?;
             install_interrupt_handler()?;
-            std::fs::create_dir_all(&args.out)?;
-            atomic_write(&args.out.join("sweep.toml"), &std::fs::read(&args.config)?)?;
-            let dirs = sweep.execute(&args.out, args.jobs, &args.exec.options(), &|dir| {
+            slurm::watch_time_limit()?;
+            match sweep.execute_one(&dir, index, &exec.options()) {
+                Ok(Some(s)) => exec.figures(&s.dir)?,
+                Ok(None) => println!("run {index} is already complete; nothing to do"),
+                Err(e) if e.is::<Interrupted>() && slurm::time_limit_near() => {
+                    eprintln!("{e}");
+                    slurm::requeue_self()?;
+                    return Ok(ExitCode::from(130));
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Command::Sweep(args) => {
+            let config = args.config.clone().expect("clap requires --config");
+            let out = args.out.clone().expect("clap requires --out");
+            let sweep = Sweep::read(&config)?;
+            if let Backend::Slurm = args.backend {
+                let settings = slurm::TaskSettings {
+                    jobs: args.jobs,
+                    // A local sweep runs each run on one thread too.
+                    threads: args.exec.threads.max(1),
+                    checkpoint_every: args.exec.checkpoint_every,
+                    keep_checkpoints: args.exec.keep_checkpoints,
+                    figures: !args.exec.no_figures,
+                    sbatch_args: args.sbatch_args,
+                };
+                print!(
+                    "{}",
+                    slurm::submit_sweep(&sweep, &config, &out, settings, args.dry_run)?
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
+            if args.dry_run || !args.sbatch_args.is_empty() {
+                return Err(UsageError(
+                    "--dry-run and --sbatch-arg go with --backend slurm".into(),
+                )
+                .into());
+            }
+            install_interrupt_handler()?;
+            sweep.record(&config, &out)?;
+            let dirs = sweep.execute(&out, args.jobs, &args.exec.options(), &|dir| {
                 args.exec.figures(dir)
             })?;
             println!(
                 "{} runs complete in {}; `aurora compare` draws any set of them",
                 dirs.len(),
-                args.out.join("runs").display()
+                out.join("runs").display()
             );
         }
         Command::Reproduce(args) => {
@@ -690,5 +805,5 @@ fn dispatch(cli: Cli) -> Result<()> {
             suites: args.suite,
         })?,
     }
-    Ok(())
+    Ok(ExitCode::SUCCESS)
 }

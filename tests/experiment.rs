@@ -503,3 +503,33 @@ fn a_resume_whose_config_toml_was_edited_is_refused_naming_the_keys() {
     run_ok(&["resume", dir.to_str().unwrap(), "-q"]);
     assert_eq!(fingerprint(&dir), expected);
 }
+
+#[test]
+fn a_sweep_never_replaces_a_sweep_toml_that_is_not_its_own() {
+    let t = tempfile::tempdir().unwrap();
+    let sweep = t.path().join("s.toml");
+    std::fs::write(&sweep, "seeds = 2\n[base]\ngenerations = 5\n").unwrap();
+    let out = t.path().join("folder");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("sweep.toml"), "my notes\n").unwrap();
+    let (s, o) = (sweep.to_str().unwrap(), out.to_str().unwrap());
+    let res = command(&["sweep", "--config", s, "--out", o, "-q"])
+        .output()
+        .unwrap();
+    assert_eq!(res.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("holds another sweep"));
+    assert_eq!(
+        std::fs::read_to_string(out.join("sweep.toml")).unwrap(),
+        "my notes\n"
+    );
+    assert!(!out.join("runs").exists());
+    // Its own sweep.toml is kept and the sweep continues.
+    let fresh = t.path().join("fresh");
+    let f = fresh.to_str().unwrap();
+    run_ok(&["sweep", "--config", s, "--out", f, "-q"]);
+    run_ok(&["sweep", "--config", s, "--out", f, "-q"]);
+    assert_eq!(
+        std::fs::read_to_string(fresh.join("sweep.toml")).unwrap(),
+        std::fs::read_to_string(&sweep).unwrap()
+    );
+}

@@ -1,6 +1,7 @@
 //! Sweeps: a grid of settings crossed with seeds, one run directory each, run several at a
-//! time; a stopped sweep continues where it stopped. `aurora reproduce` is a sweep over the
-//! thesis's variants.
+//! time here (or one array task each on a cluster, `super::slurm`); a stopped sweep continues
+//! where it stopped, and [`RunState`] says where each run stands. `aurora reproduce` is a
+//! sweep over the thesis's variants.
 //!
 //! A sweep file is TOML:
 //!
@@ -29,7 +30,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::config::{read_toml_file, Config};
-use super::{is_complete, resume, run, RunOptions, RunSummary, STOP};
+use super::{checkpoint, is_complete, lock, resume, run, slurm, RunOptions, RunSummary, STOP};
 use crate::files::one_line;
 use crate::UsageError;
 
@@ -38,6 +39,41 @@ use crate::UsageError;
 pub struct SweepRun {
     pub name: String,
     pub config: Config,
+}
+
+impl SweepRun {
+    /// Refuses a run directory that holds a run with other settings than this one's.
+    fn check(&self, runs_dir: &Path) -> Result<()> {
+        let dir = runs_dir.join(&self.name);
+        let config_file = dir.join("config.toml");
+        if config_file.exists() {
+            let existing = std::fs::read_to_string(&config_file)
+                .with_context(|| format!("cannot read {}", config_file.display()))?;
+            if Config::parse(&existing).ok().as_ref() != Some(&self.config) {
+                return Err(UsageError(format!(
+                    "{} holds a run with other settings than this sweep's; use another --out",
+                    dir.display()
+                ))
+                .into());
+            }
+        }
+        Ok(())
+    }
+
+    /// Starts the run in `runs_dir/<name>`, resumes it if it was stopped, or skips it
+    /// (`Ok(None)`) if it is complete. `options.out` is ignored.
+    fn start_or_resume(&self, runs_dir: &Path, options: &RunOptions) -> Result<Option<RunSummary>> {
+        let dir = runs_dir.join(&self.name);
+        let options = RunOptions {
+            out: Some(dir.clone()),
+            ..options.clone()
+        };
+        if dir.join("config.toml").exists() {
+            resume(&dir, &options)
+        } else {
+            run(&self.config, &options).map(Some)
+        }
+    }
 }
 
 /// A parsed sweep file: every run it stands for.
@@ -208,6 +244,11 @@ impl Sweep {
             } else {
                 name.join("_")
             };
+            if runs.iter().any(|r: &SweepRun| r.name == name) {
+                return Err(UsageError(format!(
+                    "sweep: run {name} appears twice (a seed or a grid value is repeated); list each once"
+                )));
+            }
             let config = Config::resolve_tables(base.clone(), flags)
                 .map_err(|e| UsageError(format!("sweep run {name}: {}", e.0)))?;
             runs.push(SweepRun { name, config });
@@ -218,6 +259,63 @@ impl Sweep {
     /// Reads a sweep file.
     pub fn read(path: &Path) -> Result<Self, UsageError> {
         Self::from_table(read_toml_file(path, "sweep file")?)
+    }
+
+    /// Copies the sweep file into `out/sweep.toml` (creating `out`), where the status, the
+    /// array tasks and a later call read it. A `sweep.toml` already there is kept when it
+    /// stands for the same runs and refused otherwise: it is another sweep's, or the user's.
+    pub fn record(&self, sweep_file: &Path, out: &Path) -> Result<()> {
+        let target = out.join("sweep.toml");
+        if target.exists() {
+            let same_file = matches!(
+                (target.canonicalize(), sweep_file.canonicalize()),
+                (Ok(a), Ok(b)) if a == b
+            );
+            let same_runs = Sweep::read(&target).is_ok_and(|s| s.runs == self.runs);
+            if same_file || same_runs {
+                return Ok(());
+            }
+            return Err(UsageError(format!(
+                "{} holds another sweep (other runs, or not a sweep file); choose another sweep folder",
+                target.display()
+            ))
+            .into());
+        }
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        let text = std::fs::read(sweep_file)
+            .with_context(|| format!("cannot read {}", sweep_file.display()))?;
+        crate::files::atomic_write(&target, &text)
+    }
+
+    /// Refuses a sweep folder `out` if any of its run directories holds other settings.
+    pub fn check_folder(&self, out: &Path) -> Result<()> {
+        let runs_dir = out.join("runs");
+        self.runs.iter().try_for_each(|r| r.check(&runs_dir))
+    }
+
+    /// Starts, resumes or skips run `index` of the sweep written into `out` (what one array
+    /// task of a cluster backend does). `Ok(None)`: it was already complete.
+    pub fn execute_one(
+        &self,
+        out: &Path,
+        index: usize,
+        options: &RunOptions,
+    ) -> Result<Option<RunSummary>> {
+        let Some(r) = self.runs.get(index) else {
+            return Err(UsageError(format!(
+                "--index {index} is out of range: the sweep in {} has {} runs (0 to {})",
+                out.display(),
+                self.runs.len(),
+                self.runs.len() - 1
+            ))
+            .into());
+        };
+        let runs_dir = out.join("runs");
+        r.check(&runs_dir)?;
+        if !options.quiet {
+            eprintln!("run {index}: {}", runs_dir.join(&r.name).display());
+        }
+        r.start_or_resume(&runs_dir, options)
     }
 
     /// Runs every run not yet complete, `jobs` at a time (0: one per core), each into
@@ -235,21 +333,7 @@ impl Sweep {
         std::fs::create_dir_all(&runs_dir)
             .with_context(|| format!("cannot create {}", runs_dir.display()))?;
         // Refuse before running anything if a directory holds other settings.
-        for r in &self.runs {
-            let dir = runs_dir.join(&r.name);
-            let config_file = dir.join("config.toml");
-            if config_file.exists() {
-                let existing = std::fs::read_to_string(&config_file)
-                    .with_context(|| format!("cannot read {}", config_file.display()))?;
-                if Config::parse(&existing).ok().as_ref() != Some(&r.config) {
-                    return Err(UsageError(format!(
-                        "{} holds a run with other settings than this sweep's; use another --out",
-                        dir.display()
-                    ))
-                    .into());
-                }
-            }
-        }
+        self.check_folder(out)?;
         let todo: Vec<&SweepRun> = self
             .runs
             .iter()
@@ -292,22 +376,17 @@ impl Sweep {
             if STOP.load(Ordering::SeqCst) {
                 break;
             }
-            let dir = runs_dir.join(&r.name);
             let run_options = RunOptions {
-                out: Some(dir.clone()),
                 quiet: true,
                 threads: 1,
                 ..options.clone()
             };
-            let result: Result<Option<RunSummary>> = if dir.join("config.toml").exists() {
-                resume(&dir, &run_options)
-            } else {
-                run(&r.config, &run_options).map(Some)
-            }
-            .and_then(|s| match s {
-                Some(s) => finished(&s.dir).map(|()| Some(s)),
-                None => Ok(None),
-            });
+            let result = r
+                .start_or_resume(&runs_dir, &run_options)
+                .and_then(|s| match s {
+                    Some(s) => finished(&s.dir).map(|()| Some(s)),
+                    None => Ok(None),
+                });
             match result {
                 Ok(Some(s)) => bar.println(format!(
                     "done {}: archive {}, KLC mean {:.4}, {:.1} s",
@@ -349,9 +428,118 @@ impl Sweep {
     }
 }
 
+/// Where one run of a sweep stands, as `aurora sweep status` reports it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum RunState {
+    /// Its `archive.csv` is written.
+    Complete,
+    /// A live process holds its lock.
+    Running(lock::Holder),
+    /// Started, and stopped (a signal, a kill, a time limit) after its newest checkpoint, if
+    /// it has one; `sweep` or a resubmission resumes it from there. `slurm`: Slurm's last
+    /// word in the task's log, when it had the last word (it killed the task).
+    Stopped {
+        generation: Option<u64>,
+        slurm: Option<String>,
+    },
+    /// Stopped with an error: the last line of its array task's log.
+    Failed(String),
+    NotStarted,
+}
+
+impl RunState {
+    /// Reads the state of the run in `dir`; `log` is the log of the cluster task that ran it
+    /// (a local sweep has none).
+    pub fn of(dir: &Path, log: &Path) -> Result<Self> {
+        if is_complete(dir) {
+            return Ok(Self::Complete);
+        }
+        if let Some(holder) = lock::holder(dir)? {
+            return Ok(Self::Running(holder));
+        }
+        let last_line = std::fs::read_to_string(log).ok().and_then(|text| {
+            text.lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .map(str::to_string)
+        });
+        match last_line {
+            // Also before its config is written (an unreadable sweep, a full disk).
+            Some(line) if line.starts_with("error:") => Ok(Self::Failed(line.trim().to_string())),
+            _ if !dir.join("config.toml").exists() => Ok(Self::NotStarted),
+            line => Ok(Self::Stopped {
+                generation: checkpoint::newest_generation(dir)?,
+                // Out of memory, a cancellation, a time limit reached without a checkpoint.
+                slurm: line.filter(|l| l.starts_with("slurmstepd")),
+            }),
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Self::Complete => "complete".into(),
+            Self::Running(holder) => match holder.describe() {
+                Some(who) => format!("running ({who})"),
+                None => "running".into(),
+            },
+            Self::Stopped { generation, slurm } => {
+                let mut text = match generation {
+                    Some(g) => format!("stopped at generation {g}"),
+                    None => "stopped before its first checkpoint".into(),
+                };
+                if let Some(line) = slurm {
+                    text += &format!(" ({})", line.trim());
+                }
+                text
+            }
+            Self::Failed(line) => format!("failed: {line}"),
+            Self::NotStarted => "not started".into(),
+        }
+    }
+}
+
+/// The state of every run of the sweep in `out`, in sweep order.
+pub fn states(sweep: &Sweep, out: &Path) -> Result<Vec<RunState>> {
+    let runs_dir = out.join("runs");
+    (sweep.runs.iter().enumerate())
+        .map(|(i, r)| RunState::of(&runs_dir.join(&r.name), &slurm::task_log(out, i)))
+        .collect()
+}
+
+/// `aurora sweep status`: one line per run, then the totals.
+pub fn status_report(sweep: &Sweep, states: &[RunState]) -> String {
+    let width = sweep.runs.iter().map(|r| r.name.len()).max().unwrap_or(0);
+    let mut text = String::new();
+    for (r, state) in sweep.runs.iter().zip(states) {
+        text += &format!("{:width$}  {}\n", r.name, state.describe());
+    }
+    let count = |f: fn(&RunState) -> bool| states.iter().filter(|s| f(s)).count();
+    text += &format!(
+        "{} runs: {} complete, {} running, {} stopped, {} failed, {} not started\n",
+        states.len(),
+        count(|s| matches!(s, RunState::Complete)),
+        count(|s| matches!(s, RunState::Running(_))),
+        count(|s| matches!(s, RunState::Stopped { .. })),
+        count(|s| matches!(s, RunState::Failed(_))),
+        count(|s| matches!(s, RunState::NotStarted)),
+    );
+    text
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_repeated_seed_or_value_is_named() {
+        for text in [
+            "seeds = [1, 1]\n",
+            "seeds = 1\n[grid]\nvariant = [\"genotype\", \"genotype\"]\n",
+        ] {
+            let err = Sweep::from_table(text.parse().unwrap()).unwrap_err().0;
+            assert!(err.contains("appears twice"), "{err}");
+        }
+    }
     use crate::archive::Rule;
 
     fn sweep(text: &str) -> Result<Sweep, UsageError> {
@@ -406,6 +594,52 @@ mod tests {
         assert_eq!(s.runs[0].config.search.encoder, None);
         assert!(sweep("cases = [1]\n").unwrap_err().0.contains("cases"));
         assert!(sweep("cases = []\n").unwrap_err().0.contains("cases"));
+    }
+
+    #[test]
+    fn run_states_come_from_the_run_directory_its_lock_and_its_log() {
+        let t = tempfile::tempdir().unwrap();
+        let (dir, log) = (t.path().join("run"), t.path().join("0.out"));
+        let state = || RunState::of(&dir, &log).unwrap();
+        assert_eq!(state(), RunState::NotStarted);
+        std::fs::write(&log, "run 0: x\nerror: cannot read x.toml\n").unwrap();
+        assert_eq!(
+            state(),
+            RunState::Failed("error: cannot read x.toml".into())
+        );
+        std::fs::remove_file(&log).unwrap();
+        std::fs::create_dir(&dir).unwrap();
+        let lock = lock::RunLock::acquire(&dir).unwrap();
+        assert!(matches!(state(), RunState::Running(h) if h.pid == Some(std::process::id())));
+        // A lock file alone is what a run killed before writing its config leaves.
+        drop(lock);
+        assert_eq!(state(), RunState::NotStarted);
+        std::fs::write(dir.join("config.toml"), "").unwrap();
+        assert_eq!(state().describe(), "stopped before its first checkpoint");
+        std::fs::create_dir(dir.join("checkpoints")).unwrap();
+        std::fs::write(dir.join("checkpoints").join("g00000040.ckpt"), "").unwrap();
+        std::fs::write(&log, "run 0: x\ninterrupted after generation 40; …\n").unwrap();
+        assert_eq!(state().describe(), "stopped at generation 40");
+        let killed = "slurmstepd: error: Detected 1 oom_kill event in StepId=7.batch.";
+        std::fs::write(&log, format!("run 0: x\n{killed}\n")).unwrap();
+        assert_eq!(
+            state(),
+            RunState::Stopped {
+                generation: Some(40),
+                slurm: Some(killed.into())
+            }
+        );
+        assert_eq!(
+            state().describe(),
+            format!("stopped at generation 40 ({killed})")
+        );
+        std::fs::write(&log, "run 0: x\nerror: cannot write x: disk full\n\n").unwrap();
+        assert_eq!(
+            state(),
+            RunState::Failed("error: cannot write x: disk full".into())
+        );
+        std::fs::write(dir.join("archive.csv"), "").unwrap();
+        assert_eq!(state(), RunState::Complete);
     }
 
     #[test]
