@@ -550,3 +550,165 @@ mod tests {
         }
     }
 }
+
+/// The validator's contract under random input: a configuration resolves, round-trips through
+/// its `config.toml` and builds its search, or it is refused in one line; never a panic.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Keys a configuration has (and a few it has not), as dotted paths.
+    const KEYS: &[&str] = &[
+        "task",
+        "variant",
+        "preset",
+        "seed",
+        "generations",
+        "offspring",
+        "initial_population",
+        "initial_batches",
+        "initialisation",
+        "rule",
+        "batch",
+        "epsilon",
+        "novelty_neighbours",
+        "threshold",
+        "threshold_rule",
+        "vat_k",
+        "csc_alpha",
+        "csc_period",
+        "csc_target",
+        "curiosity",
+        "mutation",
+        "mutation_eta",
+        "mutation_rate",
+        "discard_clones",
+        "encoder",
+        "train_initial",
+        "retrain_after",
+        "pretrain_grid",
+        "reference_grid",
+        "reference_threshold",
+        "reference_seed",
+        "ballistic.gene_min",
+        "ballistic.gene_max",
+        "ballistic.gene_offset",
+        "ballistic.gene_scale",
+        "ballistic.genotype_descriptor",
+        "air_hockey.time_step",
+        "air_hockey.phase1_time_step",
+        "air_hockey.motor_stiffness",
+        "air_hockey.motor_damping",
+        "network.latent",
+        "network.hidden",
+        "network.quantisation",
+        "network.token_grid",
+        "training.procedure",
+        "training.epochs",
+        "training.batch_size",
+        "training.learning_rate",
+        "training.lr_decay",
+        "training.clip_norm",
+        "training.adagrad_initial",
+        "training.splits",
+        "training.validation_fraction",
+        "training.early_stop_window",
+        "training.max_epochs",
+        "training.check_every",
+        "training.trend_window",
+        "training.small_dataset",
+        "no_such_key",
+        "ballistic.no_such_key",
+        "training.no_such_table.key",
+    ];
+
+    /// Names the enums take, and some they do not.
+    const WORDS: &[&str] = &[
+        "thesis",
+        "cully2019",
+        "handcoded",
+        "genotype",
+        "incremental",
+        "pretrained",
+        "ballistic",
+        "air-hockey",
+        "ae",
+        "mlp",
+        "lstm",
+        "gru",
+        "seq2seq",
+        "lstm-thesis-code",
+        "as-is",
+        "archive-rule",
+        "snapshot",
+        "sequential",
+        "fixed",
+        "vat",
+        "csc",
+        "bounded",
+        "clip",
+        "raw",
+        "phenotype",
+        "",
+        "nope",
+    ];
+
+    fn value() -> impl Strategy<Value = toml::Value> {
+        prop_oneof![
+            (-3i64..300).prop_map(toml::Value::Integer),
+            any::<i64>().prop_map(toml::Value::Integer),
+            prop::num::f64::ANY.prop_map(toml::Value::Float),
+            (-2.0f64..2.0).prop_map(toml::Value::Float),
+            prop::sample::select(WORDS).prop_map(|w| toml::Value::String(w.into())),
+            any::<bool>().prop_map(toml::Value::Boolean),
+            prop::collection::vec(-5i64..400, 0..4).prop_map(|v| toml::Value::Array(
+                v.into_iter().map(toml::Value::Integer).collect()
+            )),
+            Just(toml::Value::Table(toml::Table::new())),
+        ]
+    }
+
+    fn table() -> impl Strategy<Value = toml::Table> {
+        prop::collection::vec((prop::sample::select(KEYS), value()), 0..8).prop_map(|pairs| {
+            let mut t = toml::Table::new();
+            for (key, v) in pairs {
+                let path: Vec<&str> = key.split('.').collect();
+                let mut at = &mut t;
+                for part in &path[..path.len() - 1] {
+                    let entry = at
+                        .entry(part.to_string())
+                        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+                    if !entry.is_table() {
+                        *entry = toml::Value::Table(toml::Table::new());
+                    }
+                    at = entry.as_table_mut().expect("a table");
+                }
+                at.insert(path[path.len() - 1].to_string(), v);
+            }
+            t
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+
+        #[test]
+        fn a_config_resolves_and_starts_or_is_refused_in_one_line(file in table(), flags in table()) {
+            match Config::resolve_tables(file, flags) {
+                Ok(config) => {
+                    let again = Config::parse(&config.to_toml());
+                    prop_assert_eq!(again.as_ref().ok(), Some(&config));
+                    let pool = crate::search::worker_pool(1).unwrap();
+                    if let Err(e) = crate::search::Search::new(config.search.clone(), config.task(), pool) {
+                        let msg = e.to_string();
+                        prop_assert!(!msg.is_empty() && !msg.contains('\n'), "{}", msg);
+                    }
+                }
+                Err(UsageError(msg)) => {
+                    prop_assert!(!msg.is_empty() && !msg.contains('\n'), "{}", msg);
+                }
+            }
+        }
+    }
+}
