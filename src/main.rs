@@ -680,6 +680,8 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 .into());
             }
             install_interrupt_handler()?;
+            // The runs' own settings first: the more precise refusal.
+            sweep.check_folder(&out)?;
             sweep.record(&config, &out)?;
             let dirs = sweep.execute(&out, args.jobs, &args.exec.options(), &|dir| {
                 args.exec.figures(dir)
