@@ -533,3 +533,47 @@ fn a_sweep_never_replaces_a_sweep_toml_that_is_not_its_own() {
         std::fs::read_to_string(&sweep).unwrap()
     );
 }
+
+#[test]
+fn a_second_sweep_into_a_live_sweep_folder_is_refused() {
+    let t = tempfile::tempdir().unwrap();
+    let sweep = t.path().join("s.toml");
+    // Far more generations than the test lasts.
+    std::fs::write(&sweep, "seeds = 2\n[base]\ngenerations = 10000000\n").unwrap();
+    let out = t.path().join("live");
+    let (s, o) = (sweep.to_str().unwrap(), out.to_str().unwrap());
+    let mut first = spawn(&[
+        "sweep",
+        "--config",
+        s,
+        "--out",
+        o,
+        "-q",
+        "--checkpoint-every",
+        "10000000",
+    ]);
+    let start = Instant::now();
+    while !out.join("runs/seed=1/config.toml").exists() {
+        assert!(first.try_wait().unwrap().is_none(), "the first sweep ended");
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the first sweep never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let second = command(&["sweep", "--config", s, "--out", o, "-q"])
+        .output()
+        .unwrap();
+    let _ = first.kill();
+    first.wait().unwrap();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!(
+            "sweep folder {o} is in use by another aurora process (pid {})",
+            first.id()
+        )),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+}

@@ -440,5 +440,5 @@ fn bad_slurm_submissions_are_refused_in_one_line_and_submit_nothing() {
         &["sweep", "task", dry.to_str().unwrap(), "--index", "1"],
         &empty,
     );
-    assert!(err.contains("--index 1 is out of range"), "{err}");
+    assert!(err.contains("run index 1 is out of range"), "{err}");
 }

@@ -67,8 +67,14 @@ pub fn this_host() -> Option<String> {
 }
 
 impl RunLock {
-    /// Takes the lock on the existing directory `dir`, or says which process holds it.
+    /// Takes the lock on the existing run directory `dir`, or says which process holds it.
     pub fn acquire(dir: &Path) -> Result<Self> {
+        Self::acquire_named(dir, "run directory")
+    }
+
+    /// [`RunLock::acquire`] for a directory that errors call `what` (a sweep folder, whose
+    /// local sweep is one process too).
+    pub fn acquire_named(dir: &Path, what: &str) -> Result<Self> {
         let path = dir.join(LOCK_FILE);
         let mut file = OpenOptions::new()
             .read(true)
@@ -94,7 +100,7 @@ impl RunLock {
                         None => "another aurora process".to_string(),
                     };
                     return Err(UsageError(format!(
-                        "run directory {} is in use by {holder}; wait for it to finish or stop it, then try again",
+                        "{what} {} is in use by {holder}; wait for it to finish or stop it, then try again",
                         dir.display()
                     ))
                     .into());

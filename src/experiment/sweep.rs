@@ -51,7 +51,7 @@ impl SweepRun {
                 .with_context(|| format!("cannot read {}", config_file.display()))?;
             if Config::parse(&existing).ok().as_ref() != Some(&self.config) {
                 return Err(UsageError(format!(
-                    "{} holds a run with other settings than this sweep's; use another --out",
+                    "{} holds a run with other settings than this sweep's; choose another sweep folder",
                     dir.display()
                 ))
                 .into());
@@ -303,7 +303,7 @@ impl Sweep {
     ) -> Result<Option<RunSummary>> {
         let Some(r) = self.runs.get(index) else {
             return Err(UsageError(format!(
-                "--index {index} is out of range: the sweep in {} has {} runs (0 to {})",
+                "run index {index} is out of range: the sweep in {} has {} runs (0 to {})",
                 out.display(),
                 self.runs.len(),
                 self.runs.len() - 1
@@ -332,6 +332,8 @@ impl Sweep {
         let runs_dir = out.join("runs");
         std::fs::create_dir_all(&runs_dir)
             .with_context(|| format!("cannot create {}", runs_dir.display()))?;
+        // One local sweep at a time per folder: a second would find its runs locked.
+        let _lock = lock::RunLock::acquire_named(out, "sweep folder")?;
         // Refuse before running anything if a directory holds other settings.
         self.check_folder(out)?;
         let todo: Vec<&SweepRun> = self
