@@ -430,3 +430,29 @@ fn a_missing_or_damaged_input_exits_2_like_every_other_mistake() {
         assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
     }
 }
+
+#[test]
+fn settings_that_cannot_fit_in_memory_are_refused_with_the_estimate() {
+    let t = tmp();
+    let cases: [&[&str]; 3] = [
+        &["--offspring", "100000000000"],
+        &["--variant", "pretrained", "--set", "pretrain_grid=100000"],
+        &["--set", "reference_grid=100000"],
+    ];
+    for flags in cases {
+        let dir = path(t.path(), "big");
+        let mut args = vec!["run", "-q", "--out", dir.to_str().unwrap()];
+        args.extend_from_slice(flags);
+        let start = std::time::Instant::now();
+        let out = command(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
+        assert!(
+            err.contains("GiB of memory") && err.contains("lower"),
+            "{err}"
+        );
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(!dir.exists(), "{flags:?}: a run directory was made");
+        assert!(start.elapsed() < std::time::Duration::from_secs(30));
+    }
+}

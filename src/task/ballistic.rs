@@ -166,6 +166,10 @@ impl Task for Ballistic {
         super::genotype_grid_2d(self.gene_bounds(), size)
     }
 
+    fn design_len(&self, size: usize) -> usize {
+        size.saturating_mul(size)
+    }
+
     /// 50 recorded positions, all x's, then all y's.
     fn sensory_shape(&self) -> SensoryShape {
         SensoryShape::points(Layout::Blocks)

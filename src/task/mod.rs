@@ -170,6 +170,10 @@ pub trait Task: Send + Sync {
     fn design(&self, size: usize, seed: u64) -> Vec<Vec<f64>> {
         uniform_design(self.genotype_len(), self.gene_bounds(), size, seed)
     }
+    /// How many genotypes [`Task::design`] gives for `size` (without making them).
+    fn design_len(&self, size: usize) -> usize {
+        size
+    }
     /// The default budget and design sizes.
     fn budget(&self) -> Budget {
         Budget {
