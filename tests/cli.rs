@@ -290,35 +290,20 @@ fn an_existing_run_is_kept_unless_forced() {
     let other = path(t.path(), "precious");
     std::fs::create_dir(&other).unwrap();
     std::fs::write(other.join("notes.txt"), "keep me").unwrap();
-    let out = command(&[
-        "run",
-        "--generations",
-        "5",
-        "--out",
-        other.to_str().unwrap(),
-        "-q",
-        "--force",
-    ])
-    .output()
-    .unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    let forced = || {
+        let o = other.to_str().unwrap();
+        command(&["run", "--generations", "5", "--out", o, "-q", "--force"])
+            .output()
+            .unwrap()
+    };
+    assert_eq!(forced().status.code(), Some(2));
     assert_eq!(
         std::fs::read_to_string(other.join("notes.txt")).unwrap(),
         "keep me"
     );
     // Nor one whose config.toml is not an aurora configuration.
     std::fs::write(other.join("config.toml"), "title = \"x\"\n").unwrap();
-    let out = command(&[
-        "run",
-        "--generations",
-        "5",
-        "--out",
-        other.to_str().unwrap(),
-        "-q",
-        "--force",
-    ])
-    .output()
-    .unwrap();
+    let out = forced();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a run directory"));
     assert_eq!(read(&other, "config.toml"), "title = \"x\"\n");

@@ -212,20 +212,26 @@ fn a_live_run_directory_is_refused_to_a_second_process() {
     assert!(dir.join("archive.csv").exists());
 }
 
+/// RUN into `t/name`, SIGKILLed once it has written `checkpoints` checkpoints; `None` when
+/// it completed before the kill.
+fn killed_run(t: &Path, name: &str, checkpoints: usize) -> Option<PathBuf> {
+    let dir = t.join(name);
+    let mut args = RUN.to_vec();
+    args.extend(["--out", dir.to_str().unwrap()]);
+    let mut child = spawn(&args);
+    wait_for_checkpoints(&mut child, &dir, checkpoints);
+    let _ = child.kill();
+    child.wait().unwrap();
+    (!dir.join("archive.csv").exists()).then_some(dir)
+}
+
 #[test]
 fn corrupt_checkpoints_fall_back_and_foreign_versions_are_refused() {
     let t = tempfile::tempdir().unwrap();
     let expected = fingerprint(&reference_run(t.path()));
-    let dir = t.path().join("corrupt");
-    let mut args = RUN.to_vec();
-    args.extend(["--out", dir.to_str().unwrap()]);
-    let mut child = spawn(&args);
-    wait_for_checkpoints(&mut child, &dir, 2);
-    let _ = child.kill();
-    child.wait().unwrap();
-    if dir.join("archive.csv").exists() {
+    let Some(dir) = killed_run(t.path(), "corrupt", 2) else {
         return; // finished before the kill: nothing to corrupt on this machine
-    }
+    };
     let cps = checkpoints(&dir);
     let newest = cps.last().unwrap().clone();
     let bytes = std::fs::read(&newest).unwrap();
@@ -255,16 +261,9 @@ fn corrupt_checkpoints_fall_back_and_foreign_versions_are_refused() {
 fn with_every_checkpoint_damaged_or_none_a_resume_runs_again_from_config_toml() {
     let t = tempfile::tempdir().unwrap();
     let expected = fingerprint(&reference_run(t.path()));
-    let dir = t.path().join("damaged");
-    let mut args = RUN.to_vec();
-    args.extend(["--out", dir.to_str().unwrap()]);
-    let mut child = spawn(&args);
-    wait_for_checkpoints(&mut child, &dir, 2);
-    let _ = child.kill();
-    child.wait().unwrap();
-    if dir.join("archive.csv").exists() {
+    let Some(dir) = killed_run(t.path(), "damaged", 2) else {
         return; // finished before the kill: nothing to damage on this machine
-    }
+    };
     let cps = checkpoints(&dir);
     assert_eq!(cps.len(), 2);
     for cp in &cps {
@@ -287,16 +286,9 @@ fn with_every_checkpoint_damaged_or_none_a_resume_runs_again_from_config_toml() 
     assert_eq!(fingerprint(&dir), expected);
 
     // `checkpoints` as a file (not the run's folder) is removed and the run runs again.
-    let dir = t.path().join("file");
-    let mut args = RUN.to_vec();
-    args.extend(["--out", dir.to_str().unwrap()]);
-    let mut child = spawn(&args);
-    wait_for_checkpoints(&mut child, &dir, 1);
-    let _ = child.kill();
-    child.wait().unwrap();
-    if dir.join("archive.csv").exists() {
+    let Some(dir) = killed_run(t.path(), "file", 1) else {
         return;
-    }
+    };
     std::fs::remove_dir_all(dir.join("checkpoints")).unwrap();
     std::fs::write(dir.join("checkpoints"), "not a folder").unwrap();
     let out = run_ok(&["resume", dir.to_str().unwrap()]);

@@ -11,6 +11,24 @@ use std::path::{Path, PathBuf};
 mod common;
 use common::{read, run_ok, without_seconds};
 
+/// A short incremental run of a recurrent encoder with 6 hidden units.
+const RECURRENT: &[&str] = &[
+    "--variant",
+    "incremental",
+    "--generations",
+    "12",
+    "--epochs",
+    "3",
+    "--set",
+    "retrain_after=[6]",
+    "--set",
+    "network.hidden=6",
+];
+
+/// The recurrent encoders run as [`RECURRENT`]: folder and encoder.
+const RECURRENT_CASES: &[(&str, &str)] =
+    &[("incremental-lstm", "lstm"), ("incremental-gru", "gru")];
+
 /// Each case: its folder under `tests/golden/` and the flags of `aurora run`.
 const CASES: &[(&str, &[&str])] = &[
     ("handcoded-thesis", &["--generations", "60"]),
@@ -77,40 +95,6 @@ const CASES: &[(&str, &[&str])] = &[
             "10",
             "--set",
             "pretrain_grid=20",
-        ],
-    ),
-    (
-        "incremental-lstm",
-        &[
-            "--variant",
-            "incremental",
-            "--encoder",
-            "lstm",
-            "--generations",
-            "12",
-            "--epochs",
-            "3",
-            "--set",
-            "retrain_after=[6]",
-            "--set",
-            "network.hidden=6",
-        ],
-    ),
-    (
-        "incremental-gru",
-        &[
-            "--variant",
-            "incremental",
-            "--encoder",
-            "gru",
-            "--generations",
-            "12",
-            "--epochs",
-            "3",
-            "--set",
-            "retrain_after=[6]",
-            "--set",
-            "network.hidden=6",
         ],
     ),
     (
@@ -197,7 +181,13 @@ fn metrics_without_seconds(dir: &Path) -> String {
 fn every_variant_and_encoder_matches_its_golden_run() {
     let bless = std::env::var_os("AURORA_BLESS").is_some();
     let t = tempfile::tempdir().unwrap();
-    for (case, flags) in CASES {
+    let recurrent = RECURRENT_CASES.iter().map(|(case, encoder)| {
+        let mut flags = RECURRENT.to_vec();
+        flags.extend(["--encoder", encoder]);
+        (*case, flags)
+    });
+    let cases = CASES.iter().map(|(c, f)| (*c, f.to_vec())).chain(recurrent);
+    for (case, flags) in cases {
         let out = t.path().join(case);
         let mut args = vec![
             "run",
@@ -207,7 +197,7 @@ fn every_variant_and_encoder_matches_its_golden_run() {
             "--out",
             out.to_str().unwrap(),
         ];
-        args.extend_from_slice(flags);
+        args.extend_from_slice(&flags);
         run_ok(&args);
         let got = [
             ("archive.csv", read(&out, "archive.csv")),
