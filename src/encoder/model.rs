@@ -84,6 +84,24 @@ impl Scaler {
     }
 }
 
+impl Scaler {
+    /// The inverse of [`Scaler::scale`]: a block-layout scaled trajectory back in the raw
+    /// units and the task's own layout (a channel whose range was empty comes back at its
+    /// one value).
+    pub fn unscale(&self, scaled: &[f64]) -> Vec<f64> {
+        let shape = self.shape();
+        let mut out = vec![0.0; shape.len()];
+        for c in 0..shape.channels {
+            let span = self.max[c] - self.min[c];
+            for step in 0..shape.steps {
+                let v = scaled[c * shape.steps + step];
+                out[shape.index(step, c)] = (v + 1.0) / 2.0 * span + self.min[c];
+            }
+        }
+        out
+    }
+}
+
 /// An encoder's parameters and its scaler: what a model file holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Model {
@@ -208,6 +226,20 @@ impl Model {
             .collect()
     }
 
+    /// The reconstructions of raw trajectories, in their raw units and layout.
+    pub fn reconstruct(&self, trajectories: &[&[f64]]) -> Vec<Vec<f64>> {
+        let network = self.network();
+        let scaled: Vec<Vec<f64>> = trajectories.iter().map(|t| self.scaler.scale(t)).collect();
+        let refs: Vec<&[f64]> = scaled.iter().map(Vec::as_slice).collect();
+        let inputs = network.prepare(&self.parameters, &refs);
+        let inputs: Vec<&[f64]> = inputs.iter().map(Vec::as_slice).collect();
+        network
+            .forward_batch(&self.parameters, &inputs)
+            .into_iter()
+            .map(|(_, output)| self.scaler.unscale(&output))
+            .collect()
+    }
+
     /// `aurora encode`: the descriptors (`bd0,bd1`) of the trajectories in a CSV file, one
     /// per row of a trajectory's values (100 for the built-in tasks); a header row is
     /// skipped.
@@ -326,6 +358,21 @@ mod tests {
         assert_eq!(scaled[10], 2.0 * 20.0 / 98.0 - 1.0);
         // The constant y block scales to 0, not NaN.
         assert!(scaled[50..].iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn unscale_inverts_scale_in_the_tasks_layout() {
+        let t: Vec<f64> = (0..75).map(|i| (i * 7 % 11) as f64 - 3.0).collect();
+        let shape = SensoryShape {
+            steps: 25,
+            channels: 3,
+            layout: Layout::Interleaved,
+        };
+        let s = Scaler::fit(shape, [t.as_slice()]);
+        let back = s.unscale(&s.scale(&t));
+        for (a, b) in back.iter().zip(&t) {
+            assert!((a - b).abs() < 1e-12, "{a} {b}");
+        }
     }
 
     #[test]

@@ -1,0 +1,50 @@
+"""The ballistic task of spec section 1 in pure Python, in the spec's order of operations:
+the same floats as aurora's own (``tests/test_aurora_qd.py`` checks that ask/tell with it
+reproduces ``aurora run``'s archive byte for byte). A model for bringing your own simulator.
+"""
+
+import math
+
+import numpy as np
+
+GRAVITY, MAX_FORCE, RESTITUTION, STEPS = 9.81, 200.0, 0.6, 50
+
+
+def ballistic(genes, offset, scale):
+    """Spec section 1 in its order of operations: (sensory (50, 2), ground truth) or None."""
+    p0 = offset + scale * genes[0]
+    p1 = offset + scale * genes[1]
+    angle, force = p0 * (math.pi / 2), p1 * MAX_FORCE
+    if force * math.sin(angle) <= 3.0 * GRAVITY:
+        return None
+    s, c = math.sin(angle), math.cos(angle)
+    a = [force * c, force * s - GRAVITY]
+    v, p = [0.0, 0.0], [0.0, 0.0]
+    path = [[0.0, 0.0]]
+    for _ in range(STEPS - 1):
+        v[0] += a[0]
+        v[1] += a[1]
+        p[0] += v[0]
+        p[1] += v[1]
+        a = [0.0, -GRAVITY]
+        if p[1] <= 0.0:
+            p[1] = 0.0
+            a[1] = -RESTITUTION * v[1]
+            v[1] = 0.0
+        path.append(list(p))
+    vx, vy = force * c, force * s - GRAVITY
+    px, py = vx / 2.0, vy / 2.0
+    tmax = force * s / GRAVITY - 1.0
+    truth = [(vx * tmax + px) / 1000.0 - 1.0,
+             (-GRAVITY * 0.5 * tmax * tmax + vy * tmax + py) / 1000.0 - 1.0]
+    return path, truth
+
+
+def evaluate(genotypes, offset, scale):
+    n = len(genotypes)
+    sensory, truth, alive = np.zeros((n, STEPS, 2)), np.zeros((n, 2)), np.zeros(n, bool)
+    for i, g in enumerate(genotypes):
+        e = ballistic(g, offset, scale)
+        if e is not None:
+            sensory[i], truth[i], alive[i] = e[0], e[1], True
+    return sensory, truth, alive

@@ -1,0 +1,765 @@
+//! `aurora_qd._core`: the native half of the Python package. Arrays cross as `bytes` of
+//! native-endian `f64` (one Python object per array, never one per element); the Python
+//! half (`aurora_qd/__init__.py`) turns them into numpy arrays and pandas frames.
+//!
+//! Every entry point catches panics (a `RuntimeError` in Python) and maps the library's
+//! errors onto Python's exceptions: what the user must fix is a `ValueError`, a missing file
+//! a `FileNotFoundError`, another failure of the machine an `OSError`, a run stopped by
+//! Ctrl-C a `KeyboardInterrupt`.
+
+use std::borrow::Cow;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+
+use pyo3::exceptions::{
+    PyFileNotFoundError, PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueError,
+};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
+
+use aurora::encoder::model::Model;
+use aurora::experiment::checkpoint::{self, Checkpoint};
+use aurora::experiment::config::Config;
+use aurora::experiment::{Interrupted, RunError, RunOptions, STOP};
+use aurora::files::one_line;
+use aurora::search::{self, GenerationStats, Search as CoreSearch};
+use aurora::task::{Budget, Evaluation, GroundTruth, Layout, SensoryShape, Task};
+use aurora::UsageError;
+
+/// The Python exception for a library error.
+fn to_py(e: anyhow::Error) -> PyErr {
+    let msg = one_line(&format!("{e:#}"));
+    if e.downcast_ref::<Interrupted>().is_some() {
+        return PyKeyboardInterrupt::new_err(msg);
+    }
+    let usage = e.downcast_ref::<UsageError>().is_some()
+        || e.downcast_ref::<RunError>().is_some_and(RunError::is_usage)
+        || e.downcast_ref::<search::Error>().is_some()
+        || e.downcast_ref::<aurora::plot::CompareError>().is_some();
+    if usage {
+        return PyValueError::new_err(msg);
+    }
+    match e.chain().find_map(|c| c.downcast_ref::<std::io::Error>()) {
+        Some(io) if io.kind() == std::io::ErrorKind::NotFound => PyFileNotFoundError::new_err(msg),
+        Some(_) => PyOSError::new_err(msg),
+        None => PyRuntimeError::new_err(msg),
+    }
+}
+
+/// Runs `f`, turning a panic into a `RuntimeError` rather than letting it cross into Python.
+fn guarded<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
+    catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|panic| {
+        let what = panic
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_default();
+        Err(PyRuntimeError::new_err(format!(
+            "internal error in aurora (please report it): {what}"
+        )))
+    })
+}
+
+fn value_error(msg: impl Into<String>) -> PyErr {
+    PyValueError::new_err(msg.into())
+}
+
+/// `f64` values from native-endian bytes.
+fn floats(bytes: &[u8]) -> PyResult<Vec<f64>> {
+    if !bytes.len().is_multiple_of(8) {
+        return Err(value_error("an array of float64 has a multiple of 8 bytes"));
+    }
+    Ok(bytes
+        .chunks_exact(8)
+        .map(|b| f64::from_ne_bytes(b.try_into().expect("8 bytes")))
+        .collect())
+}
+
+fn bytes<'py>(py: Python<'py>, values: impl IntoIterator<Item = f64>) -> Bound<'py, PyBytes> {
+    let raw: Vec<u8> = values.into_iter().flat_map(f64::to_ne_bytes).collect();
+    PyBytes::new(py, &raw)
+}
+
+/// A configuration from settings given as JSON (the Python keywords, dotted keys nested),
+/// resolved and checked as `aurora run` resolves a config file.
+fn resolve(settings_json: &str) -> anyhow::Result<(Config, toml::Table)> {
+    let json: serde_json::Value = serde_json::from_str(settings_json)?;
+    let table = match to_toml(json) {
+        Some(toml::Value::Table(t)) => t,
+        _ => return Err(UsageError("settings must be a table of keys".into()).into()),
+    };
+    Ok((
+        Config::resolve_tables(table.clone(), toml::Table::new())?,
+        table,
+    ))
+}
+
+/// JSON to TOML; `null`s are dropped (a keyword left at `None`).
+fn to_toml(v: serde_json::Value) -> Option<toml::Value> {
+    use serde_json::Value as J;
+    Some(match v {
+        J::Null => return None,
+        J::Bool(b) => toml::Value::Boolean(b),
+        J::Number(n) => match n.as_i64() {
+            Some(i) => toml::Value::Integer(i),
+            None => toml::Value::Float(n.as_f64()?),
+        },
+        J::String(s) => toml::Value::String(s),
+        J::Array(a) => toml::Value::Array(a.into_iter().filter_map(to_toml).collect()),
+        J::Object(o) => toml::Value::Table(
+            o.into_iter()
+                .filter_map(|(k, v)| Some((k, to_toml(v)?)))
+                .collect(),
+        ),
+    })
+}
+
+/// Runs a run directory from settings, or resumes it when `settings_json` is `None`, with
+/// the GIL released; Ctrl-C in Python stops it after the current generation, with a
+/// checkpoint, as a `KeyboardInterrupt`. Returns whether it ran (`False`: already complete).
+#[pyfunction]
+#[pyo3(signature = (out, settings_json=None, *, quiet=true, threads=0, force=false, figures=true))]
+fn run_dir(
+    py: Python<'_>,
+    out: PathBuf,
+    settings_json: Option<String>,
+    quiet: bool,
+    threads: usize,
+    force: bool,
+    figures: bool,
+) -> PyResult<bool> {
+    guarded(|| {
+        let config = match &settings_json {
+            Some(json) => Some(resolve(json).map_err(to_py)?.0),
+            None => None,
+        };
+        let options = RunOptions {
+            out: Some(out.clone()),
+            force,
+            quiet,
+            threads,
+            ..RunOptions::default()
+        };
+        let worker = std::thread::spawn(move || -> anyhow::Result<bool> {
+            let ran = match config {
+                Some(config) => aurora::experiment::run(&config, &options).map(|_| true)?,
+                None => aurora::experiment::resume(&out, &options)?.is_some(),
+            };
+            if figures && (ran || !aurora::plot::figures_complete(&out)) {
+                aurora::plot::draw_run(&out)?;
+            }
+            Ok(ran)
+        });
+        let mut interrupted = false;
+        while !worker.is_finished() {
+            py.detach(|| std::thread::sleep(Duration::from_millis(20)));
+            if !interrupted && py.check_signals().is_err() {
+                // Python's own handler saw the signal: the run stops after this generation.
+                interrupted = true;
+                STOP.store(true, Ordering::SeqCst);
+            }
+        }
+        let outcome = worker
+            .join()
+            .map_err(|_| PyRuntimeError::new_err("the run's thread panicked"))?;
+        STOP.store(false, Ordering::SeqCst);
+        outcome.map_err(to_py)
+    })
+}
+
+/// A task the caller evaluates: its genotype, sensory shape (steps × channels, step after
+/// step) and ground-truth box; `evaluate` has no simulator behind it and says every
+/// controller is dead, so only ask/tell drives it.
+struct Declared {
+    genotype_len: usize,
+    gene_bounds: (f64, f64),
+    shape: SensoryShape,
+    ground_truth: [(f64, f64); 2],
+}
+
+impl Task for Declared {
+    fn genotype_len(&self) -> usize {
+        self.genotype_len
+    }
+
+    fn gene_bounds(&self) -> (f64, f64) {
+        self.gene_bounds
+    }
+
+    fn evaluate(&self, _genes: &[f64]) -> Option<Evaluation> {
+        None
+    }
+
+    fn sensory_shape(&self) -> SensoryShape {
+        self.shape
+    }
+
+    fn ground_truth(&self) -> Option<GroundTruth> {
+        Some(GroundTruth {
+            labels: ["gt0".into(), "gt1".into()],
+            bounds: self.ground_truth,
+            view: self.ground_truth,
+        })
+    }
+
+    fn budget(&self) -> Budget {
+        Budget {
+            generations: 1000,
+            offspring: 200,
+            pretrain_design: 10_000,
+            reference_design: 10_000,
+        }
+    }
+
+    fn key(&self) -> String {
+        "declared".into()
+    }
+}
+
+/// What a saved search needs besides its state: its settings and, for a declared task, the
+/// task's facts. Stored as the checkpoint's `config_toml`.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Saved {
+    settings_json: String,
+    declared: Option<DeclaredSpec>,
+}
+
+/// A declared task as Python passes it: genotype length, gene bounds, steps, channels and
+/// the ground truth's box.
+type DeclaredArgs = (usize, (f64, f64), usize, usize, [(f64, f64); 2]);
+
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
+struct DeclaredSpec {
+    genotype_len: usize,
+    gene_bounds: (f64, f64),
+    steps: usize,
+    channels: usize,
+    ground_truth: [(f64, f64); 2],
+}
+
+/// The ask/tell search (see `aurora_qd.Search` for the documented API).
+#[pyclass(module = "aurora_qd._core")]
+struct Search {
+    inner: CoreSearch,
+    settings_json: String,
+    declared: Option<DeclaredSpec>,
+    reference: Option<Vec<[f64; 2]>>,
+    /// Rows of the last ask, until its tell.
+    asked: Option<usize>,
+}
+
+impl Search {
+    fn build(
+        settings_json: &str,
+        declared: Option<DeclaredSpec>,
+        reference: Option<Vec<[f64; 2]>>,
+        threads: usize,
+        state: Option<aurora::search::SearchState<'_>>,
+    ) -> anyhow::Result<Self> {
+        let (config, given) = resolve(settings_json)?;
+        let mut settings = config.search.clone();
+        let task: Arc<dyn Task> = match &declared {
+            None => config.task(),
+            Some(d) => {
+                let task = Declared {
+                    genotype_len: d.genotype_len,
+                    gene_bounds: d.gene_bounds,
+                    shape: SensoryShape {
+                        steps: d.steps,
+                        channels: d.channels,
+                        layout: Layout::Interleaved,
+                    },
+                    ground_truth: d.ground_truth,
+                };
+                // The built-in task's budget does not apply to the caller's.
+                let budget = task.budget();
+                if !given.contains_key("offspring") {
+                    settings.offspring = budget.offspring;
+                }
+                if !given.contains_key("pretrain_grid") {
+                    settings.pretrain_grid = budget.pretrain_design;
+                }
+                Arc::new(task)
+            }
+        };
+        let pool = search::worker_pool(threads)?;
+        let mut inner = match state {
+            Some(state) => CoreSearch::restore(settings, task, pool, state)?,
+            None => CoreSearch::new(settings, task, pool)?,
+        };
+        if let Some(points) = &reference {
+            inner = inner.with_reference(points)?;
+        }
+        Ok(Self {
+            inner,
+            settings_json: settings_json.into(),
+            declared,
+            reference,
+            asked: None,
+        })
+    }
+
+    fn stats<'py>(py: Python<'py>, s: &GenerationStats) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("generation", s.generation)?;
+        d.set_item("size", s.size)?;
+        d.set_item("threshold", s.threshold)?;
+        if let Some(c) = &s.coverage {
+            d.set_item("klc_x", c.klc_x)?;
+            d.set_item("klc_y", c.klc_y)?;
+            d.set_item("klc_mean", c.klc_mean)?;
+            d.set_item("klc_joint", c.klc_joint)?;
+            d.set_item("coverage", c.coverage)?;
+        }
+        d.set_item("offspring_evaluated", s.offspring_evaluated)?;
+        d.set_item("added", s.added)?;
+        d.set_item("replaced", s.replaced)?;
+        d.set_item("rejected", s.rejected)?;
+        d.set_item("rmse", s.rmse)?;
+        d.set_item("dropped", s.dropped)?;
+        Ok(d)
+    }
+
+    /// Rows of step-major sensory values, each in the task's own layout.
+    fn rows(&self, values: &[f64], n: usize) -> PyResult<Vec<Vec<f64>>> {
+        let shape = self.inner.task().sensory_shape();
+        let per = shape.len();
+        if values.len() != n * per {
+            return Err(value_error(format!(
+                "sensory data must have shape ({n}, {}, {}) for the {n} genotypes asked; got {} values",
+                shape.steps,
+                shape.channels,
+                values.len()
+            )));
+        }
+        Ok(values
+            .chunks_exact(per.max(1))
+            .map(|row| {
+                let mut out = vec![0.0; per];
+                for t in 0..shape.steps {
+                    for c in 0..shape.channels {
+                        out[shape.index(t, c)] = row[t * shape.channels + c];
+                    }
+                }
+                out
+            })
+            .collect())
+    }
+}
+
+#[pymethods]
+impl Search {
+    #[new]
+    #[pyo3(signature = (settings_json, declared=None, reference=None, threads=0))]
+    fn new(
+        settings_json: &str,
+        declared: Option<DeclaredArgs>,
+        reference: Option<&[u8]>,
+        threads: usize,
+    ) -> PyResult<Self> {
+        guarded(|| {
+            let declared = declared.map(|(g, b, steps, channels, gt)| DeclaredSpec {
+                genotype_len: g,
+                gene_bounds: b,
+                steps,
+                channels,
+                ground_truth: gt,
+            });
+            let reference = match reference {
+                Some(r) => Some(floats(r)?.chunks_exact(2).map(|p| [p[0], p[1]]).collect()),
+                None => None,
+            };
+            Self::build(settings_json, declared, reference, threads, None).map_err(to_py)
+        })
+    }
+
+    /// The next genotypes: (bytes of float64, rows, genes per row).
+    fn ask<'py>(&mut self, py: Python<'py>) -> PyResult<(Bound<'py, PyBytes>, usize, usize)> {
+        guarded(|| {
+            let genotypes = self.inner.ask().map_err(|e| to_py(e.into()))?;
+            self.asked = Some(genotypes.len());
+            let g = self.inner.task().genotype_len();
+            let n = genotypes.len();
+            Ok((bytes(py, genotypes.into_iter().flatten()), n, g))
+        })
+    }
+
+    #[pyo3(signature = (sensory, n, ground_truth=None, alive=None))]
+    fn tell<'py>(
+        &mut self,
+        py: Python<'py>,
+        sensory: &[u8],
+        n: usize,
+        ground_truth: Option<&[u8]>,
+        alive: Option<Vec<bool>>,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        guarded(|| {
+            let Some(expected) = self.asked else {
+                return Err(value_error(
+                    "tell was called without an ask; ask for the genotypes to evaluate first",
+                ));
+            };
+            if n != expected {
+                return Err(value_error(format!(
+                    "tell got {n} rows for the {expected} genotypes asked"
+                )));
+            }
+            let rows = self.rows(&floats(sensory)?, n)?;
+            let truths = match ground_truth {
+                Some(g) => {
+                    let g = floats(g)?;
+                    if g.len() != 2 * n {
+                        return Err(value_error(format!(
+                            "ground_truth must have shape ({n}, 2); got {} values",
+                            g.len()
+                        )));
+                    }
+                    g.chunks_exact(2).map(|p| [p[0], p[1]]).collect()
+                }
+                None => vec![[0.0; 2]; n],
+            };
+            let alive = alive.unwrap_or_else(|| vec![true; n]);
+            if alive.len() != n {
+                return Err(value_error(format!(
+                    "alive must have shape ({n},); got {} values",
+                    alive.len()
+                )));
+            }
+            let evaluations = rows
+                .into_iter()
+                .zip(truths)
+                .zip(alive)
+                .map(|((sensory, ground_truth), live)| {
+                    live.then_some(Evaluation {
+                        sensory,
+                        ground_truth,
+                    })
+                })
+                .collect();
+            let stats = self.inner.tell(evaluations).map_err(|e| to_py(e.into()))?;
+            self.asked = None;
+            stats.map(|s| Self::stats(py, &s)).transpose()
+        })
+    }
+
+    /// One round with the built-in task's own simulator.
+    fn step<'py>(&mut self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        guarded(|| {
+            if self.declared.is_some() {
+                return Err(value_error(
+                    "step needs a built-in task; a task of your own is driven by ask and tell",
+                ));
+            }
+            if let Some(n) = self.asked {
+                return Err(value_error(format!(
+                    "step was called with {n} genotypes asked and not told; tell them first"
+                )));
+            }
+            let inner = &mut self.inner;
+            let stats = py.detach(|| inner.step());
+            stats.map(|s| Self::stats(py, &s)).transpose()
+        })
+    }
+
+    #[getter]
+    fn generation(&self) -> u64 {
+        self.inner.generation
+    }
+
+    #[getter]
+    fn threshold(&self) -> f64 {
+        self.inner.archive.threshold
+    }
+
+    #[getter]
+    fn genotype_len(&self) -> usize {
+        self.inner.task().genotype_len()
+    }
+
+    #[getter]
+    fn sensory_shape(&self) -> (usize, usize) {
+        let s = self.inner.task().sensory_shape();
+        (s.steps, s.channels)
+    }
+
+    #[getter]
+    fn asked(&self) -> Option<usize> {
+        self.asked
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.archive.len()
+    }
+
+    /// Every member: genes, ground truth, descriptor and curiosity as bytes, with the sizes.
+    fn data<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let members = self.inner.archive.members();
+        let d = PyDict::new(py);
+        d.set_item("n", members.len())?;
+        d.set_item("genotype_len", self.inner.task().genotype_len())?;
+        d.set_item("descriptor_dim", self.inner.archive.descriptor_dim())?;
+        d.set_item(
+            "genes",
+            bytes(py, members.iter().flat_map(|m| m.genes.iter().copied())),
+        )?;
+        d.set_item(
+            "ground_truth",
+            bytes(py, members.iter().flat_map(|m| m.evaluation.ground_truth)),
+        )?;
+        d.set_item(
+            "descriptor",
+            bytes(
+                py,
+                members.iter().flat_map(|m| m.descriptor.iter().copied()),
+            ),
+        )?;
+        d.set_item("curiosity", bytes(py, members.iter().map(|m| m.curiosity)))?;
+        Ok(d)
+    }
+
+    /// The archive as `aurora run` writes `archive.csv`.
+    fn archive_csv(&self) -> String {
+        aurora::experiment::output::archive_csv(
+            self.inner.archive.members(),
+            self.inner.task().genotype_len(),
+            self.inner.archive.descriptor_dim(),
+        )
+    }
+
+    /// Latent codes of step-major sensory rows with the current encoder.
+    fn encode<'py>(
+        &self,
+        py: Python<'py>,
+        sensory: &[u8],
+        n: usize,
+    ) -> PyResult<Bound<'py, PyBytes>> {
+        guarded(|| {
+            let model = self.inner.model().ok_or_else(|| {
+                value_error("encode needs a learned variant whose encoder has been trained")
+            })?;
+            let rows = self.rows(&floats(sensory)?, n)?;
+            encode_rows(py, model, &rows)
+        })
+    }
+
+    /// Writes the search's state (the checkpoint format) to `path`; between generations.
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        guarded(|| {
+            if self.asked.is_some() || !self.inner.is_initialised() {
+                return Err(value_error(
+                    "save works between generations: tell the genotypes asked, and save after the initial population",
+                ));
+            }
+            let saved = Saved {
+                settings_json: self.settings_json.clone(),
+                declared: self.declared.clone(),
+            };
+            let mut state = self.inner.state();
+            let reference = self.reference.clone().unwrap_or_default();
+            // The reference travels in the log lines, as numbers (the state has no slot).
+            let log: Vec<String> = reference
+                .iter()
+                .map(|p| {
+                    format!(
+                        "{} {}",
+                        aurora::files::format_f64(p[0]),
+                        aurora::files::format_f64(p[1])
+                    )
+                })
+                .collect();
+            state.members = Cow::Borrowed(self.inner.archive.members());
+            let bytes = checkpoint::encode(&Checkpoint {
+                config_toml: Cow::Owned(serde_json::to_string(&saved).expect("serialises")),
+                records: Cow::Owned(Vec::new()),
+                log: Cow::Owned(log),
+                search: state,
+            });
+            aurora::files::atomic_write(&path, &bytes).map_err(to_py)
+        })
+    }
+
+    /// A search saved by `save`, continuing bit for bit.
+    #[staticmethod]
+    #[pyo3(signature = (path, threads=0))]
+    fn load(path: PathBuf, threads: usize) -> PyResult<Self> {
+        guarded(|| {
+            let raw = std::fs::read(&path).map_err(|e| {
+                to_py(anyhow::Error::from(e).context(format!("cannot read {}", path.display())))
+            })?;
+            let c = checkpoint::decode(&raw, &path.display().to_string())
+                .map_err(|e| value_error(e.to_string()))?;
+            let saved: Saved = serde_json::from_str(&c.config_toml).map_err(|_| {
+                value_error(format!(
+                    "{} is not a saved aurora_qd search",
+                    path.display()
+                ))
+            })?;
+            let reference: Vec<[f64; 2]> = c
+                .log
+                .iter()
+                .filter_map(|l| {
+                    let (a, b) = l.split_once(' ')?;
+                    Some([a.parse().ok()?, b.parse().ok()?])
+                })
+                .collect();
+            let reference = (!reference.is_empty()).then_some(reference);
+            Self::build(
+                &saved.settings_json,
+                saved.declared,
+                reference,
+                threads,
+                Some(c.search),
+            )
+            .map_err(to_py)
+        })
+    }
+}
+
+fn encode_rows<'py>(
+    py: Python<'py>,
+    model: &Model,
+    rows: &[Vec<f64>],
+) -> PyResult<Bound<'py, PyBytes>> {
+    let network = model.network();
+    let refs: Vec<&[f64]> = rows.iter().map(Vec::as_slice).collect();
+    let codes = Model::encode_with(network.as_ref(), &model.parameters, &model.scaler, &refs);
+    Ok(bytes(py, codes.into_iter().flat_map(|c| c.latent)))
+}
+
+/// A saved encoder (a run's `model-<generation>.json`).
+#[pyclass(module = "aurora_qd._core")]
+struct Encoder {
+    model: Model,
+}
+
+impl Encoder {
+    /// Rows of step-major values in the model's trajectory layout.
+    fn rows(&self, values: &[f64], n: usize) -> PyResult<Vec<Vec<f64>>> {
+        let shape = self.model.scaler.shape();
+        if values.len() != n * shape.len() {
+            return Err(value_error(format!(
+                "sensory data must have shape ({n}, {}, {}); got {} values",
+                shape.steps,
+                shape.channels,
+                values.len()
+            )));
+        }
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(value_error(format!(
+                "sensory data row {} holds a value that is not finite (NaN or infinite)",
+                i / shape.len().max(1)
+            )));
+        }
+        Ok(values
+            .chunks_exact(shape.len().max(1))
+            .map(|row| {
+                let mut out = vec![0.0; shape.len()];
+                for t in 0..shape.steps {
+                    for c in 0..shape.channels {
+                        out[shape.index(t, c)] = row[t * shape.channels + c];
+                    }
+                }
+                out
+            })
+            .collect())
+    }
+}
+
+#[pymethods]
+impl Encoder {
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        guarded(|| {
+            Model::load(&path)
+                .map(|model| Self { model })
+                .map_err(to_py)
+        })
+    }
+
+    #[getter]
+    fn sensory_shape(&self) -> (usize, usize) {
+        let s = self.model.scaler.shape();
+        (s.steps, s.channels)
+    }
+
+    #[getter]
+    fn latent_dim(&self) -> usize {
+        self.model.shape.latent
+    }
+
+    fn encode<'py>(
+        &self,
+        py: Python<'py>,
+        sensory: &[u8],
+        n: usize,
+    ) -> PyResult<Bound<'py, PyBytes>> {
+        guarded(|| {
+            let rows = self.rows(&floats(sensory)?, n)?;
+            encode_rows(py, &self.model, &rows)
+        })
+    }
+
+    /// Reconstructions, step-major, in the trajectories' own units.
+    fn reconstruct<'py>(
+        &self,
+        py: Python<'py>,
+        sensory: &[u8],
+        n: usize,
+    ) -> PyResult<Bound<'py, PyBytes>> {
+        guarded(|| {
+            let rows = self.rows(&floats(sensory)?, n)?;
+            let refs: Vec<&[f64]> = rows.iter().map(Vec::as_slice).collect();
+            let shape = self.model.scaler.shape();
+            let out = self.model.reconstruct(&refs);
+            Ok(bytes(
+                py,
+                out.iter().flat_map(|r| {
+                    (0..shape.steps)
+                        .flat_map(move |t| (0..shape.channels).map(move |c| r[shape.index(t, c)]))
+                }),
+            ))
+        })
+    }
+}
+
+/// Checks settings as `aurora run` would; returns the resolved `config.toml`.
+#[pyfunction]
+fn check_settings(settings_json: &str) -> PyResult<String> {
+    guarded(|| {
+        resolve(settings_json)
+            .map(|(c, _)| c.to_toml())
+            .map_err(to_py)
+    })
+}
+
+/// The reference distribution of the settings' built-in task (cached as for `aurora run`).
+#[pyfunction]
+fn reference<'py>(py: Python<'py>, settings_json: &str) -> PyResult<Bound<'py, PyBytes>> {
+    guarded(|| {
+        let (config, _) = resolve(settings_json).map_err(to_py)?;
+        let points = py
+            .detach(|| aurora::experiment::reference_points(&config))
+            .map_err(to_py)?;
+        Ok(bytes(py, points.into_iter().flatten()))
+    })
+}
+
+/// Whether `dir` holds a complete run.
+#[pyfunction]
+fn is_complete(dir: PathBuf) -> bool {
+    aurora::experiment::is_complete(Path::new(&dir))
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Search>()?;
+    m.add_class::<Encoder>()?;
+    m.add_function(wrap_pyfunction!(run_dir, m)?)?;
+    m.add_function(wrap_pyfunction!(check_settings, m)?)?;
+    m.add_function(wrap_pyfunction!(reference, m)?)?;
+    m.add_function(wrap_pyfunction!(is_complete, m)?)?;
+    Ok(())
+}
