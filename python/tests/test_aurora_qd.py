@@ -41,13 +41,15 @@ def test_ask_tell_with_a_python_ballistic_task_reproduces_aurora_run(tmp_path, c
     run = aurora_qd.run(tmp_path / "run", figures=False, **case)
     assert run.complete
     offset, scale = (0.1, 0.8) if case["preset"] == "cully2019" else (0.0, 1.0)
-    search = aurora_qd.Search(task="ballistic", threads=1, **case)
+    # With the run's own reference distribution, the metrics are tracked too.
+    reference = run.reference.to_numpy()
+    search = aurora_qd.Search(task="ballistic", threads=1, reference=reference, **case)
     rows = drive(search, case["generations"], offset, scale)
     assert search.archive_csv() == (tmp_path / "run" / "archive.csv").read_text()
-    # The metrics rows (less the metrics, which need a reference) are the run's.
+    # The metrics rows are the run's, to the bit.
     metrics = run.metrics
-    assert [r["size"] for r in rows] == list(metrics["size"])
-    assert [r["added"] for r in rows] == list(metrics["added"])
+    for column in ["size", "added", "replaced", "rejected", "threshold", "klc_mean", "coverage"]:
+        assert [r[column] for r in rows] == list(metrics[column]), column
     assert len(search) == len(run.archive)
 
 
