@@ -132,6 +132,7 @@ class Run:
     (dict generation -> DataFrame of epochs) and ``model(generation)``."""
 
     def __init__(self, path: "str | os.PathLike"):
+        """A run directory at ``path``, not checked (:meth:`open` checks it)."""
         self.path = Path(path)
 
     @classmethod
@@ -204,6 +205,7 @@ class Run:
         return Encoder.load(models[generation])
 
     def __repr__(self) -> str:
+        """``Run('<path>')``."""
         return f"Run({str(self.path)!r})"
 
 
@@ -212,6 +214,7 @@ class Encoder:
     trajectories of shape (n, steps, channels)."""
 
     def __init__(self, core: "_core.Encoder"):
+        """Wraps the native encoder; use :meth:`load`."""
         self._core = core
 
     @classmethod
@@ -292,6 +295,7 @@ class Search:
 
     @classmethod
     def _wrap(cls, core: "_core.Search") -> "Search":
+        """A Search around an existing native one (what :meth:`load` returns)."""
         s = cls.__new__(cls)
         s._core = core
         return s
@@ -338,6 +342,7 @@ class Search:
         return self._core.threshold
 
     def __len__(self) -> int:
+        """The archive's size."""
         return len(self._core)
 
     def data(self, return_type: str = "dict"):
