@@ -234,7 +234,9 @@ struct SettingsArgs {
     /// How behaviour descriptors are obtained [default: handcoded].
     #[arg(long)]
     variant: Option<Variant>,
-    /// Bundle of defaults: the thesis's system or Cully's original code [default: thesis].
+    /// Bundle of defaults: the thesis's system (as the spec corrects it), Cully's original
+    /// code, or the thesis code's own numbers (`thesis-code`: dead throws kept, its mutation
+    /// and curiosity credit) [default: thesis].
     #[arg(long)]
     preset: Option<Preset>,
     /// Seed of the run, 0 to 2^63 − 1 (TOML's integers) [default: 1].

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 mod common;
 use common::{command, read, run_ok, without_seconds};
 
-const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped";
+const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped,min_curiosity";
 
 /// metrics.csv without its wall-clock `seconds` column, the one that varies between runs.
 fn metrics_without_seconds(dir: &Path) -> String {
@@ -45,7 +45,7 @@ fn a_run_writes_its_directory() {
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 40);
     for (g, row) in rows.iter().enumerate() {
-        assert_eq!(row.len(), 15);
+        assert_eq!(row.len(), 16);
         assert_eq!(row[0], g.to_string());
         let n = |i: usize| row[i].parse::<f64>().unwrap();
         // evaluated = added + replaced + rejected
@@ -61,6 +61,9 @@ fn a_run_writes_its_directory() {
         .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
         .collect();
     assert_eq!(members.len().to_string(), rows.last().unwrap()[1]);
+    // The last row's min_curiosity is the archive's lowest curiosity.
+    let lowest = members.iter().map(|m| m[6]).fold(f64::INFINITY, f64::min);
+    assert_eq!(rows.last().unwrap()[15].parse::<f64>().unwrap(), lowest);
     for m in &members {
         // Thesis genes live in [0.001, 0.999]; no dead throw (F·sinθ ≤ 3g) is a member.
         assert!(m[..2].iter().all(|g| (0.001..=0.999).contains(g)));

@@ -169,11 +169,15 @@ fn golden_dir(case: &str) -> PathBuf {
         .join(case)
 }
 
-/// `metrics.csv` without its `seconds` column.
+/// The columns of 66c449f's `metrics.csv` but `seconds`: later versions append columns
+/// (`min_curiosity`), which the golden files predate.
 fn metrics_without_seconds(dir: &Path) -> String {
     read(dir, "metrics.csv")
         .lines()
-        .map(|l| without_seconds(l) + "\n")
+        .map(|l| {
+            let cols: Vec<&str> = l.split(',').take(15).collect();
+            without_seconds(&cols.join(",")) + "\n"
+        })
         .collect()
 }
 

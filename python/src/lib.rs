@@ -320,6 +320,7 @@ impl Search {
         d.set_item("rejected", s.rejected)?;
         d.set_item("rmse", s.rmse)?;
         d.set_item("dropped", s.dropped)?;
+        d.set_item("min_curiosity", s.min_curiosity)?;
         Ok(d)
     }
 

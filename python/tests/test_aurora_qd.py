@@ -48,7 +48,8 @@ def test_ask_tell_with_a_python_ballistic_task_reproduces_aurora_run(tmp_path, c
     assert search.archive_csv() == (tmp_path / "run" / "archive.csv").read_text()
     # The metrics rows are the run's, to the bit.
     metrics = run.metrics
-    for column in ["size", "added", "replaced", "rejected", "threshold", "klc_mean", "coverage"]:
+    for column in ["size", "added", "replaced", "rejected", "threshold", "klc_mean", "coverage",
+                   "min_curiosity"]:
         assert [r[column] for r in rows] == list(metrics[column]), column
     assert len(search) == len(run.archive)
 

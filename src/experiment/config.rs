@@ -17,7 +17,7 @@ use crate::metrics::reference::ReferenceSpec;
 pub use crate::search::settings::Preset;
 use crate::search::Settings;
 use crate::task::air_hockey::AirHockey;
-use crate::task::ballistic::Ballistic;
+use crate::task::ballistic::{Ballistic, DeadThrows};
 use crate::task::Task;
 pub use crate::task::TaskName;
 use crate::UsageError;
@@ -76,7 +76,6 @@ impl Config {
         variant: Variant,
         encoder: Option<EncoderKind>,
     ) -> Self {
-        let thesis = preset == Preset::Thesis;
         let encoder = variant
             .is_learned()
             .then(|| encoder.unwrap_or(default_encoder(task)));
@@ -90,10 +89,13 @@ impl Config {
             reference_grid: budget.reference_design,
             reference_threshold: 0.01,
             reference_seed: 0,
-            ballistic: if thesis {
-                Ballistic::thesis()
-            } else {
-                Ballistic::cully2019()
+            ballistic: match preset {
+                Preset::Thesis => Ballistic::thesis(),
+                Preset::Cully2019 => Ballistic::cully2019(),
+                Preset::ThesisCode => Ballistic {
+                    dead_throws: DeadThrows::Kept,
+                    ..Ballistic::thesis()
+                },
             },
             air_hockey: AirHockey::default(),
         }
@@ -473,6 +475,13 @@ mod tests {
         assert_eq!(
             (c.ballistic.gene_offset, c.ballistic.gene_scale),
             (0.1, 0.8)
+        );
+        let code = Config::preset(Preset::ThesisCode, Variant::Genotype);
+        assert_eq!(code.ballistic.dead_throws, DeadThrows::Kept);
+        assert_eq!(t.ballistic.dead_throws, DeadThrows::Excluded);
+        assert_eq!(
+            code.search.curiosity_credit,
+            crate::search::CuriosityCredit::Slot
         );
         let g = Config::preset(Preset::Thesis, Variant::Genotype);
         assert_eq!(g.search.threshold_rule, ThresholdRule::Vat);

@@ -241,6 +241,7 @@ fn record(stats: &GenerationStats, seconds: f64) -> GenerationRecord {
         seconds,
         rmse: stats.rmse,
         dropped: stats.dropped,
+        min_curiosity: stats.min_curiosity,
     }
 }
 

@@ -5,7 +5,7 @@ use crate::archive::Individual;
 use crate::files::format_f64;
 
 /// Header of `metrics.csv`.
-pub const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped";
+pub const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped,min_curiosity";
 
 /// One row of `metrics.csv`.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -30,13 +30,16 @@ pub struct GenerationRecord {
     pub rmse: Option<f64>,
     /// Members dropped by a re-insertion after retraining (empty in other generations).
     pub dropped: Option<usize>,
+    /// The lowest curiosity in the archive after the generation (the `thesis` wheel stalls
+    /// until it is first negative, spec section 15).
+    pub min_curiosity: f64,
 }
 
 impl GenerationRecord {
     pub fn csv_row(&self) -> String {
         let f = format_f64;
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             self.generation,
             self.size,
             f(self.threshold),
@@ -52,6 +55,7 @@ impl GenerationRecord {
             f(self.seconds),
             self.rmse.map(f).unwrap_or_default(),
             self.dropped.map(|d| d.to_string()).unwrap_or_default(),
+            f(self.min_curiosity),
         )
     }
 }

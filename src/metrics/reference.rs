@@ -140,18 +140,12 @@ pub fn cached(task: &dyn Task, key: &str, spec: &ReferenceSpec) -> Result<Vec<[f
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::task::ballistic::{Ballistic, GenotypeDescriptor};
+    use crate::task::ballistic::Ballistic;
     use crate::task::genotype_grid_2d;
 
     #[test]
     fn reference_is_thinned_deterministic_and_round_trips() {
-        let task = Ballistic {
-            gene_min: 0.001,
-            gene_max: 0.999,
-            gene_offset: 0.0,
-            gene_scale: 1.0,
-            genotype_descriptor: GenotypeDescriptor::Raw,
-        };
+        let task = Ballistic::thesis();
         let spec = ReferenceSpec {
             grid: 60,
             threshold: 0.01,

@@ -31,7 +31,7 @@ use crate::encoder::Shape;
 use crate::metrics::{Coverage, Tracker};
 use crate::task::{Evaluation, Task};
 use curiosity::{Wheel, PENALTY, REWARD};
-pub use settings::{Initialisation, Settings};
+pub use settings::{CuriosityCredit, Initialisation, Settings};
 
 /// What one generation did.
 #[derive(Clone, Debug, PartialEq)]
@@ -50,6 +50,9 @@ pub struct GenerationStats {
     pub rmse: Option<f64>,
     /// Members dropped by the re-insertion after a retraining in this generation.
     pub dropped: Option<usize>,
+    /// The lowest curiosity of a member after the generation's credits (its first negative
+    /// value ends the `thesis` wheel's stall, spec section 15).
+    pub min_curiosity: f64,
 }
 
 /// A training of the encoder, for the run directory to record.
@@ -573,12 +576,13 @@ impl Search {
         for _ in 0..settings.offspring {
             let parent_slot = wheel.spin(&mut self.rng);
             let parent = &self.archive.members()[parent_slot];
-            let (genes, mutated) = mutation.mutate(&parent.genes, bounds, &mut self.rng);
-            if mutated || !settings.discard_clones {
+            let child = mutation.mutate(&parent.genes, bounds, &mut self.rng);
+            // Illegal children (the thesis code's mutation only) vanish unevaluated.
+            if child.legal && (child.mutated || !settings.discard_clones) {
                 children.push(Child {
                     parent_slot,
                     parent_id: parent.id,
-                    genes,
+                    genes: child.genes,
                 });
             }
         }
@@ -629,13 +633,21 @@ impl Search {
             }
             credits.push((slot, id, if outcome.accepted() { REWARD } else { PENALTY }));
         }
-        // A parent replaced earlier in this generation no longer collects.
+        // A parent replaced earlier in this generation no longer collects, unless the
+        // thesis code's slot credit gives it to whoever holds the slot now.
+        let to_slot = self.settings.curiosity_credit == CuriosityCredit::Slot;
         for (slot, id, credit) in credits {
             let member = self.archive.member_mut(slot);
-            if member.id == id {
+            if member.id == id || to_slot {
                 member.curiosity += credit;
             }
         }
+        let min_curiosity = self
+            .archive
+            .members()
+            .iter()
+            .map(|m| m.curiosity)
+            .fold(f64::INFINITY, f64::min);
 
         self.archive.threshold = self.schedule.next(
             self.archive.threshold,
@@ -657,6 +669,7 @@ impl Search {
             rejected: offspring_evaluated - added - replaced,
             rmse,
             dropped,
+            min_curiosity,
         };
         self.generation += 1;
         stats
@@ -709,6 +722,10 @@ mod tests {
             let task: Arc<dyn Task> = match preset {
                 Preset::Thesis => Arc::new(Ballistic::thesis()),
                 Preset::Cully2019 => Arc::new(Ballistic::cully2019()),
+                Preset::ThesisCode => Arc::new(Ballistic {
+                    dead_throws: crate::task::ballistic::DeadThrows::Kept,
+                    ..Ballistic::thesis()
+                }),
             };
             let encoder = variant.is_learned().then_some(EncoderKind::Ae);
             Self {
@@ -894,5 +911,71 @@ mod tests {
         assert_eq!(live.len(), 50);
         let genes: Vec<&Vec<f64>> = s.archive.members().iter().map(|m| &m.genes).collect();
         assert_eq!(genes, live);
+    }
+}
+
+#[cfg(test)]
+mod thesis_code {
+    use super::*;
+    use crate::task::ballistic::{Ballistic, DeadThrows};
+    use settings::Preset;
+
+    /// `variant` under `preset` on its ballistic task, stepped for `generations`.
+    fn run(preset: Preset, generations: u64) -> (Search, Vec<GenerationStats>) {
+        let task = Ballistic {
+            dead_throws: if preset == Preset::ThesisCode {
+                DeadThrows::Kept
+            } else {
+                DeadThrows::Excluded
+            },
+            ..Ballistic::thesis()
+        };
+        let task: Arc<dyn Task> = Arc::new(task);
+        let settings = Settings::defaults(preset, Variant::Genotype, None, &task.budget());
+        let mut s = Search::new(settings, task, worker_pool(1).unwrap()).unwrap();
+        s.initialise();
+        let stats = (0..generations).map(|_| s.step().unwrap()).collect();
+        (s, stats)
+    }
+
+    #[test]
+    fn kept_dead_throws_and_the_thesis_wheel_stall_growth_until_a_curiosity_goes_negative() {
+        // The thesis code's mechanism (spec section 15): dead offspring are accepted, so no
+        // parent is penalised and no curiosity goes negative; the wheel's c + |min c| then
+        // weighs every member with c = 0 at 1e-10, and only a few past parents breed.
+        let (code, stats) = run(Preset::ThesisCode, 60);
+        assert!(stats.iter().all(|s| s.min_curiosity >= 0.0));
+        let dead = |m: &&Individual| m.evaluation.sensory.iter().all(|v| *v == 0.0);
+        let dead_members = code.archive.members().iter().filter(dead).count();
+        assert!(
+            dead_members * 10 > code.archive.len(),
+            "{dead_members} dead members"
+        );
+        // Without the dead throws a rejection soon drives a curiosity below 0 and every
+        // member breeds: the archive grows faster.
+        let (spec, stats) = run(Preset::Thesis, 60);
+        assert!(stats.iter().any(|s| s.min_curiosity < 0.0));
+        assert!(spec.archive.members().iter().filter(dead).count() == 0);
+        assert!(
+            (code.archive.len() as f64) < 0.8 * spec.archive.len() as f64,
+            "{} vs {}",
+            code.archive.len(),
+            spec.archive.len()
+        );
+        // The wheel itself: zero curiosity weighs 1e-10 beside a positive one.
+        let w = curiosity::Weights::Thesis.of(&[0.0, 0.0, 2.0]);
+        assert_eq!(w, vec![1e-10, 1e-10, 2.0 + 1e-10]);
+    }
+
+    #[test]
+    fn the_thesis_code_preset_is_thesis_with_the_thesis_codes_switches() {
+        let budget = Ballistic::thesis().budget();
+        let settings = |p| Settings::defaults(p, Variant::Incremental, None, &budget);
+        let (code, mut thesis) = (settings(Preset::ThesisCode), settings(Preset::Thesis));
+        assert_eq!(code.curiosity_credit, CuriosityCredit::Slot);
+        assert_eq!(code.mutation, mutation::Bounding::ThesisCode);
+        thesis.curiosity_credit = CuriosityCredit::Slot;
+        thesis.mutation = mutation::Bounding::ThesisCode;
+        assert_eq!(code, thesis);
     }
 }

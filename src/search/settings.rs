@@ -23,6 +23,21 @@ pub enum Preset {
     #[value(name = "cully2019")]
     #[serde(rename = "cully2019")]
     Cully2019,
+    /// `thesis` with the thesis code's own behaviour where the spec corrects it (spec
+    /// section 15): dead throws kept, its mutation, its curiosity credit.
+    ThesisCode,
+}
+
+/// Who collects a parent's curiosity credit when its slot changed hands during the
+/// generation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum CuriosityCredit {
+    /// The parent only, while it is still a member (the spec; the credit is dropped).
+    #[default]
+    Parent,
+    /// Whoever holds the parent's slot now (the thesis code, spec section 14).
+    Slot,
 }
 
 /// How the initial population enters the archive (spec section 7).
@@ -79,6 +94,10 @@ pub struct Settings {
     pub mutation_rate: f64,
     /// Drop children identical to their parent before evaluation (the thesis).
     pub discard_clones: bool,
+    /// Who collects a replaced parent's curiosity credit (absent in earlier files: the
+    /// parent).
+    #[serde(default)]
+    pub curiosity_credit: CuriosityCredit,
     /// The encoder of a learned variant (absent for the others).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub encoder: Option<EncoderKind>,
@@ -108,7 +127,8 @@ impl Settings {
         encoder: Option<EncoderKind>,
         budget: &Budget,
     ) -> Self {
-        let thesis = preset == Preset::Thesis;
+        let thesis = preset != Preset::Cully2019;
+        let code = preset == Preset::ThesisCode;
         let encoder = encoder.filter(|_| variant.is_learned());
         let mut training = TrainingConfig::preset(if thesis {
             Procedure::Thesis
@@ -158,14 +178,19 @@ impl Settings {
             } else {
                 Weights::Cully2019
             },
-            mutation: if thesis {
-                Bounding::Bounded
-            } else {
-                Bounding::Clip
+            mutation: match preset {
+                Preset::Thesis => Bounding::Bounded,
+                Preset::Cully2019 => Bounding::Clip,
+                Preset::ThesisCode => Bounding::ThesisCode,
             },
             mutation_eta: 10.0,
             mutation_rate: 0.1,
             discard_clones: thesis,
+            curiosity_credit: if code {
+                CuriosityCredit::Slot
+            } else {
+                CuriosityCredit::Parent
+            },
             encoder,
             train_initial: thesis,
             retrain_after: if thesis {

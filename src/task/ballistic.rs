@@ -24,6 +24,19 @@ pub enum GenotypeDescriptor {
     Phenotype,
 }
 
+/// What becomes of a dead throw (spec sections 1 and 15).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeadThrows {
+    /// Dead controllers are not evaluated and never enter an archive (the spec).
+    #[default]
+    Excluded,
+    /// The thesis code's: evaluated like any throw, with 100 zeros of sensory data (the
+    /// first 50 recorded points the code's encoder reads are zeros) and the analytic ground
+    /// truth, so they are described, inserted and selected like live ones.
+    Kept,
+}
+
 /// The ballistic task with its gene mapping `p = offset + scale·g`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Ballistic {
@@ -32,6 +45,9 @@ pub struct Ballistic {
     pub gene_offset: f64,
     pub gene_scale: f64,
     pub genotype_descriptor: GenotypeDescriptor,
+    /// Absent in earlier files: excluded.
+    #[serde(default)]
+    pub dead_throws: DeadThrows,
 }
 
 impl Ballistic {
@@ -43,6 +59,7 @@ impl Ballistic {
             gene_offset: 0.0,
             gene_scale: 1.0,
             genotype_descriptor: GenotypeDescriptor::Raw,
+            dead_throws: DeadThrows::Excluded,
         }
     }
 
@@ -54,6 +71,7 @@ impl Ballistic {
             gene_offset: 0.1,
             gene_scale: 0.8,
             genotype_descriptor: GenotypeDescriptor::Phenotype,
+            dead_throws: DeadThrows::Excluded,
         }
     }
 }
@@ -138,7 +156,10 @@ impl Task for Ballistic {
     fn evaluate(&self, genes: &[f64]) -> Option<Evaluation> {
         let throw = self.throw(genes);
         if throw.is_dead() {
-            return None;
+            return (self.dead_throws == DeadThrows::Kept).then(|| Evaluation {
+                sensory: vec![0.0; 2 * STEPS],
+                ground_truth: throw.ground_truth(),
+            });
         }
         let trajectory = throw.trajectory();
         // Block-wise: all x's, then all y's.
@@ -200,8 +221,12 @@ impl Task for Ballistic {
     }
 
     fn key(&self) -> String {
+        let dead = match self.dead_throws {
+            DeadThrows::Excluded => "",
+            DeadThrows::Kept => "-dead",
+        };
         format!(
-            "ballistic-g{}_{}-p{}_{}",
+            "ballistic-g{}_{}-p{}_{}{dead}",
             self.gene_min, self.gene_max, self.gene_offset, self.gene_scale
         )
     }
@@ -212,13 +237,7 @@ mod tests {
     use super::*;
 
     fn thesis() -> Ballistic {
-        Ballistic {
-            gene_min: 0.001,
-            gene_max: 0.999,
-            gene_offset: 0.0,
-            gene_scale: 1.0,
-            genotype_descriptor: GenotypeDescriptor::Raw,
-        }
+        Ballistic::thesis()
     }
 
     #[test]
@@ -303,13 +322,7 @@ mod tests {
 
     #[test]
     fn cully_mapping_and_genotype_descriptor() {
-        let task = Ballistic {
-            gene_min: 0.0,
-            gene_max: 1.0,
-            gene_offset: 0.1,
-            gene_scale: 0.8,
-            genotype_descriptor: GenotypeDescriptor::Phenotype,
-        };
+        let task = Ballistic::cully2019();
         let throw = task.throw(&[0.0, 1.0]);
         assert!((throw.angle - 0.1 * std::f64::consts::FRAC_PI_2).abs() < 1e-15);
         assert!((throw.force - 180.0).abs() < 1e-12);
