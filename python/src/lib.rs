@@ -26,7 +26,7 @@ use aurora::experiment::config::Config;
 use aurora::experiment::{Interrupted, RunError, RunOptions, STOP};
 use aurora::files::one_line;
 use aurora::search::{self, GenerationStats, Search as CoreSearch};
-use aurora::task::{Budget, Evaluation, GroundTruth, Layout, SensoryShape, Task};
+use aurora::task::{Evaluation, GroundTruth, Layout, SensoryShape, Task};
 use aurora::UsageError;
 
 /// The Python exception for a library error.
@@ -205,15 +205,6 @@ impl Task for Declared {
         })
     }
 
-    fn budget(&self) -> Budget {
-        Budget {
-            generations: 1000,
-            offspring: 200,
-            pretrain_design: 10_000,
-            reference_design: 10_000,
-        }
-    }
-
     fn key(&self) -> String {
         "declared".into()
     }
@@ -238,6 +229,32 @@ struct DeclaredSpec {
     steps: usize,
     channels: usize,
     ground_truth: [(f64, f64); 2],
+}
+
+/// `n` rows of step-major values (Python's (n, steps, channels) arrays), each reordered
+/// into `shape`'s layout; `what` ends the shape error's first part.
+fn rows(values: &[f64], n: usize, shape: SensoryShape, what: &str) -> PyResult<Vec<Vec<f64>>> {
+    let per = shape.len();
+    if values.len() != n * per {
+        return Err(value_error(format!(
+            "sensory data must have shape ({n}, {}, {}){what}; got {} values",
+            shape.steps,
+            shape.channels,
+            values.len()
+        )));
+    }
+    Ok(values
+        .chunks_exact(per.max(1))
+        .map(|row| {
+            let mut out = vec![0.0; per];
+            for t in 0..shape.steps {
+                for c in 0..shape.channels {
+                    out[shape.index(t, c)] = row[t * shape.channels + c];
+                }
+            }
+            out
+        })
+        .collect())
 }
 
 /// The ask/tell search (see `aurora_qd.Search` for the documented API).
@@ -274,7 +291,8 @@ impl Search {
                     },
                     ground_truth: d.ground_truth,
                 };
-                // The built-in task's budget does not apply to the caller's.
+                // The built-in task's budget does not apply to the caller's: the trait's
+                // default one does.
                 let budget = task.budget();
                 if !given.contains_key("offspring") {
                     settings.offspring = budget.offspring;
@@ -326,28 +344,12 @@ impl Search {
 
     /// Rows of step-major sensory values, each in the task's own layout.
     fn rows(&self, values: &[f64], n: usize) -> PyResult<Vec<Vec<f64>>> {
-        let shape = self.inner.task().sensory_shape();
-        let per = shape.len();
-        if values.len() != n * per {
-            return Err(value_error(format!(
-                "sensory data must have shape ({n}, {}, {}) for the {n} genotypes asked; got {} values",
-                shape.steps,
-                shape.channels,
-                values.len()
-            )));
-        }
-        Ok(values
-            .chunks_exact(per.max(1))
-            .map(|row| {
-                let mut out = vec![0.0; per];
-                for t in 0..shape.steps {
-                    for c in 0..shape.channels {
-                        out[shape.index(t, c)] = row[t * shape.channels + c];
-                    }
-                }
-                out
-            })
-            .collect())
+        rows(
+            values,
+            n,
+            self.inner.task().sensory_shape(),
+            " for the genotypes asked",
+        )
     }
 }
 
@@ -637,35 +639,17 @@ struct Encoder {
 }
 
 impl Encoder {
-    /// Rows of step-major values in the model's trajectory layout.
+    /// Rows of step-major values in the model's trajectory layout; non-finite values are
+    /// refused with their row.
     fn rows(&self, values: &[f64], n: usize) -> PyResult<Vec<Vec<f64>>> {
         let shape = self.model.scaler.shape();
-        if values.len() != n * shape.len() {
-            return Err(value_error(format!(
-                "sensory data must have shape ({n}, {}, {}); got {} values",
-                shape.steps,
-                shape.channels,
-                values.len()
-            )));
-        }
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
             return Err(value_error(format!(
                 "sensory data row {} holds a value that is not finite (NaN or infinite)",
                 i / shape.len().max(1)
             )));
         }
-        Ok(values
-            .chunks_exact(shape.len().max(1))
-            .map(|row| {
-                let mut out = vec![0.0; shape.len()];
-                for t in 0..shape.steps {
-                    for c in 0..shape.channels {
-                        out[shape.index(t, c)] = row[t * shape.channels + c];
-                    }
-                }
-                out
-            })
-            .collect())
+        rows(values, n, shape, "")
     }
 }
 
