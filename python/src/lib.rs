@@ -35,6 +35,9 @@ fn to_py(e: anyhow::Error) -> PyErr {
     if e.downcast_ref::<Interrupted>().is_some() {
         return PyKeyboardInterrupt::new_err(msg);
     }
+    if let Some(RunError::NoRun(_)) = e.downcast_ref::<RunError>() {
+        return PyFileNotFoundError::new_err(msg);
+    }
     let usage = e.downcast_ref::<UsageError>().is_some()
         || e.downcast_ref::<RunError>().is_some_and(RunError::is_usage)
         || e.downcast_ref::<search::Error>().is_some()
@@ -132,6 +135,8 @@ fn run_dir(
     figures: bool,
 ) -> PyResult<bool> {
     guarded(|| {
+        // A stop left by an earlier run of this process must not stop this one.
+        STOP.store(false, Ordering::SeqCst);
         let config = match &settings_json {
             Some(json) => Some(resolve(json).map_err(to_py)?.0),
             None => None,
@@ -153,20 +158,29 @@ fn run_dir(
             }
             Ok(ran)
         });
-        let mut interrupted = false;
+        // Runs of one process share the stop flag: a Ctrl-C stops every run in flight.
+        let mut pending: Option<PyErr> = None;
         while !worker.is_finished() {
             py.detach(|| std::thread::sleep(Duration::from_millis(20)));
-            if !interrupted && py.check_signals().is_err() {
-                // Python's own handler saw the signal: the run stops after this generation.
-                interrupted = true;
-                STOP.store(true, Ordering::SeqCst);
+            if pending.is_none() {
+                if let Err(e) = py.check_signals() {
+                    // Python's own handler saw the signal: the run stops after this
+                    // generation, with a checkpoint.
+                    pending = Some(e);
+                    STOP.store(true, Ordering::SeqCst);
+                }
             }
         }
-        let outcome = worker
-            .join()
-            .map_err(|_| PyRuntimeError::new_err("the run's thread panicked"))?;
+        let joined = worker.join();
         STOP.store(false, Ordering::SeqCst);
-        outcome.map_err(to_py)
+        let outcome = joined.map_err(|_| PyRuntimeError::new_err("the run's thread panicked"))?;
+        match (outcome, pending) {
+            (Err(e), _) => Err(to_py(e)),
+            // The signal came after the last generation: the run is complete, and Python
+            // still gets its exception.
+            (Ok(_), Some(e)) => Err(e),
+            (Ok(ran), None) => Ok(ran),
+        }
     })
 }
 
@@ -364,6 +378,19 @@ impl Search {
         threads: usize,
     ) -> PyResult<Self> {
         guarded(|| {
+            if let Some((g, bounds, steps, channels, gt)) = &declared {
+                let interval = |(lo, hi): (f64, f64)| lo.is_finite() && hi.is_finite() && lo < hi;
+                if *g < 1 || *steps < 1 || *channels < 1 {
+                    return Err(value_error(format!(
+                        "genotype_len, and the steps and channels of sensory_shape, must be at least 1 (got {g}, ({steps}, {channels}))"
+                    )));
+                }
+                if !interval(*bounds) || !gt.iter().copied().all(interval) {
+                    return Err(value_error(format!(
+                        "gene_bounds and ground_truth_bounds must be finite intervals (lo, hi) with lo < hi (got {bounds:?} and {gt:?})"
+                    )));
+                }
+            }
             let declared = declared.map(|(g, b, steps, channels, gt)| DeclaredSpec {
                 genotype_len: g,
                 gene_bounds: b,
@@ -411,6 +438,14 @@ impl Search {
                 )));
             }
             let rows = self.rows(&floats(sensory)?, n)?;
+            let settings = self.inner.settings();
+            let reads_truth = settings.variant == aurora::descriptor::Variant::Handcoded
+                || self.reference.is_some();
+            if ground_truth.is_none() && reads_truth {
+                return Err(value_error(format!(
+                    "this search reads the ground truth (the handcoded variant, or a reference for the metrics): tell it with ground_truth of shape ({n}, 2)"
+                )));
+            }
             let truths = match ground_truth {
                 Some(g) => {
                     let g = floats(g)?;
@@ -543,7 +578,15 @@ impl Search {
             let model = self.inner.model().ok_or_else(|| {
                 value_error("encode needs a learned variant whose encoder has been trained")
             })?;
-            let rows = self.rows(&floats(sensory)?, n)?;
+            let values = floats(sensory)?;
+            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                let per = self.inner.task().sensory_shape().len().max(1);
+                return Err(value_error(format!(
+                    "sensory data row {} holds a value that is not finite (NaN or infinite)",
+                    i / per
+                )));
+            }
+            let rows = self.rows(&values, n)?;
             encode_rows(py, model, &rows)
         })
     }

@@ -150,6 +150,17 @@ def test_bad_input_raises_python_exceptions_with_one_line_messages(tmp_path):
         with pytest.raises(ValueError) as e:
             aurora_qd.run(tmp_path / "bad", **bad)
         assert "\n" not in str(e.value)
+    # The handcoded variant reads the ground truth: it must be told.
+    with pytest.raises(ValueError, match=rf"ground_truth of shape \({n}, 2\)"):
+        s.tell(np.zeros((n, 50, 2)))
+    for bad in [dict(gene_bounds=(1.0, 0.0)), dict(gene_bounds=(0.0, float("nan"))),
+                dict(sensory_shape=(0, 2)), dict(ground_truth_bounds=((0, 0), (0, 1)))]:
+        kw = dict(genotype_len=2, gene_bounds=(0.0, 1.0), sensory_shape=(5, 2), variant="genotype")
+        kw.update(bad)
+        with pytest.raises(ValueError):
+            aurora_qd.Search(**kw)
+    with pytest.raises(FileNotFoundError):
+        aurora_qd.resume(tmp_path / "no-run")
     with pytest.raises(FileNotFoundError):
         aurora_qd.Encoder.load(tmp_path / "missing.json")
     with pytest.raises(FileNotFoundError):

@@ -86,6 +86,12 @@ pub enum Error {
         "evaluation {index}: its sensory data holds a value that is not finite (NaN or infinite)"
     )]
     NotFinite { index: usize },
+    #[error("evaluation {index}: its ground truth is not finite (NaN or infinite)")]
+    GroundTruthNotFinite { index: usize },
+    #[error(
+        "no genotype of the pretraining dataset was told alive, so the encoder has nothing to learn from"
+    )]
+    EmptyDataset,
     #[error(
         "the `handcoded` variant needs a task with a ground truth, and this one declares none"
     )]
@@ -391,6 +397,12 @@ impl Search {
             if !e.sensory.iter().all(|v| v.is_finite()) {
                 return Err(Error::NotFinite { index });
             }
+            if !e.ground_truth.iter().all(|v| v.is_finite()) {
+                return Err(Error::GroundTruthNotFinite { index });
+            }
+        }
+        if matches!(asked, Asked::Dataset(_)) && evaluations.iter().all(Option::is_none) {
+            return Err(Error::EmptyDataset);
         }
         Ok(match self.asked.take().expect("checked above") {
             Asked::Dataset(_) => {
@@ -876,9 +888,29 @@ mod tests {
             s.tell(evaluations.clone()),
             Err(Error::NotFinite { index: live })
         );
+        evaluations[live] = good.clone();
+        evaluations[live].as_mut().unwrap().ground_truth[1] = f64::INFINITY;
+        assert_eq!(
+            s.tell(evaluations.clone()),
+            Err(Error::GroundTruthNotFinite { index: live })
+        );
         // A refused tell leaves the batch asked; the right one goes through.
         evaluations[live] = good;
         assert_eq!(s.tell(evaluations), Ok(None));
+    }
+
+    #[test]
+    fn a_pretraining_dataset_without_a_live_throw_is_refused() {
+        let mut config = Config::preset(Preset::Thesis, Variant::Pretrained);
+        config.search.pretrain_grid = 3;
+        let mut s = Search::new(config.search.clone(), config.task(), pool()).unwrap();
+        let asked = s.ask().unwrap();
+        assert_eq!(asked.len(), 9);
+        assert_eq!(s.tell(vec![None; 9]), Err(Error::EmptyDataset));
+        // Told again with its evaluations, it trains and moves on to the population.
+        let evaluations = s.evaluate(&asked);
+        assert_eq!(s.tell(evaluations), Ok(None));
+        assert_eq!(s.take_trainings().len(), 1);
     }
 
     #[test]
