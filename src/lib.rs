@@ -6,6 +6,10 @@
 //! reference distribution, and [`experiment`] holds the configuration, the run directory and
 //! the benchmark. The `aurora` binary is a thin CLI over [`experiment`].
 
+// Every unsafe operation sits in its own block with the reason it is sound.
+#![deny(unsafe_op_in_unsafe_fn)]
+#![warn(clippy::undocumented_unsafe_blocks)]
+
 pub mod archive;
 pub mod descriptor;
 pub mod encoder;

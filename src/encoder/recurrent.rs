@@ -37,7 +37,7 @@
 //! Speed: the products and the cells' element-wise arithmetic, with σ and tanh through
 //! `exp` (a polynomial rather than the C library's, so that it vectorises), are compiled
 //! for AVX-512, for AVX2 + FMA and for the build's target (`Kernels`), and the best the
-//! CPU has runs (`Isa`). All three give the same bits, a fused multiply-add being one
+//! CPU has runs (`super::isa::Isa`, whose vector kinds carry the proof the kernels need). All three give the same bits, a fused multiply-add being one
 //! rounding everywhere; the last is slow on an x86-64 without FMA, where `mul_add` is the C
 //! library's software `fma`. Big buffers are reused per thread (`recycle`). With H = 128
 //! and batches of 8 to 32, a front end's forward and backward pass takes about a fifth of
@@ -49,6 +49,9 @@ use std::ops::Range;
 use rand::{Rng, RngCore};
 
 use super::dot;
+#[cfg(target_arch = "x86_64")]
+use super::isa::{Avx2, Avx512};
+use super::isa::{Isa, Kind};
 
 /// Steps of a ballistic trajectory (its 100 values are 50 (x, y) pairs).
 pub const STEPS: usize = 50;
@@ -337,57 +340,45 @@ fn dot4(rows: [&[f64]; 4], d: &[f64]) -> [f64; 4] {
 // ([`Kernels`]), so the vector width is the CPU's while the default target stays the
 // build's; the passes that call them are plain code.
 
-/// The instruction set the heavy loops run on; all give the same bits.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Isa {
-    /// 512-bit vectors, product tiles 4 × 32.
-    #[cfg(target_arch = "x86_64")]
-    Avx512,
-    /// 256-bit vectors with FMA, tiles 4 × 8.
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-    /// The build's own target, tiles 4 × 8.
-    Portable,
-}
-
-impl Isa {
-    /// The best the CPU has (the detection is cached by `std`).
-    fn best() -> Self {
-        #[cfg(target_arch = "x86_64")]
-        {
-            let fma = is_x86_feature_detected!("fma");
-            if fma && is_x86_feature_detected!("avx512f") {
-                return Isa::Avx512;
-            }
-            if fma && is_x86_feature_detected!("avx2") {
-                return Isa::Avx2;
-            }
-        }
-        Isa::Portable
-    }
-}
-
 /// The heavy loops compiled for one instruction set ([`Avx512`], [`Avx2`], [`Portable`]);
-/// each method is the body of the same name.
-trait Kernels {
+/// each method is the body of the same name. The implementing types are the proofs of
+/// [`super::isa`]: a kernel runs on a value of its type, which only run-time detection
+/// makes, so a vector kernel cannot run on a CPU without its instructions.
+trait Kernels: Copy {
     /// Columns NR of a product tile.
     const NR: usize;
-    fn gemm(c: &mut [f64], at: [usize; 2], a: Strided, rows: usize, p: &Panels);
-    fn add_outer(dm: &mut [f64], at: [usize; 3], x: Sequences, d: Sequences, rows: [usize; 2]);
-    fn add_inputs(tr: &mut Trace, t: usize, wb: [&[f64]; 2]);
-    fn add_input_gradients(tr: &Trace, das: &[f64], grads: [&mut [f64]; 2]);
-    fn lstm_cells(tr: &mut Trace, t: usize);
+    fn gemm(self, c: &mut [f64], at: [usize; 2], a: Strided, rows: usize, p: &Panels);
+    fn add_outer(
+        self,
+        dm: &mut [f64],
+        at: [usize; 3],
+        x: Sequences,
+        d: Sequences,
+        rows: [usize; 2],
+    );
+    fn add_inputs(self, tr: &mut Trace, t: usize, wb: [&[f64]; 2]);
+    fn add_input_gradients(self, tr: &Trace, das: &[f64], grads: [&mut [f64]; 2]);
+    fn lstm_cells(self, tr: &mut Trace, t: usize);
     fn lstm_cells_backward(
+        self,
         tr: &Trace,
         t: usize,
         d_h: &[f64],
         state: [&mut [f64]; 2],
         da: &mut [f64],
     );
-    fn gru_gates(tr: &mut Trace, t: usize);
-    fn gru_outputs(tr: &mut Trace, t: usize);
-    fn gru_outputs_backward(tr: &Trace, t: usize, d_h: &[f64], dh: [&mut [f64]; 2], da: &mut [f64]);
+    fn gru_gates(self, tr: &mut Trace, t: usize);
+    fn gru_outputs(self, tr: &mut Trace, t: usize);
+    fn gru_outputs_backward(
+        self,
+        tr: &Trace,
+        t: usize,
+        d_h: &[f64],
+        dh: [&mut [f64]; 2],
+        da: &mut [f64],
+    );
     fn gru_gates_backward(
+        self,
         tr: &Trace,
         t: usize,
         d_reset: &[f64],
@@ -397,10 +388,10 @@ trait Kernels {
 }
 
 /// Implements [`Kernels`] for `$isa` with tiles `$nr` wide: each method runs its body,
-/// compiled with the target features `$features` when given (then the type must be used
-/// only where [`Isa::best`] found them).
+/// compiled with the target features `$features` when given (then `$isa` must be a proof
+/// of [`super::isa`] that the CPU has them).
 macro_rules! kernels {
-    ($isa:ident, $nr:literal $(, $features:literal)?) => {
+    ($isa:ty, $nr:literal $(, $features:literal)?) => {
         impl Kernels for $isa {
             const NR: usize = $nr;
             kernels! {
@@ -430,39 +421,36 @@ macro_rules! kernels {
     };
     (@methods [$features:literal]; $(fn $f:ident($($arg:ident: $ty:ty),*) => $body:expr;)*) => {
         $(
-            fn $f($($arg: $ty),*) {
+            fn $f(self, $($arg: $ty),*) {
                 #[target_feature(enable = $features)]
                 fn compiled($($arg: $ty),*) {
                     $body($($arg),*)
                 }
-                // SAFETY: an instruction set's kernels run only where the CPU has it
-                // (`Isa::best`, and the tests' `runnable`).
+                // SAFETY: `self` is a proof of `super::isa` (`Avx512` or `Avx2`), which only
+                // run-time detection of these features makes.
                 unsafe { compiled($($arg),*) }
             }
         )*
     };
     (@methods []; $(fn $f:ident($($arg:ident: $ty:ty),*) => $body:expr;)*) => {
         $(
-            fn $f($($arg: $ty),*) {
+            fn $f(self, $($arg: $ty),*) {
                 $body($($arg),*)
             }
         )*
     };
 }
 
-/// [`Isa::Avx512`]'s kernels.
-#[cfg(target_arch = "x86_64")]
-struct Avx512;
+// The AVX-512 kernels, run on the proof `isa::Avx512`.
 #[cfg(target_arch = "x86_64")]
 kernels!(Avx512, 32, "avx512f,fma");
 
-/// [`Isa::Avx2`]'s kernels.
-#[cfg(target_arch = "x86_64")]
-struct Avx2;
+// The AVX2 kernels, run on the proof `isa::Avx2`.
 #[cfg(target_arch = "x86_64")]
 kernels!(Avx2, 8, "avx2,fma");
 
-/// [`Isa::Portable`]'s kernels.
+/// The build target's kernels, for any CPU.
+#[derive(Clone, Copy, Debug)]
 struct Portable;
 kernels!(Portable, 8);
 
@@ -1093,21 +1081,21 @@ fn gru_gates_backward(tr: &Trace, t: usize, d_reset: &[f64], d_prev: &mut [f64],
 
 /// The recurrence of a forward pass over a whole batch, with the layer's parameters
 /// [W, U, b]: on entry `tr.h` (`tr.c`) holds every sample's initial state.
-fn forward_recurrence<K: Kernels>([w, u, bias]: [&[f64]; 3], tr: &mut Trace) {
+fn forward_recurrence<K: Kernels>(k: K, [w, u, bias]: [&[f64]; 3], tr: &mut Trace) {
     let (batch, steps, hn, gw) = (tr.batch, tr.steps, tr.hidden, tr.width());
     let [hs, gs, xs] = tr.strides();
     match tr.cell {
         Cell::Lstm => {
             let kernel = Panels::columns(u, gw, hn, 0..gw, K::NR);
             for t in 0..steps {
-                K::add_inputs(tr, t, [w, bias]);
+                k.add_inputs(tr, t, [w, bias]);
                 let h = Strided {
                     data: &tr.h,
                     at: t * hn,
                     stride: hs,
                 };
-                K::gemm(&mut tr.gates, [t * gw, gs], h, batch, &kernel);
-                K::lstm_cells(tr, t);
+                k.gemm(&mut tr.gates, [t * gw, gs], h, batch, &kernel);
+                k.lstm_cells(tr, t);
             }
         }
         Cell::Gru => {
@@ -1115,21 +1103,21 @@ fn forward_recurrence<K: Kernels>([w, u, bias]: [&[f64]; 3], tr: &mut Trace) {
             let zr = Panels::columns(u, gw, hn, 0..2 * hn, K::NR);
             let n = Panels::columns(u, gw, hn, 2 * hn..gw, K::NR);
             for t in 0..steps {
-                K::add_inputs(tr, t, [w, bias]);
+                k.add_inputs(tr, t, [w, bias]);
                 let h = Strided {
                     data: &tr.h,
                     at: t * hn,
                     stride: hs,
                 };
-                K::gemm(&mut tr.gates, [t * gw, gs], h, batch, &zr);
-                K::gru_gates(tr, t);
+                k.gemm(&mut tr.gates, [t * gw, gs], h, batch, &zr);
+                k.gru_gates(tr, t);
                 let reset_h = Strided {
                     data: &tr.aux,
                     at: t * hn,
                     stride: xs,
                 };
-                K::gemm(&mut tr.gates, [t * gw + 2 * hn, gs], reset_h, batch, &n);
-                K::gru_outputs(tr, t);
+                k.gemm(&mut tr.gates, [t * gw + 2 * hn, gs], reset_h, batch, &n);
+                k.gru_outputs(tr, t);
             }
         }
     }
@@ -1140,6 +1128,7 @@ fn forward_recurrence<K: Kernels>([w, u, bias]: [&[f64]; 3], tr: &mut Trace) {
 /// them dL/d(initial state), writes every step's dL/d(pre-activations) into `das`
 /// ([B, T, G·H]) and adds the recurrent kernel's gradient into `du`.
 fn backward_recurrence<K: Kernels>(
+    k: K,
     u: &[f64],
     tr: &Trace,
     d_h: &[f64],
@@ -1162,14 +1151,14 @@ fn backward_recurrence<K: Kernels>(
         Cell::Lstm => {
             let transposed = Panels::transposed(u, gw, hn, 0..gw, K::NR);
             for t in (0..steps).rev() {
-                K::lstm_cells_backward(tr, t, d_h, [dh, dc], das);
+                k.lstm_cells_backward(tr, t, d_h, [dh, dc], das);
                 d_prev.fill(0.0);
                 let da = Strided {
                     data: das,
                     at: t * gw,
                     stride: gs,
                 };
-                K::gemm(&mut d_prev, [0, hn], da, batch, &transposed);
+                k.gemm(&mut d_prev, [0, hn], da, batch, &transposed);
                 std::mem::swap(dh, &mut d_prev);
             }
             let da = Sequences {
@@ -1178,7 +1167,7 @@ fn backward_recurrence<K: Kernels>(
                 sample: gs,
                 step: gw,
             };
-            K::add_outer(du, [gw, hn, gw], h_prev, da, rows);
+            k.add_outer(du, [gw, hn, gw], h_prev, da, rows);
         }
         Cell::Gru => {
             // Through h_t = z⊙h_{t−1} + (1 − z)⊙n, then n's recurrent product, which gives
@@ -1187,21 +1176,21 @@ fn backward_recurrence<K: Kernels>(
             let n = Panels::transposed(u, gw, hn, 2 * hn..gw, K::NR);
             let mut d_reset = zeroed(batch * hn);
             for t in (0..steps).rev() {
-                K::gru_outputs_backward(tr, t, d_h, [dh, &mut d_prev], das);
+                k.gru_outputs_backward(tr, t, d_h, [dh, &mut d_prev], das);
                 d_reset.fill(0.0);
                 let da_n = Strided {
                     data: das,
                     at: t * gw + 2 * hn,
                     stride: gs,
                 };
-                K::gemm(&mut d_reset, [0, hn], da_n, batch, &n);
-                K::gru_gates_backward(tr, t, &d_reset, &mut d_prev, das);
+                k.gemm(&mut d_reset, [0, hn], da_n, batch, &n);
+                k.gru_gates_backward(tr, t, &d_reset, &mut d_prev, das);
                 let da_zr = Strided {
                     data: das,
                     at: t * gw,
                     stride: gs,
                 };
-                K::gemm(&mut d_prev, [0, hn], da_zr, batch, &zr);
+                k.gemm(&mut d_prev, [0, hn], da_zr, batch, &zr);
                 std::mem::swap(dh, &mut d_prev);
             }
             recycle(d_reset);
@@ -1211,7 +1200,7 @@ fn backward_recurrence<K: Kernels>(
                 sample: gs,
                 step: gw,
             };
-            K::add_outer(du, [gw, hn, 2 * hn], h_prev, da, rows);
+            k.add_outer(du, [gw, hn, 2 * hn], h_prev, da, rows);
             // n's recurrent product reads r⊙h_{t−1}.
             let reset_h = Sequences {
                 data: &tr.aux,
@@ -1220,7 +1209,7 @@ fn backward_recurrence<K: Kernels>(
                 step: hn,
             };
             let (du_n, da_n) = (&mut du[2 * hn..], da.shifted(2 * hn));
-            K::add_outer(du_n, [gw, hn, hn], reset_h, da_n, rows);
+            k.add_outer(du_n, [gw, hn, hn], reset_h, da_n, rows);
         }
     }
     recycle(d_prev);
@@ -1228,6 +1217,7 @@ fn backward_recurrence<K: Kernels>(
 
 /// The forward pass of a layer (the body of [`Layer::forward_batch`]).
 fn forward_pass<K: Kernels>(
+    k: K,
     layer: &Layer,
     p: &[f64],
     input: Input,
@@ -1277,7 +1267,7 @@ fn forward_pass<K: Kernels>(
         gates: scratch(rows * gw),
         aux: scratch(rows * hn),
     };
-    forward_recurrence::<K>(split(p, layer.sizes()), &mut tr);
+    forward_recurrence(k, split(p, layer.sizes()), &mut tr);
     tr
 }
 
@@ -1285,6 +1275,7 @@ fn forward_pass<K: Kernels>(
 /// but the dense inputs' gradients): returns dL/d(initial states) and every step's
 /// dL/d(pre-activations), [B, T, G·H].
 fn backward_pass<K: Kernels>(
+    k: K,
     layer: &Layer,
     p: &[f64],
     tr: &Trace,
@@ -1319,8 +1310,8 @@ fn backward_pass<K: Kernels>(
     // The recurrence needs only the products with U; the kernels' gradients are formed
     // from every step's dL/d(pre-activations) after it. It writes all of `das`.
     let mut das = scratch(batch * steps * gw);
-    backward_recurrence::<K>(u, tr, d_h, [&mut dh, &mut dc], &mut das, du);
-    K::add_input_gradients(tr, &das, [dw, db]);
+    backward_recurrence(k, u, tr, d_h, [&mut dh, &mut dc], &mut das, du);
+    k.add_input_gradients(tr, &das, [dw, db]);
     (State { h: dh, c: dc }, das)
 }
 
@@ -1507,12 +1498,14 @@ impl Layer {
         batch: usize,
         initial: Option<&State>,
     ) -> Trace {
-        match isa {
+        match isa.kind() {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => forward_pass::<Avx512>(self, p, input, batch, initial),
+            Kind::Avx512(proof) => forward_pass(proof, self, p, input, batch, initial),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => forward_pass::<Avx2>(self, p, input, batch, initial),
-            Isa::Portable => forward_pass::<Portable>(self, p, input, batch, initial),
+            Kind::Avx2(proof) => forward_pass(proof, self, p, input, batch, initial),
+            #[cfg(not(target_arch = "x86_64"))]
+            Kind::Avx512(_) | Kind::Avx2(_) => unreachable!("detected only on x86-64"),
+            Kind::Portable => forward_pass(Portable, self, p, input, batch, initial),
         }
     }
 
@@ -1567,12 +1560,14 @@ impl Layer {
         d_final: Option<&State>,
         grads: &mut [f64],
     ) -> (State, Vec<f64>) {
-        match isa {
+        match isa.kind() {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => backward_pass::<Avx512>(self, p, tr, d_h, d_final, grads),
+            Kind::Avx512(proof) => backward_pass(proof, self, p, tr, d_h, d_final, grads),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => backward_pass::<Avx2>(self, p, tr, d_h, d_final, grads),
-            Isa::Portable => backward_pass::<Portable>(self, p, tr, d_h, d_final, grads),
+            Kind::Avx2(proof) => backward_pass(proof, self, p, tr, d_h, d_final, grads),
+            #[cfg(not(target_arch = "x86_64"))]
+            Kind::Avx512(_) | Kind::Avx2(_) => unreachable!("detected only on x86-64"),
+            Kind::Portable => backward_pass(Portable, self, p, tr, d_h, d_final, grads),
         }
     }
 }
@@ -2794,28 +2789,11 @@ mod tests {
                 let d = layer.backward_on(isa, &p, &tr, &d_h, None, &mut grads);
                 (tr.h.clone(), grads, d)
             };
-            let portable = run(Isa::Portable);
-            for isa in runnable() {
+            let portable = run(Isa::portable());
+            for isa in Isa::available() {
                 assert!(run(isa) == portable, "{cell:?}, dense {dense}: {isa:?}");
             }
         }
-    }
-
-    /// The instruction sets this CPU can run.
-    fn runnable() -> Vec<Isa> {
-        #[allow(unused_mut)]
-        let mut isas = vec![Isa::Portable];
-        #[cfg(target_arch = "x86_64")]
-        {
-            let fma = is_x86_feature_detected!("fma");
-            if fma && is_x86_feature_detected!("avx2") {
-                isas.push(Isa::Avx2);
-            }
-            if fma && is_x86_feature_detected!("avx512f") {
-                isas.push(Isa::Avx512);
-            }
-        }
-        isas
     }
 
     /// Spare buffers come back with old contents: a pass must write every value it reads.

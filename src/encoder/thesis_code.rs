@@ -44,6 +44,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+#[cfg(target_arch = "x86_64")]
+use super::isa::Avx512;
 use super::network::dot;
 
 /// Hidden units of the thesis code's LSTM.
@@ -227,18 +229,21 @@ fn add_and_max(logits: &mut [f32], bias: &[f32]) -> f32 {
 /// order, and so the result, unchanged.
 fn accumulate(z: &mut [f64], state: &[f64], u: &[f64]) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F.
-        return unsafe { accumulate_avx512(z, state, u) };
+    if let Some(proof) = Avx512::detect() {
+        // SAFETY: `proof` is the run-time detection's: the CPU has AVX-512F.
+        return unsafe { accumulate_avx512(proof, z, state, u) };
     }
     accumulate_portable(z, state, u)
 }
 
 /// [`accumulate`] compiled for AVX-512: the same additions in the same order, eight lanes at
 /// a time (Rust never fuses a multiply and an add), so the same result.
+///
+/// # Safety
+/// Only where the CPU has AVX-512F, which the `Avx512` proof it takes stands for.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn accumulate_avx512(z: &mut [f64], state: &[f64], u: &[f64]) {
+unsafe fn accumulate_avx512(_: Avx512, z: &mut [f64], state: &[f64], u: &[f64]) {
     accumulate_portable(z, state, u)
 }
 
@@ -300,17 +305,17 @@ struct Weights {
 enum Kernel {
     /// `matrixmultiply::sgemm` on blocks, then a scan: any CPU.
     Gemm,
-    /// A fused AVX-512 kernel that keeps its tile of logits in registers and scans it there
-    /// (1.5 times as fast as `Gemm` where measured).
+    /// A fused AVX-512 kernel that keeps its tile of logits in registers and scans it
+    /// there; it holds the detection's proof that the CPU can run it.
     #[cfg(target_arch = "x86_64")]
-    Avx512,
+    Avx512(Avx512),
 }
 
 impl Kernel {
     fn detect() -> Kernel {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            return Kernel::Avx512;
+        if let Some(proof) = Avx512::detect() {
+            return Kernel::Avx512(proof);
         }
         Kernel::Gemm
     }
@@ -323,7 +328,11 @@ enum Scan {
     /// Panels of [`avx512::NR`] logits, [panel][H][NR], and the bias in panels, −∞ in the
     /// last panel's padding.
     #[cfg(target_arch = "x86_64")]
-    Avx512 { panels: Vec<f32>, bias: Vec<f32> },
+    Avx512 {
+        panels: Vec<f32>,
+        bias: Vec<f32>,
+        proof: Avx512,
+    },
 }
 
 impl Scan {
@@ -334,7 +343,7 @@ impl Scan {
                 bias: bias.iter().map(|&b| b as f32).collect(),
             },
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 => {
+            Kernel::Avx512(proof) => {
                 let (n, nr) = (bias.len(), avx512::NR);
                 let count = n.div_ceil(nr);
                 let mut panels = vec![0.0f32; count * h * nr];
@@ -350,6 +359,7 @@ impl Scan {
                 Scan::Avx512 {
                     panels,
                     bias: padded,
+                    proof,
                 }
             }
         }
@@ -850,9 +860,24 @@ impl Frozen {
         match &w.scan {
             Scan::Gemm { kernel, bias } => self.scan_gemm(&states32, kernel, bias, &mut tracker),
             #[cfg(target_arch = "x86_64")]
-            Scan::Avx512 { panels, bias } => {
-                // SAFETY: `Scan::Avx512` is only built where the CPU has AVX-512F.
-                unsafe { avx512::scan(&states32, h, self.spec.logits, panels, bias, &mut tracker) }
+            Scan::Avx512 {
+                panels,
+                bias,
+                proof,
+            } => {
+                // SAFETY: `Scan::Avx512` holds the detection's proof that the CPU has
+                // AVX-512F; `panels` and `bias` are laid out as `Scan::new` built them.
+                unsafe {
+                    avx512::scan(
+                        *proof,
+                        &states32,
+                        h,
+                        self.spec.logits,
+                        panels,
+                        bias,
+                        &mut tracker,
+                    )
+                }
             }
         }
 
@@ -942,10 +967,11 @@ mod avx512 {
     /// Offers every tile row with a logit at or above its floor to `tracker`.
     ///
     /// # Safety
-    /// The CPU must have AVX-512F; `panels` and `bias` as [`super::Scan::Avx512`] holds them
-    /// for `n` logits and `h` hidden units.
+    /// The CPU must have AVX-512F (what the `Avx512` proof it takes stands for); `panels`
+    /// and `bias` as [`super::Scan::Avx512`] holds them for `n` logits and `h` hidden units.
     #[target_feature(enable = "avx512f")]
     pub unsafe fn scan(
+        _: super::Avx512,
         states32: &[f32],
         h: usize,
         n: usize,
@@ -975,7 +1001,10 @@ mod avx512 {
                 }
                 for p in g0..(g0 + GROUP).min(count) {
                     let b = &panels[p * h * NR..(p + 1) * h * NR];
-                    let flagged = tile(a, b, &bias[p * NR..(p + 1) * NR], &floors, &mut out);
+                    // SAFETY: this function's caller has AVX-512F (its # Safety); `b` is a
+                    // whole panel and the bias slice NR wide, as `tile` reads them.
+                    let flagged =
+                        unsafe { tile(a, b, &bias[p * NR..(p + 1) * NR], &floors, &mut out) };
                     if flagged == 0 {
                         continue;
                     }
@@ -995,6 +1024,9 @@ mod avx512 {
 
     /// The MR × NR logits of a tile, `a` the states [H][MR] and `b` the panel [H][NR]; rows
     /// with a logit ≥ their floor are flagged (bit r) and written to `out`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F; `b` holds a whole panel and `bias` NR values.
     #[inline]
     #[target_feature(enable = "avx512f")]
     unsafe fn tile(
@@ -1004,38 +1036,43 @@ mod avx512 {
         floors: &[f32; MR],
         out: &mut [[f32; NR]; MR],
     ) -> u8 {
-        debug_assert!(b.len() / NR == a.len() / MR && bias.len() == NR);
-        let mut acc = [[_mm512_setzero_ps(); NV]; MR];
-        for (ak, bk) in a.as_chunks::<MR>().0.iter().zip(b.as_chunks::<NR>().0) {
-            let p = bk.as_ptr();
-            let bv = [
-                _mm512_loadu_ps(p),
-                _mm512_loadu_ps(p.add(16)),
-                _mm512_loadu_ps(p.add(32)),
-            ];
-            for (&ar, acc) in ak.iter().zip(&mut acc) {
-                let av = _mm512_set1_ps(ar);
-                acc[0] = _mm512_fmadd_ps(av, bv[0], acc[0]);
-                acc[1] = _mm512_fmadd_ps(av, bv[1], acc[1]);
-                acc[2] = _mm512_fmadd_ps(av, bv[2], acc[2]);
-            }
-        }
-        let mut flagged = 0u8;
-        for (r, acc) in acc.iter_mut().enumerate() {
-            let floor = _mm512_set1_ps(floors[r]);
-            let mut hit = 0u16;
-            for (v, acc) in acc.iter_mut().enumerate() {
-                *acc = _mm512_add_ps(*acc, _mm512_loadu_ps(bias[16 * v..].as_ptr()));
-                hit |= _mm512_cmp_ps_mask::<_CMP_GE_OQ>(*acc, floor);
-            }
-            if hit != 0 {
-                flagged |= 1 << r;
-                for (v, acc) in acc.iter().enumerate() {
-                    _mm512_storeu_ps(out[r][16 * v..].as_mut_ptr(), *acc);
+        // SAFETY: the caller has AVX-512F (# Safety). Each chunk `bk` holds NR = 16·NV
+        // values, read 16 at a time at offsets 0, 16 and 32; `bias` holds NR values, read
+        // at 16·v for v < NV; each `out[r]` holds NR, written at 16·v for v < NV.
+        unsafe {
+            debug_assert!(b.len() / NR == a.len() / MR && bias.len() == NR);
+            let mut acc = [[_mm512_setzero_ps(); NV]; MR];
+            for (ak, bk) in a.as_chunks::<MR>().0.iter().zip(b.as_chunks::<NR>().0) {
+                let p = bk.as_ptr();
+                let bv = [
+                    _mm512_loadu_ps(p),
+                    _mm512_loadu_ps(p.add(16)),
+                    _mm512_loadu_ps(p.add(32)),
+                ];
+                for (&ar, acc) in ak.iter().zip(&mut acc) {
+                    let av = _mm512_set1_ps(ar);
+                    acc[0] = _mm512_fmadd_ps(av, bv[0], acc[0]);
+                    acc[1] = _mm512_fmadd_ps(av, bv[1], acc[1]);
+                    acc[2] = _mm512_fmadd_ps(av, bv[2], acc[2]);
                 }
             }
+            let mut flagged = 0u8;
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let floor = _mm512_set1_ps(floors[r]);
+                let mut hit = 0u16;
+                for (v, acc) in acc.iter_mut().enumerate() {
+                    *acc = _mm512_add_ps(*acc, _mm512_loadu_ps(bias[16 * v..].as_ptr()));
+                    hit |= _mm512_cmp_ps_mask::<_CMP_GE_OQ>(*acc, floor);
+                }
+                if hit != 0 {
+                    flagged |= 1 << r;
+                    for (v, acc) in acc.iter().enumerate() {
+                        _mm512_storeu_ps(out[r][16 * v..].as_mut_ptr(), *acc);
+                    }
+                }
+            }
+            flagged
         }
-        flagged
     }
 }
 
