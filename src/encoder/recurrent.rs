@@ -37,11 +37,12 @@
 //! Speed: the products and the cells' element-wise arithmetic, with σ and tanh through
 //! `exp` (a polynomial rather than the C library's, so that it vectorises), are compiled
 //! for AVX-512, for AVX2 + FMA and for the build's target (`Kernels`), and the best the
-//! CPU has runs (`super::isa::Isa`, whose vector kinds carry the proof the kernels need). All three give the same bits, a fused multiply-add being one
-//! rounding everywhere; the last is slow on an x86-64 without FMA, where `mul_add` is the C
-//! library's software `fma`. Big buffers are reused per thread (`recycle`). With H = 128
-//! and batches of 8 to 32, a front end's forward and backward pass takes about a fifth of
-//! the CPU time per sample of the earlier one-sample-at-a-time code (AVX-512 Xeon).
+//! CPU has runs (`super::isa::Isa`, whose vector kinds carry the proof their kernels need).
+//! All three give the same bits, a fused multiply-add being one rounding everywhere; the
+//! last is slow on an x86-64 without FMA, where `mul_add` is the C library's software
+//! `fma`. Big buffers are reused per thread (`recycle`). Batching lets every recurrent
+//! kernel streamed from cache serve many samples at once; the README's speed section has
+//! the figures.
 
 use std::cell::RefCell;
 use std::ops::Range;

@@ -31,11 +31,9 @@
 //! does step t's output: a trie of token prefixes remembers each step's argmax for every
 //! trajectory with that prefix (they all start at the launch point, and offspring share
 //! their parent's first steps), so only the logits of prefixes not seen before are
-//! computed. Measured on one core of a 2.1 GHz Xeon (CPU time, B = 200 random throws):
-//! about 11 ms per trajectory with no cache (16 ms with `sgemm`, 600 ms with naive `f64`
-//! logits, 17 ms one trajectory at a time); in an AURORA-like run the cache holds 50% of the
-//! steps by generation 20 (6 ms per trajectory) and 90% by generation 500, where the
-//! LSTM (about 1.2 ms per trajectory) becomes the larger part. See the `timing` test.
+//! computed. In an AURORA-like run most steps are found in the cache after the first
+//! generations, and the LSTM becomes the larger part of the cost (the README's speed section
+//! has the figures).
 
 use std::collections::HashMap;
 use std::fmt;
