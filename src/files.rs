@@ -45,6 +45,11 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
     result.with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// Whether two paths name one existing file (either missing: no).
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    matches!((a.canonicalize(), b.canonicalize()), (Ok(a), Ok(b)) if a == b)
+}
+
 /// The serialised name of a config enum value.
 pub fn enum_name<T: serde::Serialize>(v: &T) -> String {
     toml::Value::try_from(v)

@@ -543,8 +543,7 @@ fn thread_count(s: &str) -> Result<usize, String> {
 /// Refuses an output file that is one of `inputs`, a directory, or (without `force`) an
 /// existing file: an output never replaces a file it did not write unasked.
 fn check_output(out: &Path, force: bool, inputs: &[&Path]) -> Result<(), UsageError> {
-    let same = |a: &Path, b: &Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(a), Ok(b)) if a == b);
-    if let Some(input) = inputs.iter().find(|i| same(out, i)) {
+    if let Some(input) = inputs.iter().find(|i| aurora::files::same_file(out, i)) {
         return Err(UsageError(format!(
             "--out {} is the same file as the input {}; choose another --out",
             out.display(),

@@ -230,6 +230,7 @@ impl Task for Declared {
 struct Saved {
     settings_json: String,
     declared: Option<DeclaredSpec>,
+    reference: Option<Vec<[f64; 2]>>,
 }
 
 /// A declared task as Python passes it: genotype length, gene bounds, steps, channels and
@@ -269,6 +270,23 @@ fn rows(values: &[f64], n: usize, shape: SensoryShape, what: &str) -> PyResult<V
             out
         })
         .collect())
+}
+
+/// [`rows`], refusing a value that is not finite with its row (what `tell` leaves to the
+/// search's own check).
+fn finite_rows(
+    values: &[f64],
+    n: usize,
+    shape: SensoryShape,
+    what: &str,
+) -> PyResult<Vec<Vec<f64>>> {
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(value_error(format!(
+            "sensory data row {} holds a value that is not finite (NaN or infinite)",
+            i / shape.len().max(1)
+        )));
+    }
+    rows(values, n, shape, what)
 }
 
 /// The ask/tell search (see `aurora_qd.Search` for the documented API).
@@ -578,15 +596,8 @@ impl Search {
             let model = self.inner.model().ok_or_else(|| {
                 value_error("encode needs a learned variant whose encoder has been trained")
             })?;
-            let values = floats(sensory)?;
-            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-                let per = self.inner.task().sensory_shape().len().max(1);
-                return Err(value_error(format!(
-                    "sensory data row {} holds a value that is not finite (NaN or infinite)",
-                    i / per
-                )));
-            }
-            let rows = self.rows(&values, n)?;
+            let shape = self.inner.task().sensory_shape();
+            let rows = finite_rows(&floats(sensory)?, n, shape, " for the genotypes asked")?;
             encode_rows(py, model, &rows)
         })
     }
@@ -602,26 +613,13 @@ impl Search {
             let saved = Saved {
                 settings_json: self.settings_json.clone(),
                 declared: self.declared.clone(),
+                reference: self.reference.clone(),
             };
-            let mut state = self.inner.state();
-            let reference = self.reference.clone().unwrap_or_default();
-            // The reference travels in the log lines, as numbers (the state has no slot).
-            let log: Vec<String> = reference
-                .iter()
-                .map(|p| {
-                    format!(
-                        "{} {}",
-                        aurora::files::format_f64(p[0]),
-                        aurora::files::format_f64(p[1])
-                    )
-                })
-                .collect();
-            state.members = Cow::Borrowed(self.inner.archive.members());
             let bytes = checkpoint::encode(&Checkpoint {
                 config_toml: Cow::Owned(serde_json::to_string(&saved).expect("serialises")),
                 records: Cow::Owned(Vec::new()),
-                log: Cow::Owned(log),
-                search: state,
+                log: Cow::Owned(Vec::new()),
+                search: self.inner.state(),
             });
             aurora::files::atomic_write(&path, &bytes).map_err(to_py)
         })
@@ -643,19 +641,10 @@ impl Search {
                     path.display()
                 ))
             })?;
-            let reference: Vec<[f64; 2]> = c
-                .log
-                .iter()
-                .filter_map(|l| {
-                    let (a, b) = l.split_once(' ')?;
-                    Some([a.parse().ok()?, b.parse().ok()?])
-                })
-                .collect();
-            let reference = (!reference.is_empty()).then_some(reference);
             Self::build(
                 &saved.settings_json,
                 saved.declared,
-                reference,
+                saved.reference,
                 threads,
                 Some(c.search),
             )
@@ -685,14 +674,7 @@ impl Encoder {
     /// Rows of step-major values in the model's trajectory layout; non-finite values are
     /// refused with their row.
     fn rows(&self, values: &[f64], n: usize) -> PyResult<Vec<Vec<f64>>> {
-        let shape = self.model.scaler.shape();
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(value_error(format!(
-                "sensory data row {} holds a value that is not finite (NaN or infinite)",
-                i / shape.len().max(1)
-            )));
-        }
-        rows(values, n, shape, "")
+        finite_rows(values, n, self.model.scaler.shape(), "")
     }
 }
 

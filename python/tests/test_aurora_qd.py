@@ -57,12 +57,17 @@ def test_ask_tell_with_a_python_ballistic_task_reproduces_aurora_run(tmp_path, c
 def test_save_and_load_in_the_middle_of_a_run_change_nothing(tmp_path):
     case = dict(CASES[2])
     generations = case.pop("generations")
-    a = aurora_qd.Search(task="ballistic", threads=1, **case)
+    # With a reference, so that the metrics must survive the save too.
+    grid = np.linspace(-1, 1, 9)
+    reference = np.array([[x, y] for x in grid for y in grid])
+    a = aurora_qd.Search(task="ballistic", threads=1, reference=reference, **case)
     drive(a, 12, 0.0, 1.0)
     a.save(tmp_path / "search.ckpt")
     b = aurora_qd.Search.load(tmp_path / "search.ckpt", threads=2)
     assert (b.generation, len(b), b.threshold) == (a.generation, len(a), a.threshold)
-    assert drive(a, generations, 0.0, 1.0) == drive(b, generations, 0.0, 1.0)
+    rows = drive(a, generations, 0.0, 1.0)
+    assert "klc_mean" in rows[0]
+    assert rows == drive(b, generations, 0.0, 1.0)
     assert a.archive_csv() == b.archive_csv()
     data = b.data()
     assert data["genes"].shape == (len(b), 2) and data["descriptor"].shape == (len(b), 2)

@@ -267,10 +267,7 @@ impl Sweep {
     pub fn record(&self, sweep_file: &Path, out: &Path) -> Result<()> {
         let target = out.join("sweep.toml");
         if target.exists() {
-            let same_file = matches!(
-                (target.canonicalize(), sweep_file.canonicalize()),
-                (Ok(a), Ok(b)) if a == b
-            );
+            let same_file = crate::files::same_file(&target, sweep_file);
             let same_runs = Sweep::read(&target).is_ok_and(|s| s.runs == self.runs);
             if same_file || same_runs {
                 return Ok(());

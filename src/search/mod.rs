@@ -259,9 +259,8 @@ impl Search {
             .ground_truth()
             .ok_or(Error::NoReferenceSpace)?
             .bounds;
-        let mut tracker = Tracker::new(bounds, reference);
-        tracker.reset(self.ground_truths());
-        self.tracker = Some(tracker);
+        self.tracker = Some(Tracker::new(bounds, reference));
+        self.reset_tracker();
         Ok(self)
     }
 
@@ -531,17 +530,14 @@ impl Search {
 
     /// The tracker starts again from the archive as it stands.
     fn reset_tracker(&mut self) {
-        if let Some(mut tracker) = self.tracker.take() {
-            tracker.reset(self.ground_truths());
-            self.tracker = Some(tracker);
+        if let Some(tracker) = &mut self.tracker {
+            tracker.reset(
+                self.archive
+                    .members()
+                    .iter()
+                    .map(|m| &m.evaluation.ground_truth),
+            );
         }
-    }
-
-    fn ground_truths(&self) -> impl Iterator<Item = &[f64; 2]> {
-        self.archive
-            .members()
-            .iter()
-            .map(|m| &m.evaluation.ground_truth)
     }
 
     /// Queues a training (just finished, its model in place) for the caller.
