@@ -15,7 +15,6 @@ pub mod sequence;
 pub mod thesis_code;
 pub mod train;
 
-use network::dot;
 use rand::RngCore;
 use recurrent::{Cell, Frontend, Seq2seq};
 use serde::{Deserialize, Serialize};
@@ -74,6 +73,20 @@ impl EncoderKind {
     }
 }
 
+/// The floating-point type the recurrent layers compute in (`network.precision`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Precision {
+    /// Double precision: bit-reproducible against every earlier build (the default).
+    #[default]
+    F64,
+    /// Single precision, as TensorFlow (the thesis's) trains: the recurrent products run
+    /// twice the lanes and move half the bytes. Parameters are still stored and optimised in
+    /// `f64`; the autoencoder under `lstm` and `gru` stays `f64`. Deterministic like `f64`,
+    /// but not the same numbers (the README's speed section has the effect on whole runs).
+    F32,
+}
+
 /// The sizes of an encoder that are options (the `[network]` table of a run's config).
 /// A network reads the ones it has.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -90,6 +103,8 @@ pub struct Shape {
     /// Grid step of `lstm-thesis-code`'s input tokens (the thesis code's 0.075: 27 levels
     /// per coordinate, token id = x-index·27 + y-index).
     pub token_grid: f64,
+    /// What the recurrent layers of `lstm`, `gru` and `seq2seq` compute in.
+    pub precision: Precision,
 }
 
 impl Default for Shape {
@@ -99,6 +114,7 @@ impl Default for Shape {
             hidden: recurrent::HIDDEN,
             quantisation: recurrent::QUANTISATION,
             token_grid: thesis_code::TOKEN_GRID,
+            precision: Precision::F64,
         }
     }
 }
@@ -109,6 +125,7 @@ impl Shape {
         if self.latent < 1 {
             return Err("network.latent must be at least 1".into());
         }
+        self.check_precision(kind)?;
         let on_ae = matches!(
             kind,
             EncoderKind::Ae | EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::LstmThesisCode
@@ -133,6 +150,22 @@ impl Shape {
             }),
             EncoderKind::Ae | EncoderKind::Mlp => Ok(()),
         }
+    }
+
+    /// Refuses `f32` for an encoder without recurrent layers of its own, where it would
+    /// silently do nothing.
+    fn check_precision(&self, kind: EncoderKind) -> Result<(), String> {
+        let recurrent = matches!(
+            kind,
+            EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::Seq2seq
+        );
+        if self.precision == Precision::F32 && !recurrent {
+            return Err(format!(
+                "network.precision = \"f32\" applies to the lstm, gru and seq2seq encoders, not `{}`; remove it or choose one of those",
+                crate::files::enum_name(&kind)
+            ));
+        }
+        Ok(())
     }
 
     /// `lstm-thesis-code`'s front end: its logits are every (x, y) pair of the decode grid
@@ -209,9 +242,11 @@ impl Shape {
             EncoderKind::Lstm | EncoderKind::Gru => Box::new(sequence::RecurrentAe {
                 frontend: self.frontend(kind, sensory.channels),
                 dims,
+                precision: self.precision,
             }),
             EncoderKind::Seq2seq => Box::new(sequence::Seq2seqAe {
                 net: self.seq2seq(sensory.channels),
+                precision: self.precision,
             }),
             EncoderKind::LstmThesisCode => Box::new(sequence::ThesisCodeAe::shared(
                 &self.thesis_code(),
@@ -261,6 +296,12 @@ pub trait Network: Send + Sync {
     /// result must not depend on the others).
     fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
         inputs.iter().map(|x| self.forward(p, x)).collect()
+    }
+    /// Samples one thread takes at a time in training ([`train::train`]): each part of a
+    /// batch, and its gradient, is computed on its own and the parts are added in order, so
+    /// this, not the thread count, fixes the numbers. 8 unless a network says otherwise.
+    fn chunk(&self) -> usize {
+        8
     }
     /// [`Network::gradient`] summed over several samples, in their order.
     fn gradient_batch(

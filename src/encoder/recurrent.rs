@@ -44,15 +44,16 @@
 //! kernel streamed from cache serve many samples at once; the README's speed section has
 //! the figures.
 
-use std::cell::RefCell;
 use std::ops::Range;
 
 use rand::{Rng, RngCore};
 
-use super::dot;
 #[cfg(target_arch = "x86_64")]
 use super::isa::{Avx2, Avx512};
 use super::isa::{Isa, Kind};
+
+mod real;
+pub use real::Real;
 
 /// Steps of a ballistic trajectory (its 100 values are 50 (x, y) pairs).
 pub const STEPS: usize = 50;
@@ -142,7 +143,7 @@ fn initial_parameters(tensors: &[Tensor], rng: &mut dyn RngCore) -> Vec<f64> {
 }
 
 /// Consecutive pieces of the given sizes.
-fn split<const N: usize>(mut p: &[f64], sizes: [usize; N]) -> [&[f64]; N] {
+fn split<T: Real, const N: usize>(mut p: &[T], sizes: [usize; N]) -> [&[T]; N] {
     sizes.map(|n| {
         let (head, tail) = p.split_at(n);
         p = tail;
@@ -151,7 +152,7 @@ fn split<const N: usize>(mut p: &[f64], sizes: [usize; N]) -> [&[f64]; N] {
 }
 
 /// Consecutive mutable pieces of the given sizes.
-fn split_mut<const N: usize>(mut p: &mut [f64], sizes: [usize; N]) -> [&mut [f64]; N] {
+fn split_mut<T: Real, const N: usize>(mut p: &mut [T], sizes: [usize; N]) -> [&mut [T]; N] {
     sizes.map(|n| {
         let (head, tail) = std::mem::take(&mut p).split_at_mut(n);
         p = tail;
@@ -169,14 +170,6 @@ fn common_length(inputs: &[&[f64]]) -> usize {
     len
 }
 
-thread_local! {
-    /// Big buffers of this thread's finished passes, for its next passes. A pass over a
-    /// batch needs megabytes; the C allocator hands blocks that size back to the system on
-    /// free, and taking them again costs a page fault per 4 KiB (measured: about 5 000 per
-    /// forward and backward of 32 samples, a third of its time). Per thread, so no locks.
-    static SPARE: RefCell<Vec<Vec<f64>>> = const { RefCell::new(Vec::new()) };
-}
-
 /// Spares kept per thread, and the smallest buffer worth keeping. A `seq2seq` forward and
 /// backward pass holds at most 11 big buffers at once (two traces of 4, then 3 more), so
 /// in a steady state the spares are about one pass's own memory.
@@ -185,8 +178,8 @@ const SPARE_MIN: usize = 1 << 10;
 
 /// The thread's smallest spare with room for `len` values, its old contents kept, or a new
 /// empty buffer.
-fn spare(len: usize) -> Vec<f64> {
-    let fit = |spare: &mut Vec<Vec<f64>>| {
+fn spare<T: Real>(len: usize) -> Vec<T> {
+    let fit = |spare: &mut Vec<Vec<T>>| {
         let best = (0..spare.len())
             .filter(|&i| spare[i].capacity() >= len)
             .min_by_key(|&i| spare[i].capacity());
@@ -195,40 +188,43 @@ fn spare(len: usize) -> Vec<f64> {
     let reused = if len < SPARE_MIN {
         None
     } else {
-        SPARE.try_with(|s| fit(&mut s.borrow_mut())).ok().flatten()
+        T::spares()
+            .try_with(|s| fit(&mut s.borrow_mut()))
+            .ok()
+            .flatten()
     };
     reused.unwrap_or_else(|| Vec::with_capacity(len))
 }
 
 /// An empty buffer with room for `len` values.
-fn buffer(len: usize) -> Vec<f64> {
+fn buffer<T: Real>(len: usize) -> Vec<T> {
     let mut v = spare(len);
     v.clear();
     v
 }
 
 /// `len` zeros.
-fn zeroed(len: usize) -> Vec<f64> {
+fn zeroed<T: Real>(len: usize) -> Vec<T> {
     let mut v = buffer(len);
-    v.resize(len, 0.0);
+    v.resize(len, T::ZERO);
     v
 }
 
 /// `len` values that the caller overwrites before it reads them: a spare's old contents, so
 /// that reusing it costs no pass over memory.
-fn scratch(len: usize) -> Vec<f64> {
+fn scratch<T: Real>(len: usize) -> Vec<T> {
     let mut v = spare(len);
-    v.resize(len, 0.0);
+    v.resize(len, T::ZERO);
     v
 }
 
 /// Keeps a buffer as one of the thread's spares (in place of a smaller one when there are
 /// [`SPARES`] already).
-fn recycle(v: Vec<f64>) {
+fn recycle<T: Real>(v: Vec<T>) {
     if v.capacity() < SPARE_MIN {
         return;
     }
-    let _ = SPARE.try_with(|s| {
+    let _ = T::spares().try_with(|s| {
         let mut spare = s.borrow_mut();
         if spare.len() < SPARES {
             spare.push(v);
@@ -242,10 +238,30 @@ fn recycle(v: Vec<f64>) {
 
 /// `y += a·x`.
 #[inline(always)]
-fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
+fn axpy<T: Real>(a: T, x: &[T], y: &mut [T]) {
     for (y, x) in y.iter_mut().zip(x) {
-        *y += a * x;
+        *y += a * *x;
     }
+}
+
+/// The dot product of two vectors of equal length, summed in four interleaved partial
+/// sums (the same order as [`super::network::dot`], so `f64` gives the same bits).
+#[inline(always)]
+fn dot<T: Real>(a: &[T], b: &[T]) -> T {
+    let mut acc = [T::ZERO; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: T = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(&x, &y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 /// `acc += x·M`, where row k of M is `m[k·stride..k·stride + acc.len()]`: the rows are
@@ -253,7 +269,7 @@ fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
 /// per element and vectorises (no reduction, no allocation). For the small products (the
 /// Dense layers, dense inputs); the recurrent ones go through [`gemm`].
 #[inline(always)]
-fn add_product(acc: &mut [f64], x: &[f64], m: &[f64], stride: usize) {
+fn add_product<T: Real>(acc: &mut [T], x: &[T], m: &[T], stride: usize) {
     let n = acc.len();
     let row = |k: usize| &m[k * stride..k * stride + n];
     for (k, xs) in (0..x.len()).step_by(4).zip(x.chunks_exact(4)) {
@@ -263,7 +279,7 @@ fn add_product(acc: &mut [f64], x: &[f64], m: &[f64], stride: usize) {
             .zip(row(k + 2))
             .zip(row(k + 3));
         for (a, (((u0, u1), u2), u3)) in acc.iter_mut().zip(rows) {
-            *a += xs[0] * u0 + xs[1] * u1 + xs[2] * u2 + xs[3] * u3;
+            *a += xs[0] * *u0 + xs[1] * *u1 + xs[2] * *u2 + xs[3] * *u3;
         }
     }
     for (k, &xk) in x.iter().enumerate().skip(x.len() / 4 * 4) {
@@ -273,13 +289,13 @@ fn add_product(acc: &mut [f64], x: &[f64], m: &[f64], stride: usize) {
 
 /// Backward of [`add_product`] for a gradient `d_acc` of the accumulator: adds
 /// `M_k · d_acc` to `dx[k]` and `x[k]·d_acc` to row k of `dm` (laid out like `m`).
-fn product_backward(
-    d_acc: &[f64],
-    x: &[f64],
-    m: &[f64],
+fn product_backward<T: Real>(
+    d_acc: &[T],
+    x: &[T],
+    m: &[T],
     stride: usize,
-    dx: &mut [f64],
-    dm: &mut [f64],
+    dx: &mut [T],
+    dm: &mut [T],
 ) {
     let n = d_acc.len();
     for (k, (&xk, dxk)) in x.iter().zip(dx.iter_mut()).enumerate() {
@@ -291,7 +307,7 @@ fn product_backward(
 
 /// `dx[k] += M_k · d` for every row k of M (`m[k·stride..][..d.len()]`): the gradient of
 /// x in `acc += x·M` for a gradient `d` of `acc`. Four rows at a time through [`dot4`].
-fn add_row_dots(dx: &mut [f64], m: &[f64], stride: usize, d: &[f64]) {
+fn add_row_dots<T: Real>(dx: &mut [T], m: &[T], stride: usize, d: &[T]) {
     let n = d.len();
     let row = |k: usize| &m[k * stride..k * stride + n];
     let (blocks, tail) = dx.as_chunks_mut::<4>();
@@ -311,8 +327,8 @@ fn add_row_dots(dx: &mut [f64], m: &[f64], stride: usize, d: &[f64]) {
 /// Four dot products with one vector, each summed in [`dot`]'s order (so the results are
 /// the same), sharing the loads of `d` and running 16 independent sums instead of 4: a
 /// single dot product waits on its own additions.
-fn dot4(rows: [&[f64]; 4], d: &[f64]) -> [f64; 4] {
-    let mut acc = [[0.0; 4]; 4];
+fn dot4<T: Real>(rows: [&[T]; 4], d: &[T]) -> [T; 4] {
+    let mut acc = [[T::ZERO; 4]; 4];
     let (chunks, tail) = d.as_chunks::<4>();
     let split = rows.map(|r| r.as_chunks::<4>());
     let columns = chunks
@@ -328,9 +344,9 @@ fn dot4(rows: [&[f64]; 4], d: &[f64]) -> [f64; 4] {
             }
         }
     }
-    let mut out = [0.0; 4];
+    let mut out = [T::ZERO; 4];
     for ((o, acc), (_, row_tail)) in out.iter_mut().zip(acc).zip(split) {
-        let t: f64 = row_tail.iter().zip(tail).map(|(x, y)| x * y).sum();
+        let t: T = row_tail.iter().zip(tail).map(|(&x, &y)| x * y).sum();
         *o = (acc[0] + acc[1]) + (acc[2] + acc[3]) + t;
     }
     out
@@ -346,86 +362,97 @@ fn dot4(rows: [&[f64]; 4], d: &[f64]) -> [f64; 4] {
 /// [`super::isa`]: a kernel runs on a value of its type, which only run-time detection
 /// makes, so a vector kernel cannot run on a CPU without its instructions.
 trait Kernels: Copy {
-    /// Columns NR of a product tile.
+    /// Columns NR of an `f64` product tile.
     const NR: usize;
-    fn gemm(self, c: &mut [f64], at: [usize; 2], a: Strided, rows: usize, p: &Panels);
-    fn add_outer(
+    /// Columns of a product tile of `T`s: NR for `f64`, 2·NR for `f32` (the same registers).
+    fn nr<T: Real>() -> usize {
+        if T::SINGLE {
+            2 * Self::NR
+        } else {
+            Self::NR
+        }
+    }
+    fn gemm<T: Real>(self, c: &mut [T], at: [usize; 2], a: Strided<T>, rows: usize, p: &Panels<T>);
+    fn add_outer<T: Real>(
         self,
-        dm: &mut [f64],
+        dm: &mut [T],
         at: [usize; 3],
-        x: Sequences,
-        d: Sequences,
+        x: Sequences<T>,
+        d: Sequences<T>,
         rows: [usize; 2],
     );
-    fn add_inputs(self, tr: &mut Trace, t: usize, wb: [&[f64]; 2]);
-    fn add_input_gradients(self, tr: &Trace, das: &[f64], grads: [&mut [f64]; 2]);
-    fn lstm_cells(self, tr: &mut Trace, t: usize);
-    fn lstm_cells_backward(
+    fn add_inputs<T: Real>(self, tr: &mut Trace<T>, t: usize, wb: [&[T]; 2]);
+    fn add_input_gradients<T: Real>(self, tr: &Trace<T>, das: &[T], grads: [&mut [T]; 2]);
+    fn lstm_cells<T: Real>(self, tr: &mut Trace<T>, t: usize);
+    fn lstm_cells_backward<T: Real>(
         self,
-        tr: &Trace,
+        tr: &Trace<T>,
         t: usize,
-        d_h: &[f64],
-        state: [&mut [f64]; 2],
-        da: &mut [f64],
+        d_h: &[T],
+        state: [&mut [T]; 2],
+        da: &mut [T],
     );
-    fn gru_gates(self, tr: &mut Trace, t: usize);
-    fn gru_outputs(self, tr: &mut Trace, t: usize);
-    fn gru_outputs_backward(
+    fn gru_gates<T: Real>(self, tr: &mut Trace<T>, t: usize);
+    fn gru_outputs<T: Real>(self, tr: &mut Trace<T>, t: usize);
+    fn gru_outputs_backward<T: Real>(
         self,
-        tr: &Trace,
+        tr: &Trace<T>,
         t: usize,
-        d_h: &[f64],
-        dh: [&mut [f64]; 2],
-        da: &mut [f64],
+        d_h: &[T],
+        dh: [&mut [T]; 2],
+        da: &mut [T],
     );
-    fn gru_gates_backward(
+    fn gru_gates_backward<T: Real>(
         self,
-        tr: &Trace,
+        tr: &Trace<T>,
         t: usize,
-        d_reset: &[f64],
-        d_prev: &mut [f64],
-        da: &mut [f64],
+        d_reset: &[T],
+        d_prev: &mut [T],
+        da: &mut [T],
     );
 }
 
-/// Implements [`Kernels`] for `$isa` with tiles `$nr` wide: each method runs its body,
+/// Implements [`Kernels`] for `$isa` with `f64` tiles `$nr` wide (`f32` tiles twice as
+/// wide: the same registers): each method runs its body for the element type `T`,
 /// compiled with the target features `$features` when given (then `$isa` must be a proof
-/// of [`super::isa`] that the CPU has them).
+/// of [`super::isa`] that the CPU has them). A `tiled` body takes the tile width as its
+/// second generic argument.
 macro_rules! kernels {
     ($isa:ty, $nr:literal $(, $features:literal)?) => {
         impl Kernels for $isa {
             const NR: usize = $nr;
             kernels! {
-                @methods [$($features)?];
-                fn gemm(c: &mut [f64], at: [usize; 2], a: Strided, rows: usize, p: &Panels)
-                    => gemm::<$nr>;
-                fn add_outer(
-                    dm: &mut [f64], at: [usize; 3], x: Sequences, d: Sequences, rows: [usize; 2]
-                ) => add_outer::<$nr>;
-                fn add_inputs(tr: &mut Trace, t: usize, wb: [&[f64]; 2]) => add_inputs;
-                fn add_input_gradients(tr: &Trace, das: &[f64], grads: [&mut [f64]; 2])
-                    => add_input_gradients::<$nr>;
-                fn lstm_cells(tr: &mut Trace, t: usize) => lstm_cells;
-                fn lstm_cells_backward(
-                    tr: &Trace, t: usize, d_h: &[f64], state: [&mut [f64]; 2], da: &mut [f64]
+                @methods [$($features)?] [$nr];
+                tiled fn gemm(c: &mut [T], at: [usize; 2], a: Strided<T>, rows: usize, p: &Panels<T>)
+                    => gemm;
+                tiled fn add_outer(
+                    dm: &mut [T], at: [usize; 3], x: Sequences<T>, d: Sequences<T>, rows: [usize; 2]
+                ) => add_outer;
+                plain fn add_inputs(tr: &mut Trace<T>, t: usize, wb: [&[T]; 2]) => add_inputs;
+                tiled fn add_input_gradients(tr: &Trace<T>, das: &[T], grads: [&mut [T]; 2])
+                    => add_input_gradients;
+                plain fn lstm_cells(tr: &mut Trace<T>, t: usize) => lstm_cells;
+                plain fn lstm_cells_backward(
+                    tr: &Trace<T>, t: usize, d_h: &[T], state: [&mut [T]; 2], da: &mut [T]
                 ) => lstm_cells_backward;
-                fn gru_gates(tr: &mut Trace, t: usize) => gru_gates;
-                fn gru_outputs(tr: &mut Trace, t: usize) => gru_outputs;
-                fn gru_outputs_backward(
-                    tr: &Trace, t: usize, d_h: &[f64], dh: [&mut [f64]; 2], da: &mut [f64]
+                plain fn gru_gates(tr: &mut Trace<T>, t: usize) => gru_gates;
+                plain fn gru_outputs(tr: &mut Trace<T>, t: usize) => gru_outputs;
+                plain fn gru_outputs_backward(
+                    tr: &Trace<T>, t: usize, d_h: &[T], dh: [&mut [T]; 2], da: &mut [T]
                 ) => gru_outputs_backward;
-                fn gru_gates_backward(
-                    tr: &Trace, t: usize, d_reset: &[f64], d_prev: &mut [f64], da: &mut [f64]
+                plain fn gru_gates_backward(
+                    tr: &Trace<T>, t: usize, d_reset: &[T], d_prev: &mut [T], da: &mut [T]
                 ) => gru_gates_backward;
             }
         }
     };
-    (@methods [$features:literal]; $(fn $f:ident($($arg:ident: $ty:ty),*) => $body:expr;)*) => {
+    (@methods [$features:literal] [$nr:literal];
+        $($kind:ident fn $f:ident($($arg:ident: $ty:ty),*) => $body:ident;)*) => {
         $(
-            fn $f(self, $($arg: $ty),*) {
+            fn $f<T: Real>(self, $($arg: $ty),*) {
                 #[target_feature(enable = $features)]
-                fn compiled($($arg: $ty),*) {
-                    $body($($arg),*)
+                fn compiled<T: Real>($($arg: $ty),*) {
+                    kernels!(@call $kind $body [$nr] ($($arg),*))
                 }
                 // SAFETY: `self` is a proof of `super::isa` (`Avx512` or `Avx2`), which only
                 // run-time detection of these features makes.
@@ -433,12 +460,23 @@ macro_rules! kernels {
             }
         )*
     };
-    (@methods []; $(fn $f:ident($($arg:ident: $ty:ty),*) => $body:expr;)*) => {
+    (@methods [] [$nr:literal];
+        $($kind:ident fn $f:ident($($arg:ident: $ty:ty),*) => $body:ident;)*) => {
         $(
-            fn $f(self, $($arg: $ty),*) {
-                $body($($arg),*)
+            fn $f<T: Real>(self, $($arg: $ty),*) {
+                kernels!(@call $kind $body [$nr] ($($arg),*))
             }
         )*
+    };
+    (@call tiled $body:ident [$nr:literal] ($($arg:ident),*)) => {
+        if T::SINGLE {
+            $body::<T, { 2 * $nr }>($($arg),*)
+        } else {
+            $body::<T, $nr>($($arg),*)
+        }
+    };
+    (@call plain $body:ident [$nr:literal] ($($arg:ident),*)) => {
+        $body::<T>($($arg),*)
     };
 }
 
@@ -461,13 +499,13 @@ const MR: usize = 4;
 
 /// Rows of a matrix at a fixed stride: row r is `data[at + r·stride..]`.
 #[derive(Clone, Copy)]
-struct Strided<'a> {
-    data: &'a [f64],
+struct Strided<'a, T> {
+    data: &'a [T],
     at: usize,
     stride: usize,
 }
 
-impl Strided<'_> {
+impl<T> Strided<'_, T> {
     fn skip(self, rows: usize) -> Self {
         Self {
             at: self.at + rows * self.stride,
@@ -478,14 +516,14 @@ impl Strided<'_> {
 
 /// The rows of a batch of sequences: sample b's step t is `data[at + b·sample + t·step..]`.
 #[derive(Clone, Copy)]
-struct Sequences<'a> {
-    data: &'a [f64],
+struct Sequences<'a, T> {
+    data: &'a [T],
     at: usize,
     sample: usize,
     step: usize,
 }
 
-impl<'a> Sequences<'a> {
+impl<'a, T: Real> Sequences<'a, T> {
     /// The same rows from column `columns` on.
     fn shifted(self, columns: usize) -> Self {
         Self {
@@ -495,7 +533,7 @@ impl<'a> Sequences<'a> {
     }
 
     #[inline(always)]
-    fn row(&self, b: usize, t: usize, len: usize) -> &'a [f64] {
+    fn row(&self, b: usize, t: usize, len: usize) -> &'a [T] {
         &self.data[self.at + b * self.sample + t * self.step..][..len]
     }
 }
@@ -503,18 +541,18 @@ impl<'a> Sequences<'a> {
 /// A matrix [depth, width] laid out for [`gemm`]: its columns in panels of `nr`, each panel
 /// its `depth` rows one after another, zero past `width`. A tile then reads one contiguous
 /// panel instead of rows G·H apart (which would all fall in the same L1 set).
-struct Panels {
+struct Panels<T> {
     depth: usize,
     width: usize,
     nr: usize,
-    data: Vec<f64>,
+    data: Vec<T>,
 }
 
-impl Panels {
+impl<T: Real> Panels<T> {
     /// Columns `cols` of the matrix whose row k is `m[k·stride..]`, for k < `depth`.
-    fn columns(m: &[f64], stride: usize, depth: usize, cols: Range<usize>, nr: usize) -> Self {
+    fn columns(m: &[T], stride: usize, depth: usize, cols: Range<usize>, nr: usize) -> Self {
         let width = cols.len();
-        let mut data = vec![0.0; width.div_ceil(nr) * depth * nr];
+        let mut data = vec![T::ZERO; width.div_ceil(nr) * depth * nr];
         for (q, panel) in data.chunks_exact_mut(depth * nr).enumerate() {
             let (from, n) = (cols.start + q * nr, nr.min(width - q * nr));
             for (k, row) in panel.chunks_exact_mut(nr).enumerate() {
@@ -531,9 +569,9 @@ impl Panels {
 
     /// The transpose of the same block: element (j, k) is `m[k·stride + cols.start + j]`,
     /// for k < `width`.
-    fn transposed(m: &[f64], stride: usize, width: usize, cols: Range<usize>, nr: usize) -> Self {
+    fn transposed(m: &[T], stride: usize, width: usize, cols: Range<usize>, nr: usize) -> Self {
         let depth = cols.len();
-        let mut data = vec![0.0; width.div_ceil(nr) * depth * nr];
+        let mut data = vec![T::ZERO; width.div_ceil(nr) * depth * nr];
         for (q, panel) in data.chunks_exact_mut(depth * nr).enumerate() {
             for i in 0..nr.min(width - q * nr) {
                 let row = &m[(q * nr + i) * stride + cols.start..][..depth];
@@ -553,17 +591,17 @@ impl Panels {
 
 /// A tile's starting values: R rows of `cols` ≤ NR values at `stride`, zero past `cols`.
 #[inline(always)]
-fn load_tile<const R: usize, const NR: usize>(
-    c: &[f64],
+fn load_tile<T: Real, const R: usize, const NR: usize>(
+    c: &[T],
     stride: usize,
     cols: usize,
-) -> [[f64; NR]; R] {
+) -> [[T; NR]; R] {
     std::array::from_fn(|i| {
         let row = &c[i * stride..][..cols];
         if cols == NR {
             row.try_into().expect("NR values")
         } else {
-            let mut v = [0.0; NR];
+            let mut v = [T::ZERO; NR];
             v[..cols].copy_from_slice(row);
             v
         }
@@ -573,11 +611,11 @@ fn load_tile<const R: usize, const NR: usize>(
 /// Writes a tile's first `cols` columns back (the partial path copies first, so that the
 /// accumulators never have their address taken and stay in registers).
 #[inline(always)]
-fn store_tile<const R: usize, const NR: usize>(
-    c: &mut [f64],
+fn store_tile<T: Real, const R: usize, const NR: usize>(
+    c: &mut [T],
     stride: usize,
     cols: usize,
-    acc: &[[f64; NR]; R],
+    acc: &[[T; NR]; R],
 ) {
     for (i, &v) in acc.iter().enumerate() {
         let row = &mut c[i * stride..][..cols];
@@ -591,16 +629,16 @@ fn store_tile<const R: usize, const NR: usize>(
 
 /// One R × NR tile of [`gemm`]: `c` starts at the tile's first element.
 #[inline(always)]
-fn tile<const R: usize, const NR: usize>(
-    c: &mut [f64],
+fn tile<T: Real, const R: usize, const NR: usize>(
+    c: &mut [T],
     stride: usize,
-    a: Strided,
-    panel: &[[f64; NR]],
+    a: Strided<T>,
+    panel: &[[T; NR]],
     cols: usize,
 ) {
     let depth = panel.len();
-    let rows: [&[f64]; R] = std::array::from_fn(|i| &a.data[a.at + i * a.stride..][..depth]);
-    let mut acc = load_tile::<R, NR>(c, stride, cols);
+    let rows: [&[T]; R] = std::array::from_fn(|i| &a.data[a.at + i * a.stride..][..depth]);
+    let mut acc = load_tile::<T, R, NR>(c, stride, cols);
     for (k, p) in panel.iter().enumerate() {
         for (acc, row) in acc.iter_mut().zip(rows) {
             let x = row[k];
@@ -616,12 +654,12 @@ fn tile<const R: usize, const NR: usize>(
 /// A has P.depth values. Each element of C is one fused multiply-add chain over k = 0, 1, …
 /// from its old value, whatever the tile it falls in.
 #[inline(always)]
-fn gemm<const NR: usize>(
-    c: &mut [f64],
+fn gemm<T: Real, const NR: usize>(
+    c: &mut [T],
     [c_at, c_stride]: [usize; 2],
-    a: Strided,
+    a: Strided<T>,
     rows: usize,
-    p: &Panels,
+    p: &Panels<T>,
 ) {
     assert_eq!(p.nr, NR, "panels of another width");
     if p.depth == 0 {
@@ -634,15 +672,15 @@ fn gemm<const NR: usize>(
         let mut r = 0;
         while r + MR <= rows {
             let at = c_at + r * c_stride + col;
-            tile::<MR, NR>(&mut c[at..], c_stride, a.skip(r), panel, cols);
+            tile::<T, MR, NR>(&mut c[at..], c_stride, a.skip(r), panel, cols);
             r += MR;
         }
         if r < rows {
             let (c, a) = (&mut c[c_at + r * c_stride + col..], a.skip(r));
             match rows - r {
-                1 => tile::<1, NR>(c, c_stride, a, panel, cols),
-                2 => tile::<2, NR>(c, c_stride, a, panel, cols),
-                _ => tile::<3, NR>(c, c_stride, a, panel, cols),
+                1 => tile::<T, 1, NR>(c, c_stride, a, panel, cols),
+                2 => tile::<T, 2, NR>(c, c_stride, a, panel, cols),
+                _ => tile::<T, 3, NR>(c, c_stride, a, panel, cols),
             }
         }
     }
@@ -652,14 +690,14 @@ fn gemm<const NR: usize>(
 /// element; `x` holds each row's values for the tile's R rows of M (the first R of MR), `d`
 /// its values for the tile's columns.
 #[inline(always)]
-fn outer_tile<const R: usize, const NR: usize>(
-    dm: &mut [f64],
+fn outer_tile<T: Real, const R: usize, const NR: usize>(
+    dm: &mut [T],
     stride: usize,
-    x: &[[f64; MR]],
-    d: &[[f64; NR]],
+    x: &[[T; MR]],
+    d: &[[T; NR]],
     cols: usize,
 ) {
-    let mut acc = load_tile::<R, NR>(dm, stride, cols);
+    let mut acc = load_tile::<T, R, NR>(dm, stride, cols);
     for (x, d) in x.iter().zip(d) {
         for (acc, &x) in acc.iter_mut().zip(x) {
             for (s, &v) in acc.iter_mut().zip(d) {
@@ -681,18 +719,18 @@ const OUTER_CHUNK: usize = 96;
 /// element is one fused multiply-add chain over (b, t) in order from its old value, so a
 /// batch adds the same bits as its samples one after another.
 #[inline(always)]
-fn add_outer<const NR: usize>(
-    dm: &mut [f64],
+fn add_outer<T: Real, const NR: usize>(
+    dm: &mut [T],
     [stride, rows, cols]: [usize; 3],
-    x: Sequences,
-    d: Sequences,
+    x: Sequences<T>,
+    d: Sequences<T>,
     [batch, steps]: [usize; 2],
 ) {
     let total = batch * steps;
     // The chunk's x, tile by tile (tile k's rows from k·n on), and one column panel of d.
     // Values past `rows` or `cols` are left over from earlier chunks and never stored.
-    let mut xp = vec![[0.0; MR]; rows.div_ceil(MR) * OUTER_CHUNK];
-    let mut dp = [[0.0; NR]; OUTER_CHUNK];
+    let mut xp = vec![[T::ZERO; MR]; rows.div_ceil(MR) * OUTER_CHUNK];
+    let mut dp = [[T::ZERO; NR]; OUTER_CHUNK];
     for first in (0..total).step_by(OUTER_CHUNK) {
         let n = OUTER_CHUNK.min(total - first);
         let sample_step = |i: usize| ((first + i) / steps, (first + i) % steps);
@@ -712,15 +750,15 @@ fn add_outer<const NR: usize>(
             let mut k = 0;
             while k + MR <= rows {
                 let (dm, x) = (&mut dm[k * stride + col..], &xp[k / MR * n..][..n]);
-                outer_tile::<MR, NR>(dm, stride, x, d, width);
+                outer_tile::<T, MR, NR>(dm, stride, x, d, width);
                 k += MR;
             }
             if k < rows {
                 let (dm, x) = (&mut dm[k * stride + col..], &xp[k / MR * n..][..n]);
                 match rows - k {
-                    1 => outer_tile::<1, NR>(dm, stride, x, d, width),
-                    2 => outer_tile::<2, NR>(dm, stride, x, d, width),
-                    _ => outer_tile::<3, NR>(dm, stride, x, d, width),
+                    1 => outer_tile::<T, 1, NR>(dm, stride, x, d, width),
+                    2 => outer_tile::<T, 2, NR>(dm, stride, x, d, width),
+                    _ => outer_tile::<T, 3, NR>(dm, stride, x, d, width),
                 }
             }
         }
@@ -730,7 +768,7 @@ fn add_outer<const NR: usize>(
 /// The inputs' part of step t of every sample, b + x_t·W, into its gates (before the step's
 /// product adds h_{t−1}·U): rows of W for one-hot inputs, a product for dense ones.
 #[inline(always)]
-fn add_inputs(tr: &mut Trace, t: usize, [w, bias]: [&[f64]; 2]) {
+fn add_inputs<T: Real>(tr: &mut Trace<T>, t: usize, [w, bias]: [&[T]; 2]) {
     let gw = tr.width();
     let [_, gs, _] = tr.strides();
     let row = |k: usize| &w[k * gw..(k + 1) * gw];
@@ -749,7 +787,7 @@ fn add_inputs(tr: &mut Trace, t: usize, [w, bias]: [&[f64]; 2]) {
                     *a = b + w;
                 }
                 for &k in more {
-                    axpy(1.0, row(k), a);
+                    axpy(T::ONE, row(k), a);
                 }
             }
         }
@@ -759,10 +797,14 @@ fn add_inputs(tr: &mut Trace, t: usize, [w, bias]: [&[f64]; 2]) {
 /// The gradients of the input kernel and the bias (`grads` = [dW, db]) from every step's
 /// dL/d(pre-activations) (`das`, [B, T, G·H]): sums over the samples' steps in order.
 #[inline(always)]
-fn add_input_gradients<const NR: usize>(tr: &Trace, das: &[f64], [dw, db]: [&mut [f64]; 2]) {
+fn add_input_gradients<T: Real, const NR: usize>(
+    tr: &Trace<T>,
+    das: &[T],
+    [dw, db]: [&mut [T]; 2],
+) {
     let (gw, batch, steps) = (tr.width(), tr.batch, tr.steps);
     for da in das.chunks_exact(gw) {
-        axpy(1.0, da, db);
+        axpy(T::ONE, da, db);
     }
     match &tr.input {
         Input::Dense(x) => {
@@ -779,7 +821,7 @@ fn add_input_gradients<const NR: usize>(tr: &Trace, das: &[f64], [dw, db]: [&mut
                 sample: steps * gw,
                 step: gw,
             };
-            add_outer::<NR>(dw, [gw, ni, gw], x, da, [batch, steps]);
+            add_outer::<T, NR>(dw, [gw, ni, gw], x, da, [batch, steps]);
         }
         Input::OneHot { active, per_step } => {
             // Row k of dW gathers the da of every step whose input has token k. By token, so
@@ -791,7 +833,7 @@ fn add_input_gradients<const NR: usize>(tr: &Trace, das: &[f64], [dw, db]: [&mut
             uses.sort_by_key(|&(k, _)| k);
             for (k, r) in uses {
                 axpy(
-                    1.0,
+                    T::ONE,
                     &das[r * gw..(r + 1) * gw],
                     &mut dw[k * gw..(k + 1) * gw],
                 );
@@ -800,67 +842,28 @@ fn add_input_gradients<const NR: usize>(tr: &Trace, das: &[f64], [dw, db]: [&mut
     }
 }
 
-const LN2_HI: f64 = 0.693_147_180_369_123_8;
-const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
-
-/// eˣ to about 1 ulp, branch-free so that loops over it vectorise: x = n·ln 2 + r with
-/// |r| ≤ ln 2 / 2 (n by the 1.5·2⁵² rounding trick), e^r by its Taylor series to r¹³
-/// (remainder < 4e−18), 2ⁿ by building the exponent bits. x is clamped to [−708, 709],
-/// where 2ⁿ is a normal number (e^−708 ≈ 3e−308, e^709 ≈ 8e307); NaN stays NaN.
 #[inline(always)]
-fn exp(x: f64) -> f64 {
-    const SHIFT: f64 = 6_755_399_441_055_744.0;
-    // 1/13!, 1/12!, …, 1/2!, 1, 1.
-    const TAYLOR: [f64; 14] = [
-        1.0 / 6_227_020_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
-    ];
-    let x = x.clamp(-708.0, 709.0);
-    let shifted = x.mul_add(std::f64::consts::LOG2_E, SHIFT);
-    let n = shifted - SHIFT;
-    let r = n.mul_add(-LN2_LO, n.mul_add(-LN2_HI, x));
-    let mut p = TAYLOR[0];
-    for c in &TAYLOR[1..] {
-        p = p.mul_add(r, *c);
-    }
-    // The low bits of `shifted` hold n; n + 1023 fills the 11 exponent bits.
-    p * f64::from_bits(shifted.to_bits().wrapping_add(1023) << 52)
-}
-
-#[inline(always)]
-fn sigmoid(v: f64) -> f64 {
-    1.0 / (1.0 + exp(-v))
+fn sigmoid<T: Real>(v: T) -> T {
+    T::ONE / (T::ONE + (-v).exp())
 }
 
 /// tanh v = 1 − 2/(e^{2v} + 1): within about 2e−16 of the true value (absolute, so with a
 /// larger relative error for |v| ≪ 1, which is harmless here).
 #[inline(always)]
-fn tanh(v: f64) -> f64 {
-    1.0 - 2.0 / (exp(2.0 * v) + 1.0)
+fn tanh<T: Real>(v: T) -> T {
+    T::ONE - T::of(2.0) / ((T::of(2.0) * v).exp() + T::ONE)
 }
 
 /// Row t and row t + 1 of a matrix of rows of n values.
 #[inline(always)]
-fn adjacent_rows(m: &mut [f64], t: usize, n: usize) -> (&[f64], &mut [f64]) {
+fn adjacent_rows<T: Real>(m: &mut [T], t: usize, n: usize) -> (&[T], &mut [T]) {
     let (past, next) = m.split_at_mut((t + 1) * n);
     (&past[t * n..], &mut next[..n])
 }
 
 /// σ of every value, in place.
 #[inline(always)]
-fn sigmoid_all(v: &mut [f64]) {
+fn sigmoid_all<T: Real>(v: &mut [T]) {
     for v in v {
         *v = sigmoid(*v);
     }
@@ -868,7 +871,7 @@ fn sigmoid_all(v: &mut [f64]) {
 
 /// tanh of every value, in place.
 #[inline(always)]
-fn tanh_all(v: &mut [f64]) {
+fn tanh_all<T: Real>(v: &mut [T]) {
     for v in v {
         *v = tanh(*v);
     }
@@ -878,7 +881,7 @@ fn tanh_all(v: &mut [f64]) {
 /// activations i, f, g, o on exit. (One simple loop per quantity: LLVM vectorises these,
 /// not one loop doing it all.)
 #[inline(always)]
-fn lstm_cell(a: &mut [f64], c_prev: &[f64], h: &mut [f64], c: &mut [f64], tanh_c: &mut [f64]) {
+fn lstm_cell<T: Real>(a: &mut [T], c_prev: &[T], h: &mut [T], c: &mut [T], tanh_c: &mut [T]) {
     let n = h.len();
     let (ifg, ao) = a.split_at_mut(3 * n);
     let (aif, ag) = ifg.split_at_mut(2 * n);
@@ -900,7 +903,7 @@ fn lstm_cell(a: &mut [f64], c_prev: &[f64], h: &mut [f64], c: &mut [f64], tanh_c
 
 /// [`lstm_cell`] for step t of every sample of a forward pass, after the step's product.
 #[inline(always)]
-fn lstm_cells(tr: &mut Trace, t: usize) {
+fn lstm_cells<T: Real>(tr: &mut Trace<T>, t: usize) {
     let (hn, gw) = (tr.hidden, tr.width());
     let [hs, gs, xs] = tr.strides();
     for b in 0..tr.batch {
@@ -916,11 +919,11 @@ fn lstm_cells(tr: &mut Trace, t: usize) {
 /// arguments and one simple loop per quantity, so that LLVM knows they do not overlap and
 /// vectorises.
 #[inline(always)]
-fn lstm_cell_backward(
-    gates: &[f64],
-    [c_prev, tanh_c, dh]: [&[f64]; 3],
-    dc: &mut [f64],
-    da: &mut [f64],
+fn lstm_cell_backward<T: Real>(
+    gates: &[T],
+    [c_prev, tanh_c, dh]: [&[T]; 3],
+    dc: &mut [T],
+    da: &mut [T],
 ) {
     let n = dh.len();
     let (gi, rest) = gates.split_at(n);
@@ -931,19 +934,19 @@ fn lstm_cell_backward(
     let (dag, dao) = rest.split_at_mut(n);
     // dc becomes dL/dc_t in total.
     for ((dc, &dh), (&o, &tc)) in dc.iter_mut().zip(dh).zip(go.iter().zip(tanh_c)) {
-        *dc += dh * o * (1.0 - tc * tc);
+        *dc += dh * o * (T::ONE - tc * tc);
     }
     for ((d, &dc), (&i, &g)) in dai.iter_mut().zip(&*dc).zip(gi.iter().zip(gg)) {
-        *d = dc * g * i * (1.0 - i);
+        *d = dc * g * i * (T::ONE - i);
     }
     for ((d, &dc), (&f, &c)) in daf.iter_mut().zip(&*dc).zip(gf.iter().zip(c_prev)) {
-        *d = dc * c * f * (1.0 - f);
+        *d = dc * c * f * (T::ONE - f);
     }
     for ((d, &dc), (&i, &g)) in dag.iter_mut().zip(&*dc).zip(gi.iter().zip(gg)) {
-        *d = dc * i * (1.0 - g * g);
+        *d = dc * i * (T::ONE - g * g);
     }
     for ((d, &dh), (&o, &tc)) in dao.iter_mut().zip(dh).zip(go.iter().zip(tanh_c)) {
-        *d = dh * tc * o * (1.0 - o);
+        *d = dh * tc * o * (T::ONE - o);
     }
     for (dc, &f) in dc.iter_mut().zip(gf) {
         *dc *= f;
@@ -954,18 +957,18 @@ fn lstm_cell_backward(
 /// entry `dh` ([B, H]) holds dL/dh_t from the later steps, to which `d_h`'s step t is
 /// added, and `dc` dL/dc_t; on exit `dc` holds dL/dc_{t−1}.
 #[inline(always)]
-fn lstm_cells_backward(
-    tr: &Trace,
+fn lstm_cells_backward<T: Real>(
+    tr: &Trace<T>,
     t: usize,
-    d_h: &[f64],
-    [dh, dc]: [&mut [f64]; 2],
-    da: &mut [f64],
+    d_h: &[T],
+    [dh, dc]: [&mut [T]; 2],
+    da: &mut [T],
 ) {
     let (hn, gw, steps) = (tr.hidden, tr.width(), tr.steps);
     let [hs, gs, xs] = tr.strides();
     for b in 0..tr.batch {
         let (dh, dc) = (&mut dh[b * hn..][..hn], &mut dc[b * hn..][..hn]);
-        axpy(1.0, &d_h[(b * steps + t) * hn..][..hn], dh);
+        axpy(T::ONE, &d_h[(b * steps + t) * hn..][..hn], dh);
         let c_prev = &tr.c[b * hs + t * hn..][..hn];
         let tanh_c = &tr.aux[b * xs + t * hn..][..hn];
         let gates = &tr.gates[b * gs + t * gw..][..gw];
@@ -977,7 +980,7 @@ fn lstm_cells_backward(
 /// The GRU's z and r at step t of every sample, after their product: σ of the
 /// pre-activations, and r⊙h_{t−1} into `aux`.
 #[inline(always)]
-fn gru_gates(tr: &mut Trace, t: usize) {
+fn gru_gates<T: Real>(tr: &mut Trace<T>, t: usize) {
     let (hn, gw) = (tr.hidden, tr.width());
     let [hs, gs, xs] = tr.strides();
     for b in 0..tr.batch {
@@ -993,7 +996,7 @@ fn gru_gates(tr: &mut Trace, t: usize) {
 
 /// The GRU's n and h_t at step t of every sample, after n's product.
 #[inline(always)]
-fn gru_outputs(tr: &mut Trace, t: usize) {
+fn gru_outputs<T: Real>(tr: &mut Trace<T>, t: usize) {
     let (hn, gw) = (tr.hidden, tr.width());
     let [hs, gs, _] = tr.strides();
     for b in 0..tr.batch {
@@ -1001,7 +1004,7 @@ fn gru_outputs(tr: &mut Trace, t: usize) {
         tanh_all(a_n);
         let (h_prev, h) = adjacent_rows(&mut tr.h[b * hs..], t, hn);
         for (h, ((&z, &n), &h_prev)) in h.iter_mut().zip(zr.iter().zip(&*a_n).zip(h_prev)) {
-            *h = z * h_prev + (1.0 - z) * n;
+            *h = z * h_prev + (T::ONE - z) * n;
         }
     }
 }
@@ -1009,20 +1012,20 @@ fn gru_outputs(tr: &mut Trace, t: usize) {
 /// Backward of h_t = z⊙h_{t−1} + (1 − z)⊙n for one sample: z's and n's parts of `da`
 /// (`da_z` of H values, `da_n`), and the direct path z⊙dh into `d_prev`.
 #[inline(always)]
-fn gru_output_backward(
-    [gates, h_prev, dh]: [&[f64]; 3],
-    d_prev: &mut [f64],
-    da_z: &mut [f64],
-    da_n: &mut [f64],
+fn gru_output_backward<T: Real>(
+    [gates, h_prev, dh]: [&[T]; 3],
+    d_prev: &mut [T],
+    da_z: &mut [T],
+    da_n: &mut [T],
 ) {
     let n = dh.len();
     let (z, n_) = (&gates[..n], &gates[2 * n..]);
     let zn = z.iter().zip(n_);
     for ((d, (&dh, &h)), (&z, &n)) in da_z.iter_mut().zip(dh.iter().zip(h_prev)).zip(zn) {
-        *d = dh * (h - n) * z * (1.0 - z);
+        *d = dh * (h - n) * z * (T::ONE - z);
     }
     for ((d, &dh), (&z, &n)) in da_n.iter_mut().zip(dh).zip(z.iter().zip(n_)) {
-        *d = dh * (1.0 - z) * (1.0 - n * n);
+        *d = dh * (T::ONE - z) * (T::ONE - n * n);
     }
     for ((d, &dh), &z) in d_prev.iter_mut().zip(dh).zip(z) {
         *d = dh * z;
@@ -1033,18 +1036,18 @@ fn gru_output_backward(
 /// later steps, [B, H]), writes z's and n's parts of `da` and starts `d_prev` (dL/dh_{t−1})
 /// with the direct path z⊙dh.
 #[inline(always)]
-fn gru_outputs_backward(
-    tr: &Trace,
+fn gru_outputs_backward<T: Real>(
+    tr: &Trace<T>,
     t: usize,
-    d_h: &[f64],
-    [dh, d_prev]: [&mut [f64]; 2],
-    da: &mut [f64],
+    d_h: &[T],
+    [dh, d_prev]: [&mut [T]; 2],
+    da: &mut [T],
 ) {
     let (hn, gw, steps) = (tr.hidden, tr.width(), tr.steps);
     let [hs, gs, _] = tr.strides();
     for b in 0..tr.batch {
         let (dh, d_prev) = (&mut dh[b * hn..][..hn], &mut d_prev[b * hn..][..hn]);
-        axpy(1.0, &d_h[(b * steps + t) * hn..][..hn], dh);
+        axpy(T::ONE, &d_h[(b * steps + t) * hn..][..hn], dh);
         let gates = &tr.gates[b * gs + t * gw..][..gw];
         let h_prev = &tr.h[b * hs + t * hn..][..hn];
         let (da_zr, da_n) = da[b * gs + t * gw..][..gw].split_at_mut(2 * hn);
@@ -1055,10 +1058,10 @@ fn gru_outputs_backward(
 /// Backward of r⊙h_{t−1} for one sample, given its gradient `d_reset`: r's part of `da`,
 /// and the reset path into `d_prev`.
 #[inline(always)]
-fn gru_reset_backward([r, h_prev, d_reset]: [&[f64]; 3], d_prev: &mut [f64], da_r: &mut [f64]) {
+fn gru_reset_backward<T: Real>([r, h_prev, d_reset]: [&[T]; 3], d_prev: &mut [T], da_r: &mut [T]) {
     let rh = r.iter().zip(h_prev);
     for ((d, &dr), (&r, &h)) in da_r.iter_mut().zip(d_reset).zip(rh) {
-        *d = dr * h * r * (1.0 - r);
+        *d = dr * h * r * (T::ONE - r);
     }
     for ((d, &dr), &r) in d_prev.iter_mut().zip(d_reset).zip(r) {
         *d += dr * r;
@@ -1068,7 +1071,13 @@ fn gru_reset_backward([r, h_prev, d_reset]: [&[f64]; 3], d_prev: &mut [f64], da_
 /// Backward of [`gru_gates`] at step t, given dL/d(r⊙h_{t−1}) (`d_reset`, [B, H], from n's
 /// product): writes r's part of `da` and adds the reset path into `d_prev`.
 #[inline(always)]
-fn gru_gates_backward(tr: &Trace, t: usize, d_reset: &[f64], d_prev: &mut [f64], da: &mut [f64]) {
+fn gru_gates_backward<T: Real>(
+    tr: &Trace<T>,
+    t: usize,
+    d_reset: &[T],
+    d_prev: &mut [T],
+    da: &mut [T],
+) {
     let (hn, gw) = (tr.hidden, tr.width());
     let [hs, gs, _] = tr.strides();
     for b in 0..tr.batch {
@@ -1082,12 +1091,12 @@ fn gru_gates_backward(tr: &Trace, t: usize, d_reset: &[f64], d_prev: &mut [f64],
 
 /// The recurrence of a forward pass over a whole batch, with the layer's parameters
 /// [W, U, b]: on entry `tr.h` (`tr.c`) holds every sample's initial state.
-fn forward_recurrence<K: Kernels>(k: K, [w, u, bias]: [&[f64]; 3], tr: &mut Trace) {
+fn forward_recurrence<T: Real, K: Kernels>(k: K, [w, u, bias]: [&[T]; 3], tr: &mut Trace<T>) {
     let (batch, steps, hn, gw) = (tr.batch, tr.steps, tr.hidden, tr.width());
     let [hs, gs, xs] = tr.strides();
     match tr.cell {
         Cell::Lstm => {
-            let kernel = Panels::columns(u, gw, hn, 0..gw, K::NR);
+            let kernel = Panels::columns(u, gw, hn, 0..gw, K::nr::<T>());
             for t in 0..steps {
                 k.add_inputs(tr, t, [w, bias]);
                 let h = Strided {
@@ -1101,8 +1110,8 @@ fn forward_recurrence<K: Kernels>(k: K, [w, u, bias]: [&[f64]; 3], tr: &mut Trac
         }
         Cell::Gru => {
             // z and r read h_{t−1}, n reads r⊙h_{t−1}: two products per step.
-            let zr = Panels::columns(u, gw, hn, 0..2 * hn, K::NR);
-            let n = Panels::columns(u, gw, hn, 2 * hn..gw, K::NR);
+            let zr = Panels::columns(u, gw, hn, 0..2 * hn, K::nr::<T>());
+            let n = Panels::columns(u, gw, hn, 2 * hn..gw, K::nr::<T>());
             for t in 0..steps {
                 k.add_inputs(tr, t, [w, bias]);
                 let h = Strided {
@@ -1128,14 +1137,14 @@ fn forward_recurrence<K: Kernels>(k: K, [w, u, bias]: [&[f64]; 3], tr: &mut Trac
 /// step (`d_h`, [B, T, H]) and, in `dh` and `dc` ([B, H]), dL/d(final state), leaves in
 /// them dL/d(initial state), writes every step's dL/d(pre-activations) into `das`
 /// ([B, T, G·H]) and adds the recurrent kernel's gradient into `du`.
-fn backward_recurrence<K: Kernels>(
+fn backward_recurrence<T: Real, K: Kernels>(
     k: K,
-    u: &[f64],
-    tr: &Trace,
-    d_h: &[f64],
-    [dh, dc]: [&mut Vec<f64>; 2],
-    das: &mut [f64],
-    du: &mut [f64],
+    u: &[T],
+    tr: &Trace<T>,
+    d_h: &[T],
+    [dh, dc]: [&mut Vec<T>; 2],
+    das: &mut [T],
+    du: &mut [T],
 ) {
     let (batch, steps, hn, gw) = (tr.batch, tr.steps, tr.hidden, tr.width());
     let [hs, gs, xs] = tr.strides();
@@ -1150,10 +1159,10 @@ fn backward_recurrence<K: Kernels>(
     let rows = [batch, steps];
     match tr.cell {
         Cell::Lstm => {
-            let transposed = Panels::transposed(u, gw, hn, 0..gw, K::NR);
+            let transposed = Panels::transposed(u, gw, hn, 0..gw, K::nr::<T>());
             for t in (0..steps).rev() {
                 k.lstm_cells_backward(tr, t, d_h, [dh, dc], das);
-                d_prev.fill(0.0);
+                d_prev.fill(T::ZERO);
                 let da = Strided {
                     data: das,
                     at: t * gw,
@@ -1173,12 +1182,12 @@ fn backward_recurrence<K: Kernels>(
         Cell::Gru => {
             // Through h_t = z⊙h_{t−1} + (1 − z)⊙n, then n's recurrent product, which gives
             // dL/d(r⊙h_{t−1}) and so r's gradient, then z's and r's products.
-            let zr = Panels::transposed(u, gw, hn, 0..2 * hn, K::NR);
-            let n = Panels::transposed(u, gw, hn, 2 * hn..gw, K::NR);
+            let zr = Panels::transposed(u, gw, hn, 0..2 * hn, K::nr::<T>());
+            let n = Panels::transposed(u, gw, hn, 2 * hn..gw, K::nr::<T>());
             let mut d_reset = zeroed(batch * hn);
             for t in (0..steps).rev() {
                 k.gru_outputs_backward(tr, t, d_h, [dh, &mut d_prev], das);
-                d_reset.fill(0.0);
+                d_reset.fill(T::ZERO);
                 let da_n = Strided {
                     data: das,
                     at: t * gw + 2 * hn,
@@ -1217,14 +1226,14 @@ fn backward_recurrence<K: Kernels>(
 }
 
 /// The forward pass of a layer (the body of [`Layer::forward_batch`]).
-fn forward_pass<K: Kernels>(
+fn forward_pass<T: Real, K: Kernels>(
     k: K,
     layer: &Layer,
-    p: &[f64],
-    input: Input,
+    p: &[T],
+    input: Input<T>,
     batch: usize,
-    initial: Option<&State>,
-) -> Trace {
+    initial: Option<&State<T>>,
+) -> Trace<T> {
     assert_eq!(p.len(), layer.parameter_count(), "wrong parameter count");
     let (hn, gw, rows) = (layer.hidden, layer.width(), layer.rows(&input));
     assert!(
@@ -1248,13 +1257,13 @@ fn forward_pass<K: Kernels>(
     for (b, h) in h.chunks_exact_mut(hs).enumerate() {
         match initial {
             Some(s) => h[..hn].copy_from_slice(&s.h[b * hn..][..hn]),
-            None => h[..hn].fill(0.0),
+            None => h[..hn].fill(T::ZERO),
         }
     }
     for (b, c) in c.chunks_exact_mut(hs).enumerate() {
         match initial {
             Some(s) => c[..hn].copy_from_slice(&s.c[b * hn..][..hn]),
-            None => c[..hn].fill(0.0),
+            None => c[..hn].fill(T::ZERO),
         }
     }
     let mut tr = Trace {
@@ -1275,15 +1284,15 @@ fn forward_pass<K: Kernels>(
 /// The parameter gradients of a layer's backward pass (the body of [`Layer::backward`]
 /// but the dense inputs' gradients): returns dL/d(initial states) and every step's
 /// dL/d(pre-activations), [B, T, G·H].
-fn backward_pass<K: Kernels>(
+fn backward_pass<T: Real, K: Kernels>(
     k: K,
     layer: &Layer,
-    p: &[f64],
-    tr: &Trace,
-    d_h: &[f64],
-    d_final: Option<&State>,
-    grads: &mut [f64],
-) -> (State, Vec<f64>) {
+    p: &[T],
+    tr: &Trace<T>,
+    d_h: &[T],
+    d_final: Option<&State<T>>,
+    grads: &mut [T],
+) -> (State<T>, Vec<T>) {
     assert_eq!(p.len(), layer.parameter_count(), "wrong parameter count");
     assert_eq!(grads.len(), p.len(), "wrong gradient length");
     let (hn, gw) = (layer.hidden, layer.width());
@@ -1319,9 +1328,9 @@ fn backward_pass<K: Kernels>(
 /// The inputs of a whole sequence, or of a batch of B sequences of T steps one after
 /// another (sample b's step t is row b·T + t).
 #[derive(Clone, Debug, PartialEq)]
-pub enum Input {
+pub enum Input<T> {
     /// Row r's input is `values[r·I..(r + 1)·I]`.
-    Dense(Vec<f64>),
+    Dense(Vec<T>),
     /// Row r's input is one-hot (a sum of one-hots) at the indices
     /// `active[r·per_step..(r + 1)·per_step]`: its product with the input kernel is the sum
     /// of those rows, an embedding lookup.
@@ -1331,18 +1340,18 @@ pub enum Input {
 /// A recurrent state: h, and the LSTM's cell state c (empty for a GRU); for a batch, the B
 /// samples' states one after another ([B, H] each).
 #[derive(Clone, Debug, PartialEq)]
-pub struct State {
-    pub h: Vec<f64>,
-    pub c: Vec<f64>,
+pub struct State<T> {
+    pub h: Vec<T>,
+    pub c: Vec<T>,
 }
 
 /// What a layer's backward pass returns besides its parameter gradients.
 #[derive(Clone, Debug, PartialEq)]
-pub struct InputGradients {
+pub struct InputGradients<T> {
     /// dL/d(input), laid out like [`Input::Dense`]; empty for one-hot inputs.
-    pub inputs: Vec<f64>,
+    pub inputs: Vec<T>,
     /// dL/d(initial state) (`c` empty for a GRU), laid out like [`State`].
-    pub initial: State,
+    pub initial: State<T>,
 }
 
 /// One recurrent layer: its cell, input width I and hidden size H. Its parameters are the
@@ -1357,23 +1366,23 @@ pub struct Layer {
 /// Everything a layer's backward pass needs from its forward pass over a batch, allocated
 /// once for the whole batch, sample by sample.
 #[derive(Clone, Debug)]
-pub struct Trace {
-    input: Input,
+pub struct Trace<T: Real> {
+    input: Input<T>,
     cell: Cell,
     batch: usize,
     steps: usize,
     hidden: usize,
     /// h_0 (the initial state), h_1, …, h_T of every sample: [B, T + 1, H].
-    h: Vec<f64>,
+    h: Vec<T>,
     /// The LSTM's c_0, …, c_T: [B, T + 1, H]; empty for a GRU.
-    c: Vec<f64>,
+    c: Vec<T>,
     /// Every step's gate activations (after σ or tanh): [B, T, G·H].
-    gates: Vec<f64>,
+    gates: Vec<T>,
     /// LSTM: tanh(c_t); GRU: r_t⊙h_{t−1}. [B, T, H].
-    aux: Vec<f64>,
+    aux: Vec<T>,
 }
 
-impl Trace {
+impl<T: Real> Trace<T> {
     /// G·H.
     fn width(&self) -> usize {
         self.cell.gates() * self.hidden
@@ -1396,22 +1405,22 @@ impl Trace {
     }
 
     /// Sample b's state sequence h_0, …, h_T.
-    fn states(&self, b: usize) -> &[f64] {
+    fn states(&self, b: usize) -> &[T] {
         &self.h[b * (self.steps + 1) * self.hidden..][..(self.steps + 1) * self.hidden]
     }
 
     /// Sample b's outputs h_1, …, h_T: [T, H].
-    pub fn hidden_states(&self, b: usize) -> &[f64] {
+    pub fn hidden_states(&self, b: usize) -> &[T] {
         &self.states(b)[self.hidden..]
     }
 
     /// Sample b's final h_T (its initial state when there are no steps).
-    pub fn final_h(&self, b: usize) -> &[f64] {
+    pub fn final_h(&self, b: usize) -> &[T] {
         &self.states(b)[self.steps * self.hidden..]
     }
 
     /// Sample b's final cell state c_T (LSTM); empty for a GRU.
-    pub fn final_c(&self, b: usize) -> &[f64] {
+    pub fn final_c(&self, b: usize) -> &[T] {
         if self.c.is_empty() {
             return &[];
         }
@@ -1420,7 +1429,7 @@ impl Trace {
     }
 }
 
-impl Drop for Trace {
+impl<T: Real> Drop for Trace<T> {
     fn drop(&mut self) {
         for v in [&mut self.h, &mut self.c, &mut self.gates, &mut self.aux] {
             recycle(std::mem::take(v));
@@ -1456,7 +1465,7 @@ impl Layer {
     }
 
     /// Rows (steps of all sequences) of an input.
-    fn rows(&self, input: &Input) -> usize {
+    fn rows<T: Real>(&self, input: &Input<T>) -> usize {
         match input {
             Input::Dense(x) => {
                 assert_eq!(x.len() % self.input, 0, "dense input of a ragged length");
@@ -1473,7 +1482,12 @@ impl Layer {
     }
 
     /// Runs the layer over one sequence from `initial` (zero when `None`): the batch of one.
-    pub fn forward(&self, p: &[f64], input: Input, initial: Option<&State>) -> Trace {
+    pub fn forward<T: Real>(
+        &self,
+        p: &[T],
+        input: Input<T>,
+        initial: Option<&State<T>>,
+    ) -> Trace<T> {
         self.forward_batch(p, input, 1, initial)
     }
 
@@ -1481,24 +1495,24 @@ impl Layer {
     /// another), each from its initial state in `initial` (zero when `None`). Panics when
     /// `p`, the input or the states do not fit the layer's shape and the batch, or a
     /// one-hot index is ≥ I.
-    pub fn forward_batch(
+    pub fn forward_batch<T: Real>(
         &self,
-        p: &[f64],
-        input: Input,
+        p: &[T],
+        input: Input<T>,
         batch: usize,
-        initial: Option<&State>,
-    ) -> Trace {
+        initial: Option<&State<T>>,
+    ) -> Trace<T> {
         self.forward_on(Isa::best(), p, input, batch, initial)
     }
 
-    fn forward_on(
+    fn forward_on<T: Real>(
         &self,
         isa: Isa,
-        p: &[f64],
-        input: Input,
+        p: &[T],
+        input: Input<T>,
         batch: usize,
-        initial: Option<&State>,
-    ) -> Trace {
+        initial: Option<&State<T>>,
+    ) -> Trace<T> {
         match isa.kind() {
             #[cfg(target_arch = "x86_64")]
             Kind::Avx512(proof) => forward_pass(proof, self, p, input, batch, initial),
@@ -1514,31 +1528,31 @@ impl Layer {
     /// [B, T, H]) and optionally dL/d(final states) (laid out like [`State`]; `c` unused by
     /// a GRU), ADDS the parameter gradients, summed over the batch, into `grads` (laid out
     /// like `p`) and returns the gradients of the dense inputs and of the initial states.
-    pub fn backward(
+    pub fn backward<T: Real>(
         &self,
-        p: &[f64],
-        tr: &Trace,
-        d_h: &[f64],
-        d_final: Option<&State>,
-        grads: &mut [f64],
-    ) -> InputGradients {
+        p: &[T],
+        tr: &Trace<T>,
+        d_h: &[T],
+        d_final: Option<&State<T>>,
+        grads: &mut [T],
+    ) -> InputGradients<T> {
         self.backward_on(Isa::best(), p, tr, d_h, d_final, grads)
     }
 
-    fn backward_on(
+    fn backward_on<T: Real>(
         &self,
         isa: Isa,
-        p: &[f64],
-        tr: &Trace,
-        d_h: &[f64],
-        d_final: Option<&State>,
-        grads: &mut [f64],
-    ) -> InputGradients {
+        p: &[T],
+        tr: &Trace<T>,
+        d_h: &[T],
+        d_final: Option<&State<T>>,
+        grads: &mut [T],
+    ) -> InputGradients<T> {
         let (initial, das) = self.parameter_gradients(isa, p, tr, d_h, d_final, grads);
         let mut inputs = Vec::new();
         if let Input::Dense(x) = &tr.input {
             let (w, gw) = (split(p, self.sizes())[0], self.width());
-            inputs = vec![0.0; x.len()];
+            inputs = vec![T::ZERO; x.len()];
             for (dx, da) in inputs
                 .chunks_exact_mut(self.input)
                 .zip(das.chunks_exact(gw))
@@ -1552,15 +1566,15 @@ impl Layer {
 
     /// [`Layer::backward`] without the dense inputs' gradients; also returns every step's
     /// dL/d(pre-activations), [B, T, G·H].
-    fn parameter_gradients(
+    fn parameter_gradients<T: Real>(
         &self,
         isa: Isa,
-        p: &[f64],
-        tr: &Trace,
-        d_h: &[f64],
-        d_final: Option<&State>,
-        grads: &mut [f64],
-    ) -> (State, Vec<f64>) {
+        p: &[T],
+        tr: &Trace<T>,
+        d_h: &[T],
+        d_final: Option<&State<T>>,
+        grads: &mut [T],
+    ) -> (State<T>, Vec<T>) {
         match isa.kind() {
             #[cfg(target_arch = "x86_64")]
             Kind::Avx512(proof) => backward_pass(proof, self, p, tr, d_h, d_final, grads),
@@ -1576,12 +1590,12 @@ impl Layer {
 /// Dense(H→C) on every step's h_t (`hs`, [T, H]), in block layout: channel c of step t at
 /// c·T + t (x̂_t at t, ŷ_t at T + t for the built-in tasks' C = 2); appended to `out`. The
 /// channels C are the bias's length.
-fn project(hs: &[f64], k: &[f64], b: &[f64], hidden: usize, out: &mut Vec<f64>) {
+fn project<T: Real>(hs: &[T], k: &[T], b: &[T], hidden: usize, out: &mut Vec<T>) {
     let (steps, channels) = (hs.len() / hidden, b.len());
     let at = out.len();
-    out.resize(at + channels * steps, 0.0);
+    out.resize(at + channels * steps, T::ZERO);
     let out = &mut out[at..];
-    let mut v = vec![0.0; channels];
+    let mut v = vec![T::ZERO; channels];
     for (t, h) in hs.chunks_exact(hidden).enumerate() {
         v.copy_from_slice(b);
         add_product(&mut v, h, k, channels);
@@ -1592,18 +1606,18 @@ fn project(hs: &[f64], k: &[f64], b: &[f64], hidden: usize, out: &mut Vec<f64>) 
 }
 
 /// Backward of [`project`]: adds into `dk` and `db` and appends dL/dh_t, [T, H], to `d_h`.
-fn project_backward(
-    hs: &[f64],
-    k: &[f64],
-    d_out: &[f64],
-    [dk, db]: [&mut [f64]; 2],
+fn project_backward<T: Real>(
+    hs: &[T],
+    k: &[T],
+    d_out: &[T],
+    [dk, db]: [&mut [T]; 2],
     hidden: usize,
-    d_h: &mut Vec<f64>,
+    d_h: &mut Vec<T>,
 ) {
     let (steps, channels) = (hs.len() / hidden, db.len());
     let at = d_h.len();
-    d_h.resize(at + hs.len(), 0.0);
-    let mut d = vec![0.0; channels];
+    d_h.resize(at + hs.len(), T::ZERO);
+    let mut d = vec![T::ZERO; channels];
     for (t, (h, dh)) in hs
         .chunks_exact(hidden)
         .zip(d_h[at..].chunks_exact_mut(hidden))
@@ -1613,7 +1627,7 @@ fn project_backward(
             *dc = d_out[c * steps + t];
         }
         for (dbc, dc) in db.iter_mut().zip(&d) {
-            *dbc += dc;
+            *dbc += *dc;
         }
         let rows = k.chunks_exact(channels).zip(dk.chunks_exact_mut(channels));
         for ((dh, &h), (k, dk)) in dh.iter_mut().zip(h).zip(rows) {
@@ -1623,7 +1637,7 @@ fn project_backward(
                 *dh += k[c] * d[c];
             }
             for (dkc, dc) in dk.iter_mut().zip(&d) {
-                *dkc += h * dc;
+                *dkc += h * *dc;
             }
         }
     }
@@ -1659,13 +1673,13 @@ pub struct Frontend {
 /// A [`Frontend`]'s forward pass over a batch of B trajectories (one for
 /// [`Frontend::forward`]).
 #[derive(Clone, Debug)]
-pub struct FrontendTrace {
-    recurrent: Trace,
+pub struct FrontendTrace<T: Real> {
+    recurrent: Trace<T>,
     /// (x̂_t, ŷ_t) for every step, in block layout, one sample after another: [B, 2T].
-    pub output: Vec<f64>,
+    pub output: Vec<T>,
 }
 
-impl FrontendTrace {
+impl<T: Real> FrontendTrace<T> {
     /// Number of trajectories B.
     pub fn batch(&self) -> usize {
         self.recurrent.batch()
@@ -1743,14 +1757,14 @@ impl Frontend {
 
     /// The front end on one scaled trajectory of T steps (2T values, block layout; T = 50
     /// in the ballistic task): the batch of one.
-    pub fn forward(&self, p: &[f64], input: &[f64]) -> FrontendTrace {
+    pub fn forward<T: Real>(&self, p: &[T], input: &[f64]) -> FrontendTrace<T> {
         self.forward_batch(p, &[input])
     }
 
     /// The front end on a batch of scaled trajectories of one length 2T. Sample b's output
     /// is the same bits as [`Frontend::forward`] on it alone. Panics on an odd or unequal
     /// length or a wrong parameter count.
-    pub fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> FrontendTrace {
+    pub fn forward_batch<T: Real>(&self, p: &[T], inputs: &[&[f64]]) -> FrontendTrace<T> {
         assert_eq!(p.len(), self.parameter_count(), "wrong parameter count");
         let (len, channels) = (common_length(inputs), self.channels);
         assert_eq!(len % channels, 0, "a trajectory holds whole steps");
@@ -1779,19 +1793,25 @@ impl Frontend {
 
     /// Adds dL/d(parameters) into `grads`, given `d_output` = dL/d(output) (block layout).
     /// The tokens are not differentiable, so nothing flows back to the input.
-    pub fn backward(&self, p: &[f64], tr: &FrontendTrace, d_output: &[f64], grads: &mut [f64]) {
+    pub fn backward<T: Real>(
+        &self,
+        p: &[T],
+        tr: &FrontendTrace<T>,
+        d_output: &[T],
+        grads: &mut [T],
+    ) {
         self.backward_batch(p, tr, d_output, grads);
     }
 
     /// Adds the sum over the batch of dL/d(parameters) into `grads`, given `d_outputs` =
     /// dL/d(output) laid out like `tr.output` ([B, 2T]). The same bits as
     /// [`Frontend::backward`] on each sample in turn.
-    pub fn backward_batch(
+    pub fn backward_batch<T: Real>(
         &self,
-        p: &[f64],
-        tr: &FrontendTrace,
-        d_outputs: &[f64],
-        grads: &mut [f64],
+        p: &[T],
+        tr: &FrontendTrace<T>,
+        d_outputs: &[T],
+        grads: &mut [T],
     ) {
         assert_eq!(grads.len(), p.len(), "wrong gradient length");
         assert_eq!(
@@ -1836,16 +1856,16 @@ pub struct Seq2seq {
 /// A [`Seq2seq`]'s forward pass over a batch of B trajectories (one for
 /// [`Seq2seq::forward`]).
 #[derive(Clone, Debug)]
-pub struct Seq2seqTrace {
-    encoder: Trace,
-    decoder: Trace,
+pub struct Seq2seqTrace<T: Real> {
+    encoder: Trace<T>,
+    decoder: Trace<T>,
     /// The descriptors, one sample after another: [B, latent].
-    pub latent: Vec<f64>,
+    pub latent: Vec<T>,
     /// The reconstructions, in block layout, one sample after another: [B, 2T].
-    pub output: Vec<f64>,
+    pub output: Vec<T>,
 }
 
-impl Seq2seqTrace {
+impl<T: Real> Seq2seqTrace<T> {
     /// Number of trajectories B.
     pub fn batch(&self) -> usize {
         self.encoder.batch()
@@ -1914,7 +1934,7 @@ impl Seq2seq {
 
     /// The encoder half on a batch of scaled trajectories (2T values each, block layout):
     /// its trace and the latent vectors, [B, latent].
-    fn encoder_pass(&self, p: &[f64], inputs: &[&[f64]]) -> (Trace, Vec<f64>) {
+    fn encoder_pass<T: Real>(&self, p: &[T], inputs: &[&[f64]]) -> (Trace<T>, Vec<T>) {
         assert_eq!(p.len(), self.parameter_count(), "wrong parameter count");
         let (len, channels) = (common_length(inputs), self.channels);
         assert_eq!(len % channels, 0, "a trajectory holds whole steps");
@@ -1924,7 +1944,8 @@ impl Seq2seq {
         let steps = inputs
             .iter()
             .flat_map(|input| {
-                (0..t_max).flat_map(move |t| (0..channels).map(move |c| input[c * t_max + t]))
+                (0..t_max)
+                    .flat_map(move |t| (0..channels).map(move |c| T::of(input[c * t_max + t])))
             })
             .collect();
         let encoder = self
@@ -1940,26 +1961,26 @@ impl Seq2seq {
     }
 
     /// The descriptor of one scaled trajectory (the encoder only).
-    pub fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+    pub fn encode<T: Real>(&self, p: &[T], input: &[f64]) -> Vec<T> {
         self.encode_batch(p, &[input])
     }
 
     /// The descriptors of a batch of scaled trajectories of one length (the encoder only),
     /// one sample after another: [B, latent].
-    pub fn encode_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<f64> {
+    pub fn encode_batch<T: Real>(&self, p: &[T], inputs: &[&[f64]]) -> Vec<T> {
         self.encoder_pass(p, inputs).1
     }
 
     /// The whole autoencoder on one scaled trajectory of T steps (2T values, block layout):
     /// the batch of one.
-    pub fn forward(&self, p: &[f64], input: &[f64]) -> Seq2seqTrace {
+    pub fn forward<T: Real>(&self, p: &[T], input: &[f64]) -> Seq2seqTrace<T> {
         self.forward_batch(p, &[input])
     }
 
     /// The whole autoencoder on a batch of scaled trajectories of one length 2T. Sample b's
     /// latent and output are the same bits as [`Seq2seq::forward`] on it alone. Panics on
     /// an odd or unequal length or a wrong parameter count.
-    pub fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Seq2seqTrace {
+    pub fn forward_batch<T: Real>(&self, p: &[T], inputs: &[&[f64]]) -> Seq2seqTrace<T> {
         let (encoder, latent) = self.encoder_pass(p, inputs);
         let [.., dp, k, b] = split(p, self.sizes());
         let steps = encoder.steps();
@@ -1983,19 +2004,25 @@ impl Seq2seq {
     }
 
     /// Adds dL/d(parameters) into `grads`, given `d_output` = dL/d(output) (block layout).
-    pub fn backward(&self, p: &[f64], tr: &Seq2seqTrace, d_output: &[f64], grads: &mut [f64]) {
+    pub fn backward<T: Real>(
+        &self,
+        p: &[T],
+        tr: &Seq2seqTrace<T>,
+        d_output: &[T],
+        grads: &mut [T],
+    ) {
         self.backward_batch(p, tr, d_output, grads);
     }
 
     /// Adds the sum over the batch of dL/d(parameters) into `grads`, given `d_outputs` =
     /// dL/d(output) laid out like `tr.output` ([B, 2T]). The same bits as
     /// [`Seq2seq::backward`] on each sample in turn.
-    pub fn backward_batch(
+    pub fn backward_batch<T: Real>(
         &self,
-        p: &[f64],
-        tr: &Seq2seqTrace,
-        d_outputs: &[f64],
-        grads: &mut [f64],
+        p: &[T],
+        tr: &Seq2seqTrace<T>,
+        d_outputs: &[T],
+        grads: &mut [T],
     ) {
         assert_eq!(grads.len(), p.len(), "wrong gradient length");
         assert_eq!(
@@ -2016,19 +2043,19 @@ impl Seq2seq {
         let from_decoder = self.decoder().backward(dp, &tr.decoder, &d_h, None, dg);
         recycle(d_h);
         // The latent vector is every decoder step's input: its gradient is their sum.
-        let mut d_c = vec![0.0; batch * hn];
+        let mut d_c = vec![T::ZERO; batch * hn];
         let per_sample = from_decoder.inputs.chunks_exact((steps * nl).max(1));
         for (s, (d_steps, d_c)) in per_sample.zip(d_c.chunks_exact_mut(hn)).enumerate() {
-            let mut d_latent = vec![0.0; nl];
+            let mut d_latent = vec![T::ZERO; nl];
             for d in d_steps.chunks_exact(nl) {
-                axpy(1.0, d, &mut d_latent);
+                axpy(T::ONE, d, &mut d_latent);
             }
-            axpy(1.0, &d_latent, dlb);
+            axpy(T::ONE, &d_latent, dlb);
             product_backward(&d_latent, tr.encoder.final_c(s), lk, nl, d_c, dlk);
         }
         // Only c_T reaches the latent code; h_T and the per-step outputs are unused.
         let d_final = State {
-            h: vec![0.0; batch * hn],
+            h: vec![T::ZERO; batch * hn],
             c: d_c,
         };
         let no_outputs = zeroed(batch * steps * hn);
@@ -2600,7 +2627,7 @@ mod tests {
         };
         assert_eq!((coarse.levels(), coarse.token(1.0)), (9, 8));
         // Out-of-grid trajectories still run, on the grid's end tokens.
-        let p = vec![0.01; frontend.parameter_count()];
+        let p: Vec<f64> = vec![0.01; frontend.parameter_count()];
         let wild: Vec<f64> = (0..2 * STEPS).map(|i| i as f64 - 50.0).collect();
         assert!(frontend
             .forward(&p, &wild)
@@ -2742,7 +2769,7 @@ mod tests {
             let part =
                 |v: &[f64], s: usize, n: usize| v.get(s * n..(s + 1) * n).unwrap_or(&[]).to_vec();
             for s in 0..batch {
-                let pick = |st: &State| State {
+                let pick = |st: &State<f64>| State {
                     h: part(&st.h, s, hidden),
                     c: part(&st.c, s, hidden),
                 };
@@ -2848,6 +2875,10 @@ mod tests {
         };
         let p = vec![0.1; model.parameter_count()];
         assert!(model.encode_batch(&p, &[]).is_empty());
+    }
+
+    fn exp(x: f64) -> f64 {
+        Real::exp(x)
     }
 
     #[test]

@@ -19,22 +19,93 @@ use std::sync::{Arc, Mutex, Weak};
 use rand::RngCore;
 
 use super::network::{self, squared_error, squared_error_gradient, Dims, Trace, LATENT};
-use super::recurrent::{Frontend, Seq2seq};
+use super::recurrent::{Frontend, Real, Seq2seq};
 use super::thesis_code::{Frozen, ThesisCode};
-use super::Network;
+use super::{Network, Precision};
 
 /// A recurrent front end under the section-9 autoencoder (`lstm`, `gru`), for trajectories
-/// of `dims` (channels × steps; the front end's channels are `dims.rows`).
+/// of `dims` (channels × steps; the front end's channels are `dims.rows`). The front end
+/// computes in `precision`, the autoencoder in `f64`.
 #[derive(Clone, Debug)]
 pub struct RecurrentAe {
     pub frontend: Frontend,
     pub dims: Dims,
+    pub precision: Precision,
+}
+
+/// Samples per training chunk ([`Network::chunk`]): 8 in `f64` (where the numbers are the
+/// earlier builds'), 16 in `f32`, whose per-chunk work over the whole parameter vector
+/// (rounding it, widening its gradient) is then shared by twice the samples, and whose
+/// products stream each recurrent kernel once for 16 rows; a batch of 32 is then one chunk
+/// per core of the machine we measure on.
+fn chunk(precision: Precision) -> usize {
+    match precision {
+        Precision::F64 => 8,
+        Precision::F32 => 16,
+    }
+}
+
+/// Widened to `f64`.
+fn wide<T: Real>(v: &[T]) -> Vec<f64> {
+    v.iter().map(|x| x.wide()).collect()
 }
 
 impl RecurrentAe {
     /// The front end's and the autoencoder's parameters.
     fn split<'p>(&self, p: &'p [f64]) -> (&'p [f64], &'p [f64]) {
         p.split_at(self.frontend.parameter_count())
+    }
+
+    fn forward_in<T: Real>(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
+        let (pf, pa) = self.split(p);
+        let front = T::with_params(pf, |pf| self.frontend.forward_batch(pf, inputs));
+        front
+            .output
+            .chunks_exact(self.dims.input())
+            .map(|values| {
+                let mut tr = Trace::default();
+                network::forward(self.dims, pa, &wide(values), &mut tr);
+                (tr.latent, tr.output)
+            })
+            .collect()
+    }
+
+    fn encode_in<T: Real>(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+        let (pf, pa) = self.split(p);
+        let front = T::with_params(pf, |pf| self.frontend.forward(pf, input));
+        network::encode(self.dims, pa, &wide(&front.output)).to_vec()
+    }
+
+    /// The front end over the whole batch at once, the autoencoder sample by sample.
+    fn gradient_in<T: Real>(
+        &self,
+        p: &[f64],
+        inputs: &[&[f64]],
+        targets: &[&[f64]],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64 {
+        let (pf, pa) = self.split(p);
+        let (gf, ga) = grads.split_at_mut(pf.len());
+        T::with_params(pf, |pf| {
+            let front = self.frontend.forward_batch(pf, inputs);
+            let n = self.dims.input();
+            let mut d_front = Vec::with_capacity(front.output.len());
+            let mut loss = 0.0;
+            for (values, target) in front.output.chunks_exact(n).zip(targets) {
+                let mut tr = Trace::default();
+                network::forward(self.dims, pa, &wide(values), &mut tr);
+                let d_out = squared_error_gradient(&tr.output, target, weight);
+                let mut d = vec![0.0; n];
+                network::backward_output(self.dims, pa, &tr, &d_out, ga, Some(&mut d));
+                d_front.extend(d.iter().map(|&v| T::of(v)));
+                loss += squared_error(&tr.output, target);
+            }
+            T::add_gradients(gf, |gf| {
+                self.frontend.backward_batch(pf, &front, &d_front, gf)
+            });
+            loss
+        })
     }
 }
 
@@ -58,27 +129,24 @@ impl Network for RecurrentAe {
         one.pop().expect("one result per input")
     }
 
+    fn chunk(&self) -> usize {
+        chunk(self.precision)
+    }
+
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        let (pf, pa) = self.split(p);
-        let front = self.frontend.forward(pf, input);
-        network::encode(self.dims, pa, &front.output).to_vec()
+        match self.precision {
+            Precision::F64 => self.encode_in::<f64>(p, input),
+            Precision::F32 => self.encode_in::<f32>(p, input),
+        }
     }
 
     fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
-        let (pf, pa) = self.split(p);
-        let front = self.frontend.forward_batch(pf, inputs);
-        front
-            .output
-            .chunks_exact(self.dims.input())
-            .map(|values| {
-                let mut tr = Trace::default();
-                network::forward(self.dims, pa, values, &mut tr);
-                (tr.latent, tr.output)
-            })
-            .collect()
+        match self.precision {
+            Precision::F64 => self.forward_in::<f64>(p, inputs),
+            Precision::F32 => self.forward_in::<f32>(p, inputs),
+        }
     }
 
-    /// The front end over the whole batch at once, the autoencoder sample by sample.
     fn gradient_batch(
         &self,
         p: &[f64],
@@ -87,25 +155,10 @@ impl Network for RecurrentAe {
         weight: f64,
         grads: &mut [f64],
     ) -> f64 {
-        let (pf, pa) = self.split(p);
-        let front = self.frontend.forward_batch(pf, inputs);
-        let (gf, ga) = grads.split_at_mut(pf.len());
-        let mut d_front = vec![0.0; front.output.len()];
-        let mut loss = 0.0;
-        for ((values, target), d) in front
-            .output
-            .chunks_exact(self.dims.input())
-            .zip(targets)
-            .zip(d_front.chunks_exact_mut(self.dims.input()))
-        {
-            let mut tr = Trace::default();
-            network::forward(self.dims, pa, values, &mut tr);
-            let d_out = squared_error_gradient(&tr.output, target, weight);
-            network::backward_output(self.dims, pa, &tr, &d_out, ga, Some(d));
-            loss += squared_error(&tr.output, target);
+        match self.precision {
+            Precision::F64 => self.gradient_in::<f64>(p, inputs, targets, weight, grads),
+            Precision::F32 => self.gradient_in::<f32>(p, inputs, targets, weight, grads),
         }
-        self.frontend.backward_batch(pf, &front, &d_front, gf);
-        loss
     }
 
     fn gradient(
@@ -126,10 +179,52 @@ fn common_len(inputs: &[&[f64]]) -> usize {
     inputs.first().map_or(1, |i| i.len().max(1))
 }
 
-/// The LSTM sequence-to-sequence autoencoder (`seq2seq`).
+/// The LSTM sequence-to-sequence autoencoder (`seq2seq`), computing in `precision`.
 #[derive(Clone, Copy, Debug)]
 pub struct Seq2seqAe {
     pub net: Seq2seq,
+    pub precision: Precision,
+}
+
+impl Seq2seqAe {
+    fn forward_in<T: Real>(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
+        let tr = T::with_params(p, |p| self.net.forward_batch(p, inputs));
+        tr.latent
+            .chunks_exact(self.net.latent)
+            .zip(tr.output.chunks_exact(common_len(inputs)))
+            .map(|(z, y)| (wide(z), wide(y)))
+            .collect()
+    }
+
+    fn encode_in<T: Real>(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+        T::with_params(p, |p| wide(&self.net.encode(p, input)))
+    }
+
+    fn gradient_in<T: Real>(
+        &self,
+        p: &[f64],
+        inputs: &[&[f64]],
+        targets: &[&[f64]],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64 {
+        T::with_params(p, |p| {
+            let tr = self.net.forward_batch(p, inputs);
+            let mut d_out = Vec::with_capacity(tr.output.len());
+            let mut loss = 0.0;
+            for (y, t) in tr.output.chunks_exact(common_len(inputs)).zip(targets) {
+                let y = wide(y);
+                d_out.extend(
+                    squared_error_gradient(&y, t, weight)
+                        .iter()
+                        .map(|&v| T::of(v)),
+                );
+                loss += squared_error(&y, t);
+            }
+            T::add_gradients(grads, |g| self.net.backward_batch(p, &tr, &d_out, g));
+            loss
+        })
+    }
 }
 
 impl Network for Seq2seqAe {
@@ -150,17 +245,22 @@ impl Network for Seq2seqAe {
         one.pop().expect("one result per input")
     }
 
+    fn chunk(&self) -> usize {
+        chunk(self.precision)
+    }
+
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        self.net.encode(p, input)
+        match self.precision {
+            Precision::F64 => self.encode_in::<f64>(p, input),
+            Precision::F32 => self.encode_in::<f32>(p, input),
+        }
     }
 
     fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
-        let tr = self.net.forward_batch(p, inputs);
-        tr.latent
-            .chunks_exact(self.net.latent)
-            .zip(tr.output.chunks_exact(common_len(inputs)))
-            .map(|(z, y)| (z.to_vec(), y.to_vec()))
-            .collect()
+        match self.precision {
+            Precision::F64 => self.forward_in::<f64>(p, inputs),
+            Precision::F32 => self.forward_in::<f32>(p, inputs),
+        }
     }
 
     fn gradient_batch(
@@ -171,15 +271,10 @@ impl Network for Seq2seqAe {
         weight: f64,
         grads: &mut [f64],
     ) -> f64 {
-        let tr = self.net.forward_batch(p, inputs);
-        let mut d_out = Vec::with_capacity(tr.output.len());
-        let mut loss = 0.0;
-        for (y, t) in tr.output.chunks_exact(common_len(inputs)).zip(targets) {
-            d_out.extend(squared_error_gradient(y, t, weight));
-            loss += squared_error(y, t);
+        match self.precision {
+            Precision::F64 => self.gradient_in::<f64>(p, inputs, targets, weight, grads),
+            Precision::F32 => self.gradient_in::<f32>(p, inputs, targets, weight, grads),
         }
-        self.net.backward_batch(p, &tr, &d_out, grads);
-        loss
     }
 
     fn gradient(
@@ -297,6 +392,7 @@ mod tests {
                     channels: 2,
                 },
                 dims: Dims::POINTS,
+                precision: Precision::F64,
             };
             let p = perturbed(&net, &mut rng);
             check_gradient(&net, &p, &trajectory(0.7, 0.9), 400);
@@ -318,6 +414,7 @@ mod tests {
                 latent: 3,
                 channels: 2,
             },
+            precision: Precision::F64,
         };
         let p = perturbed(&net, &mut rng);
         check_gradient(&net, &p, &trajectory(0.4, 0.6), 300);
@@ -326,6 +423,96 @@ mod tests {
             net.forward(&p, &trajectory(0.4, 0.6)).0,
             net.encode(&p, &trajectory(0.4, 0.6))
         );
+    }
+
+    /// The `f32` path against the `f64` one, whose gradient the tests above check by finite
+    /// differences. Each value of either is a chain of at most n roundings, n the steps
+    /// times the longest per-step chain (a product over H + 1 terms and the cell's few
+    /// operations; 16 here), and the samples; the classic bound on such a chain is
+    /// γ_n = n·u/(1 − n·u) relative to the sum of the absolute terms, u = 2⁻²⁴ the unit
+    /// roundoff of `f32`. So the gradients must agree to γ_n of the largest gradient, and
+    /// they must not agree to f64 precision (the path is really `f32`). `narrowed`: how many
+    /// leading parameters the `f32` layers own (the autoencoder under them stays `f64`).
+    fn check_single_precision(
+        wide: &dyn Network,
+        narrow: &dyn Network,
+        p: &[f64],
+        [batch, narrowed]: [usize; 2],
+    ) {
+        let data: Vec<Vec<f64>> = (0..batch)
+            .map(|i| trajectory(0.3 + 0.1 * i as f64, 0.9 - 0.1 * i as f64))
+            .collect();
+        let inputs: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
+        let gradient = |net: &dyn Network| {
+            let mut g = vec![0.0; p.len()];
+            let loss = net.gradient_batch(p, &inputs, &inputs, 1.0, &mut g);
+            (loss, g)
+        };
+        let ((loss64, g64), (loss32, g32)) = (gradient(wide), gradient(narrow));
+        let (g64, g32) = (&g64[..narrowed], &g32[..narrowed]);
+        let n = (50 * 16 * batch) as f64;
+        let u = f64::from(f32::EPSILON) / 2.0;
+        let gamma = n * u / (1.0 - n * u);
+        let largest = g64.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+        let worst = g64
+            .iter()
+            .zip(g32)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(
+            worst <= gamma * largest,
+            "worst {worst:e} > {:e}",
+            gamma * largest
+        );
+        assert!(worst > 1e-12 * largest, "the f32 path computed in f64");
+        assert!(
+            (loss32 - loss64).abs() <= gamma * loss64,
+            "{loss32} vs {loss64}"
+        );
+        let (z64, z32) = (wide.encode(p, inputs[0]), narrow.encode(p, inputs[0]));
+        for (a, b) in z64.iter().zip(&z32) {
+            assert!(
+                (a - b).abs() <= gamma * a.abs().max(1.0),
+                "latent {b} vs {a}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_f32_path_agrees_with_the_f64_one_to_its_precision() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        for cell in [Cell::Lstm, Cell::Gru] {
+            let wide = RecurrentAe {
+                frontend: Frontend {
+                    cell,
+                    hidden: 6,
+                    quantisation: 0.05,
+                    channels: 2,
+                },
+                dims: Dims::POINTS,
+                precision: Precision::F64,
+            };
+            let narrow = RecurrentAe {
+                precision: Precision::F32,
+                ..wide.clone()
+            };
+            let p = perturbed(&wide, &mut rng);
+            let front = wide.frontend.parameter_count();
+            check_single_precision(&wide, &narrow, &p, [3, front]);
+        }
+        let wide = Seq2seqAe {
+            net: Seq2seq {
+                hidden: 5,
+                latent: 3,
+                channels: 2,
+            },
+            precision: Precision::F64,
+        };
+        let narrow = Seq2seqAe {
+            precision: Precision::F32,
+            ..wide
+        };
+        let p = perturbed(&wide, &mut rng);
+        check_single_precision(&wide, &narrow, &p, [3, p.len()]);
     }
 
     #[test]

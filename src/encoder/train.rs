@@ -4,6 +4,7 @@
 
 use rand::seq::SliceRandom;
 use rand::Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::model::{Model, Scaler};
@@ -113,19 +114,25 @@ impl Adagrad {
     }
 
     /// Clips `grads` to the global norm `clip` and takes one step (TensorFlow's Adagrad: no
-    /// ε). Returns false, changing nothing, when the gradient is not finite.
+    /// ε), on the caller's rayon pool. Returns false, changing nothing, when the gradient is
+    /// not finite.
     fn step(&mut self, params: &mut [f64], grads: &[f64], lr: f64, clip: f64) -> bool {
         let norm = dot(grads, grads).sqrt();
         if !norm.is_finite() {
             return false;
         }
         let scale = if norm > clip { clip / norm } else { 1.0 };
-        for i in 0..params.len() {
-            let g = grads[i] * scale;
-            let a = self.accumulators[i] + g * g;
-            self.accumulators[i] = a;
-            params[i] -= lr * g / a.sqrt();
-        }
+        params
+            .par_chunks_mut(PARAMETER_CHUNK)
+            .zip(self.accumulators.par_chunks_mut(PARAMETER_CHUNK))
+            .zip(grads.par_chunks(PARAMETER_CHUNK))
+            .for_each(|((params, accumulators), grads)| {
+                for ((p, a), &g) in params.iter_mut().zip(accumulators).zip(grads) {
+                    let g = g * scale;
+                    *a += g * g;
+                    *p -= lr * g / a.sqrt();
+                }
+            });
         true
     }
 }
@@ -143,51 +150,65 @@ impl Samples {
     }
 }
 
-/// Samples whose gradients one thread sums before the parts are added up.
-const GRADIENT_CHUNK: usize = 8;
+/// Parameters one thread adds up or updates at a time in the element-wise passes over the
+/// whole parameter vector (each element's arithmetic is the same whatever the split).
+const PARAMETER_CHUNK: usize = 1 << 14;
 
 /// Mean over `batch` of the summed squared error, and its gradient into `grads`. A batch
-/// larger than [`GRADIENT_CHUNK`] is split into chunks of that size whose gradients are
-/// computed in parallel (on the caller's rayon pool) and added in chunk order, so the
-/// result does not depend on the thread count.
+/// larger than the network's [`Network::chunk`] is split into chunks of that size whose gradients are
+/// computed in parallel (on the caller's rayon pool) into `parts` (kept from step to step,
+/// so that no step pays for fresh pages) and added in chunk order, so the result does not
+/// depend on the thread count.
 fn batch_gradient(
     network: &dyn Network,
     params: &[f64],
     data: &Samples,
     batch: &[usize],
     grads: &mut [f64],
+    parts: &mut Vec<Vec<f64>>,
 ) -> f64 {
-    use rayon::prelude::*;
-    grads.iter_mut().for_each(|g| *g = 0.0);
     let w = 1.0 / batch.len() as f64;
     let chunk_gradient = |chunk: &[usize], grads: &mut [f64]| -> f64 {
         let inputs: Vec<&[f64]> = chunk.iter().map(|&i| data.inputs[i].as_slice()).collect();
         let targets: Vec<&[f64]> = chunk.iter().map(|&i| data.targets[i].as_slice()).collect();
         network.gradient_batch(params, &inputs, &targets, w, grads)
     };
-    if batch.len() <= GRADIENT_CHUNK {
+    let chunk = network.chunk();
+    if batch.len() <= chunk {
+        grads.iter_mut().for_each(|g| *g = 0.0);
         return chunk_gradient(batch, grads) * w;
     }
-    let parts: Vec<(f64, Vec<f64>)> = batch
-        .par_chunks(GRADIENT_CHUNK)
-        .map(|chunk| {
-            let mut g = vec![0.0; grads.len()];
-            (chunk_gradient(chunk, &mut g), g)
+    let n = batch.len().div_ceil(chunk);
+    parts.resize_with(n.max(parts.len()), || vec![0.0; grads.len()]);
+    let parts = &mut parts[..n];
+    let losses: Vec<f64> = batch
+        .par_chunks(chunk)
+        .zip(parts.par_iter_mut())
+        .map(|(chunk, g)| {
+            g.fill(0.0);
+            chunk_gradient(chunk, g)
         })
         .collect();
-    let mut loss = 0.0;
-    for (l, g) in parts {
-        loss += l;
-        grads.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
-    }
-    loss * w
+    // Element by element: 0 + part 0 + part 1 + …, in chunk order.
+    let parts = &*parts;
+    grads
+        .par_chunks_mut(PARAMETER_CHUNK)
+        .enumerate()
+        .for_each(|(i, sums)| {
+            let at = i * PARAMETER_CHUNK;
+            sums.iter_mut().for_each(|g| *g = 0.0);
+            for part in parts {
+                let part = &part[at..][..sums.len()];
+                sums.iter_mut().zip(part).for_each(|(a, b)| *a += b);
+            }
+        });
+    losses.iter().sum::<f64>() * w
 }
 
 /// Sum over `set` of each sample's mean squared error, in parallel chunks added in order.
 fn validation_loss(network: &dyn Network, params: &[f64], data: &Samples, set: &[usize]) -> f64 {
-    use rayon::prelude::*;
     let parts: Vec<f64> = set
-        .par_chunks(GRADIENT_CHUNK)
+        .par_chunks(network.chunk())
         .map(|chunk| {
             let inputs: Vec<&[f64]> = chunk.iter().map(|&i| data.inputs[i].as_slice()).collect();
             network
@@ -218,10 +239,9 @@ pub fn train<R: Rng>(
     let targets: Vec<Vec<f64>> = trajectories.iter().map(|t| model.scaler.scale(t)).collect();
     let scaled: Vec<&[f64]> = targets.iter().map(Vec::as_slice).collect();
     let data = {
-        use rayon::prelude::*;
         let p = &model.parameters;
         let inputs = scaled
-            .par_chunks(GRADIENT_CHUNK)
+            .par_chunks(network.chunk())
             .flat_map_iter(|chunk| network.prepare(p, chunk))
             .collect();
         Samples { inputs, targets }
@@ -244,6 +264,7 @@ pub fn train<R: Rng>(
         },
         optimiser: Adagrad::new(config.adagrad_initial, parameters),
         grads: vec![0.0; parameters],
+        parts: Vec::new(),
         report: &mut report,
     };
     // Without validation (the pretrained dataset) both procedures train E epochs on all the
@@ -272,6 +293,8 @@ struct Run<'a> {
     cap: u64,
     optimiser: Adagrad,
     grads: Vec<f64>,
+    /// The chunks' gradients of a step ([`batch_gradient`]).
+    parts: Vec<Vec<f64>>,
     report: &'a mut TrainingReport,
 }
 
@@ -301,6 +324,7 @@ impl Run<'_> {
                 self.data,
                 chunk,
                 &mut self.grads,
+                &mut self.parts,
             );
             if !loss.is_finite()
                 || !self.optimiser.step(
