@@ -370,7 +370,8 @@ struct BenchArgs {
     /// Evaluation threads, at most 64 or 4 per core [default: one per core].
     #[arg(long, default_value_t = 0, value_parser = thread_count)]
     threads: usize,
-    /// What to measure (repeatable); `learned-run` takes minutes.
+    /// What to measure (repeatable); `learned-run` and `phases` take minutes (size `phases`
+    /// with `--generations`: 500 gives every encoder's phases in under an hour).
     #[arg(long, value_delimiter = ',', default_values = ["core", "encoder"])]
     suite: Vec<Suite>,
 }

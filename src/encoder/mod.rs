@@ -67,6 +67,15 @@ impl EncoderKind {
         }
     }
 
+    /// Whether the network trains recurrent layers (`lstm`, `gru`, `seq2seq`): those that
+    /// `network.precision` applies to.
+    pub fn trains_recurrent(self) -> bool {
+        matches!(
+            self,
+            EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::Seq2seq
+        )
+    }
+
     /// Whether the network is recurrent (spec section 11).
     pub fn is_recurrent(self) -> bool {
         !matches!(self, EncoderKind::Ae | EncoderKind::Mlp)
@@ -155,11 +164,7 @@ impl Shape {
     /// Refuses `f32` for an encoder without recurrent layers of its own, where it would
     /// silently do nothing.
     fn check_precision(&self, kind: EncoderKind) -> Result<(), String> {
-        let recurrent = matches!(
-            kind,
-            EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::Seq2seq
-        );
-        if self.precision == Precision::F32 && !recurrent {
+        if self.precision == Precision::F32 && !kind.trains_recurrent() {
             return Err(format!(
                 "network.precision = \"f32\" applies to the lstm, gru and seq2seq encoders, not `{}`; remove it or choose one of those",
                 crate::files::enum_name(&kind)

@@ -8,8 +8,9 @@ use clap::ValueEnum;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::config::TaskName;
 use super::config::{Config, Preset};
-use super::{reference_points, run, RunOptions};
+use super::{reference_points, run, RunOptions, RunSummary};
 use crate::archive::index::{squared_distance, NeighbourIndex};
 use crate::descriptor::Variant;
 use crate::encoder::model::Model;
@@ -25,6 +26,11 @@ pub enum Suite {
     Encoder,
     /// One whole incremental run at the configured budget (minutes).
     LearnedRun,
+    /// Whole runs of `--generations` of the hand-coded and genotype variants and of the
+    /// incremental variant with every encoder (the recurrent ones in `f64` and `f32`),
+    /// each broken into its phases: select, evaluate, describe, insert, train, re-encode
+    /// and write.
+    Phases,
     /// Air-hockey episodes per second, and a whole hand-coded air-hockey run at the
     /// original's budget (1000 generations × 128).
     AirHockey,
@@ -44,27 +50,32 @@ fn median(mut xs: Vec<f64>) -> f64 {
     xs[xs.len() / 2]
 }
 
+/// One run of a configuration into a scratch directory, removed after.
+fn run_once(config: &Config, options: &BenchOptions) -> Result<RunSummary> {
+    let dir = std::env::temp_dir().join(format!("aurora-bench-{}", std::process::id()));
+    let summary = run(
+        config,
+        &RunOptions {
+            out: Some(dir.clone()),
+            force: true,
+            quiet: true,
+            threads: options.threads,
+            ..RunOptions::default()
+        },
+    )?;
+    std::fs::remove_dir_all(&dir)?;
+    Ok(summary)
+}
+
 /// Times `repeats` full runs of a configuration; returns the median seconds and final size.
 fn time_run(config: &Config, options: &BenchOptions) -> Result<(f64, usize)> {
-    let dir = std::env::temp_dir().join(format!("aurora-bench-{}", std::process::id()));
     let mut times = Vec::new();
     let mut size = 0;
     for _ in 0..options.repeats {
         let t = Instant::now();
-        let summary = run(
-            config,
-            &RunOptions {
-                out: Some(dir.clone()),
-                force: true,
-                quiet: true,
-                threads: options.threads,
-                ..RunOptions::default()
-            },
-        )?;
+        size = run_once(config, options)?.last.size;
         times.push(t.elapsed().as_secs_f64());
-        size = summary.last.size;
     }
-    std::fs::remove_dir_all(&dir)?;
     Ok((median(times), size))
 }
 
@@ -120,6 +131,7 @@ pub fn bench(options: &BenchOptions) -> Result<()> {
             Suite::Core => core(options)?,
             Suite::Encoder => encoder(options),
             Suite::LearnedRun => learned_run(options)?,
+            Suite::Phases => phases(options)?,
             Suite::AirHockey => air_hockey(options)?,
         }
     }
@@ -128,7 +140,7 @@ pub fn bench(options: &BenchOptions) -> Result<()> {
 
 /// Epoch and inference timings of every encoder on ballistic trajectories.
 fn encoder(options: &BenchOptions) {
-    use crate::encoder::{EncoderKind, Shape};
+    use crate::encoder::{EncoderKind, Precision, Shape};
     let task = Config::preset(Preset::Thesis, Variant::Handcoded).ballistic;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let trajectories: Vec<Vec<f64>> = std::iter::repeat_with(|| {
@@ -148,12 +160,31 @@ fn encoder(options: &BenchOptions) {
         Err(e) => return eprintln!("encoder bench: {e:#}"),
     };
     println!(
-        "encoders on ballistic trajectories ({} threads: batches above 8 split their gradient, descriptors one thread), median of {}:",
+        "encoders on ballistic trajectories ({} threads: batches above the network's chunk, 8 or 16 in f32, split their gradient; descriptors one thread), median of {}:",
         pool.current_num_threads(),
         options.repeats
     );
-    for kind in EncoderKind::value_variants() {
-        let shape = Shape::default();
+    let precisions = [Precision::F64, Precision::F32];
+    let cases = EncoderKind::value_variants().iter().flat_map(|&kind| {
+        let recurrent = kind.trains_recurrent();
+        let n = if recurrent { 2 } else { 1 };
+        precisions[..n].iter().map(move |&p| (kind, p, recurrent))
+    });
+    for (kind, precision, recurrent) in cases {
+        let kind = &kind;
+        let shape = Shape {
+            precision,
+            ..Shape::default()
+        };
+        let name = if recurrent {
+            format!(
+                "{} {}",
+                crate::files::enum_name(kind),
+                crate::files::enum_name(&precision)
+            )
+        } else {
+            crate::files::enum_name(kind)
+        };
         let layout = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
         let initial = Model::initial(*kind, &shape, layout, &mut rng, data.iter().copied());
         // The recurrent encoders time their epoch on 500 samples and scale it to 5000.
@@ -174,8 +205,7 @@ fn encoder(options: &BenchOptions) {
                 .collect();
             let secs = median(times) * 5000.0 / n as f64;
             println!(
-                "  {:8} one epoch over 5000 samples, batch {batch_size:>3}: {:9.1} ms ({:.1} µs per sample)",
-                crate::files::enum_name(kind),
+                "  {name:16} one epoch over 5000 samples, batch {batch_size:>3}: {:9.1} ms ({:.1} µs per sample)",
                 secs * 1e3,
                 secs * 1e6 / 5000.0
             );
@@ -192,8 +222,7 @@ fn encoder(options: &BenchOptions) {
             })
             .collect();
         println!(
-            "  {:8} descriptors and reconstruction errors of 200 offspring: {:9.1} µs",
-            crate::files::enum_name(kind),
+            "  {name:16} descriptors and reconstruction errors of 200 offspring: {:9.1} µs",
             median(times) * 1e6
         );
     }
@@ -202,7 +231,6 @@ fn encoder(options: &BenchOptions) {
 /// Simulated air-hockey episodes per second, single-threaded and on the run's pool, and one
 /// whole hand-coded run at the task's default budget.
 fn air_hockey(options: &BenchOptions) -> Result<()> {
-    use super::config::TaskName;
     use rayon::prelude::*;
     let config = Config::defaults(
         Preset::Thesis,
@@ -249,6 +277,78 @@ fn air_hockey(options: &BenchOptions) -> Result<()> {
         "hand-coded air-hockey run, {} generations x {} offspring: {secs:.1} s, final archive {size}",
         config.generations, config.search.offspring
     );
+    Ok(())
+}
+
+/// Whole runs broken into their phases (see [`Suite::Phases`]): one line of seconds and
+/// shares per configuration.
+fn phases(options: &BenchOptions) -> Result<()> {
+    use crate::encoder::{EncoderKind, Precision};
+    let config = |variant, encoder: Option<EncoderKind>, precision| {
+        let mut c = Config::defaults(Preset::Thesis, TaskName::Ballistic, variant, encoder);
+        c.generations = options.generations;
+        c.search.network.precision = precision;
+        c
+    };
+    let mut cases = vec![
+        (
+            "handcoded".to_string(),
+            config(Variant::Handcoded, None, Precision::F64),
+        ),
+        (
+            "genotype".to_string(),
+            config(Variant::Genotype, None, Precision::F64),
+        ),
+    ];
+    for &kind in EncoderKind::value_variants() {
+        let recurrent = kind.trains_recurrent();
+        for precision in [Precision::F64, Precision::F32] {
+            if precision == Precision::F32 && !recurrent {
+                continue;
+            }
+            let suffix = if recurrent {
+                format!(" {}", crate::files::enum_name(&precision))
+            } else {
+                String::new()
+            };
+            let name = format!("incremental {}{suffix}", crate::files::enum_name(&kind));
+            cases.push((name, config(Variant::Incremental, Some(kind), precision)));
+        }
+    }
+    reference_points(&cases[0].1)?;
+    println!(
+        "whole runs of {} generations x {} offspring, thesis preset, seed 1, {} threads: seconds in each phase (share of the run)",
+        options.generations,
+        cases[0].1.search.offspring,
+        if options.threads == 0 { "all".to_string() } else { options.threads.to_string() }
+    );
+    for (name, c) in &cases {
+        let t = Instant::now();
+        let summary = run_once(c, options)?;
+        let total = t.elapsed().as_secs_f64();
+        let p = summary.phases;
+        let parts = [
+            ("select", p.select),
+            ("evaluate", p.evaluate),
+            ("describe", p.describe),
+            ("insert", p.insert),
+            ("train", p.train),
+            ("re-encode", p.reencode),
+            ("write", summary.write),
+        ];
+        let shown: Vec<String> = parts
+            .iter()
+            .map(|(what, d)| {
+                let secs = d.as_secs_f64();
+                format!("{what} {secs:.2} ({:.0}%)", 100.0 * secs / total)
+            })
+            .collect();
+        println!(
+            "  {name:32} {total:8.2} s, final archive {:>6}: {}",
+            summary.last.size,
+            shown.join(", ")
+        );
+    }
     Ok(())
 }
 

@@ -62,6 +62,11 @@ impl Default for RunOptions {
 pub struct RunSummary {
     pub dir: PathBuf,
     pub last: GenerationRecord,
+    /// Where the search's time went (since the run started or resumed).
+    pub phases: crate::search::Phases,
+    /// Time spent writing the run directory: metrics, snapshots, trainings' files and
+    /// checkpoints (handing them to the writer thread; its own work overlaps the search).
+    pub write: std::time::Duration,
 }
 
 /// Set by Ctrl-C or SIGTERM: runs stop after the current generation, with a checkpoint.
@@ -505,6 +510,7 @@ fn drive(
     let offset = records.last().map_or(0.0, |r| r.seconds);
     let bar = progress_bar(config.generations, options.quiet);
     bar.set_position(search.generation);
+    let mut write = std::time::Duration::ZERO;
     let mut generations = || -> Result<()> {
         if !search.is_initialised() {
             // Batch by batch, so that a signal stops even a slow start (pretraining, or
@@ -519,10 +525,12 @@ fn drive(
                 }
                 search.step();
             }
+            let started = Instant::now();
             for event in search.take_trainings() {
                 record_training(dir, &event, &mut log, &bar)?;
             }
             save(&search, &records, &log)?;
+            write += started.elapsed();
         }
         while search.generation < config.generations {
             let stats = search
@@ -532,6 +540,7 @@ fn drive(
             bar.set_message(format!("archive {} | KLC {:.4}", rec.size, rec.klc_mean));
             bar.inc(1);
             records.push(rec);
+            let started = Instant::now();
             let trainings = search.take_trainings();
             for event in &trainings {
                 record_training(dir, event, &mut log, &bar)?;
@@ -549,6 +558,7 @@ fn drive(
             if stop || periodic || !trainings.is_empty() {
                 save(&search, &records, &log)?;
             }
+            write += started.elapsed();
             if stop {
                 return Err(Interrupted {
                     dir: dir.into(),
@@ -561,6 +571,7 @@ fn drive(
     };
     let outcome = generations();
     // The last checkpoint must be on disk before the run reports anything.
+    let started = Instant::now();
     let outcome = writer.finish().and(outcome);
     bar.finish_and_clear();
     outcome.map_err(|e| {
@@ -581,6 +592,7 @@ fn drive(
     if !options.keep_checkpoints {
         checkpoint::remove_all(dir)?;
     }
+    write += started.elapsed();
     let last = records.pop().expect("at least one generation");
     if !options.quiet {
         eprintln!(
@@ -596,6 +608,8 @@ fn drive(
     Ok(RunSummary {
         dir: dir.to_path_buf(),
         last,
+        phases: search.phases(),
+        write,
     })
 }
 

@@ -15,6 +15,7 @@ pub mod settings;
 
 use std::borrow::Cow;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -150,6 +151,26 @@ pub fn describer(settings: &Settings, task: &Arc<dyn Task>) -> Result<Box<dyn De
     })
 }
 
+/// Wall-clock time a search has spent in each phase of its run since it was built or
+/// restored (for `aurora bench`; timing changes no result). The initial population's
+/// describing, insertion and training count under the same names as a generation's.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Phases {
+    /// Drawing parents by curiosity and mutating them.
+    pub select: Duration,
+    /// Evaluating genotypes in [`Search::step`] (zero when the caller evaluates).
+    pub evaluate: Duration,
+    /// Describing the new individuals (the encoder's forward pass for learned variants).
+    pub describe: Duration,
+    /// Inserting into the archive, crediting curiosity and the threshold rule.
+    pub insert: Duration,
+    /// Training the encoder (pretraining, the initial training and every retraining; the
+    /// describer's hooks count only when they trained).
+    pub train: Duration,
+    /// Re-describing and re-inserting the whole archive after a retraining.
+    pub reencode: Duration,
+}
+
 /// A running search: the state of one run between two calls.
 pub struct Search {
     settings: Settings,
@@ -169,6 +190,7 @@ pub struct Search {
     stage: Stage,
     /// What the last `ask` handed out, until its `tell`.
     asked: Option<Asked>,
+    phases: Phases,
 }
 
 /// Where a search is in its fixed order of batches.
@@ -248,6 +270,7 @@ impl Search {
             generation: 0,
             stage: Stage::Dataset,
             asked: None,
+            phases: Phases::default(),
         })
     }
 
@@ -335,6 +358,11 @@ impl Search {
         self.tracker.as_ref()
     }
 
+    /// Where the time has gone since the search was built or restored.
+    pub fn phases(&self) -> Phases {
+        self.phases
+    }
+
     /// The next genotypes to evaluate (see the module docs for their order). Each must be
     /// told back, in order, by the next [`Search::tell`].
     pub fn ask(&mut self) -> Result<Vec<Vec<f64>>, Error> {
@@ -360,7 +388,9 @@ impl Search {
                 (draws.clone(), Asked::Initial(draws))
             }
             Stage::Generations => {
+                let start = Instant::now();
                 let children = self.offspring();
+                self.phases.select += start.elapsed();
                 let genes = children.iter().map(|c| c.genes.clone()).collect();
                 (genes, Asked::Offspring(children))
             }
@@ -427,7 +457,9 @@ impl Search {
     /// statistics, or `None` for a batch before the first generation.
     pub fn step(&mut self) -> Option<GenerationStats> {
         let genotypes = self.ask().expect("step asks after its own tell");
+        let start = Instant::now();
         let evaluations = self.evaluate(&genotypes);
+        self.phases.evaluate += start.elapsed();
         self.tell(evaluations)
             .expect("the search's own task evaluates what it asks")
     }
@@ -455,7 +487,9 @@ impl Search {
             rng: &mut self.rng,
             pool: &self.pool,
         };
+        let start = Instant::now();
         if let Some(report) = self.describer.learn_dataset(&data, ctx) {
+            self.phases.train += start.elapsed();
             self.record_training(report, None);
         }
         self.stage = Stage::Initial(Vec::new());
@@ -490,10 +524,12 @@ impl Search {
             rng: &mut self.rng,
             pool: &self.pool,
         };
-        let report = self.describer.learn_initial(&data, ctx);
-        if let Some(report) = report {
+        let start = Instant::now();
+        if let Some(report) = self.describer.learn_initial(&data, ctx) {
+            self.phases.train += start.elapsed();
             self.record_training(report, None);
         }
+        let start = Instant::now();
         let mut batches: Vec<Vec<Individual>> = Vec::new();
         let mut population = population.into_iter();
         for _ in 0..self.settings.initial_batches {
@@ -504,6 +540,8 @@ impl Search {
             self.describer.describe(&mut batch, &self.pool);
             batches.push(batch);
         }
+        self.phases.describe += start.elapsed();
+        let start = Instant::now();
         if self.describer.initial_descriptors_last() {
             let descriptors: Vec<&[f64]> = batches
                 .iter()
@@ -525,6 +563,7 @@ impl Search {
             }
         }
         self.reset_tracker();
+        self.phases.insert += start.elapsed();
         self.stage = Stage::Generations;
     }
 
@@ -618,7 +657,10 @@ impl Search {
                 }
             }
         }
+        let start = Instant::now();
         let rmse = self.describer.describe(&mut live, &self.pool);
+        self.phases.describe += start.elapsed();
+        let start = Instant::now();
         let grounds: Vec<[f64; 2]> = live.iter().map(|i| i.evaluation.ground_truth).collect();
         let outcomes = self.archive.insert_batch(live, self.settings.batch);
 
@@ -664,6 +706,7 @@ impl Search {
                 size: self.archive.len(),
             },
         );
+        self.phases.insert += start.elapsed();
         let dropped = self.after_generation();
 
         let stats = GenerationStats {
@@ -691,10 +734,15 @@ impl Search {
             rng: &mut self.rng,
             pool: &self.pool,
         };
-        let report =
-            self.describer
-                .after_generation(self.generation, self.archive.members(), ctx)?;
+        let start = Instant::now();
+        let report = self
+            .describer
+            .after_generation(self.generation, self.archive.members(), ctx);
+        // Only a hook that trained counts (the others merely check the schedule).
+        let report = report?;
+        self.phases.train += start.elapsed();
         let before = self.archive.len();
+        let start = Instant::now();
         if report.abandoned.is_none() {
             let mut members = self.archive.take_members();
             self.describer.describe(&mut members, &self.pool);
@@ -706,6 +754,7 @@ impl Search {
             self.archive.insert_batch(members, Batch::Sequential);
             self.reset_tracker();
         }
+        self.phases.reencode += start.elapsed();
         let dropped = before - self.archive.len();
         self.record_training(report, Some(dropped));
         Some(dropped)
@@ -766,6 +815,36 @@ mod tests {
             seed: 0,
             epsilon: 0.1,
         }
+    }
+
+    #[test]
+    fn the_phases_account_for_the_time_where_the_work_is() {
+        let timed = |variant| {
+            let mut config = Config::preset(Preset::Thesis, variant);
+            config.search.training.epochs = 2;
+            let start = Instant::now();
+            let mut s = search(&config);
+            for _ in 0..3 {
+                s.step();
+            }
+            (s.phases(), start.elapsed())
+        };
+        let (fixed, wall) = timed(Variant::Handcoded);
+        let parts = |p: Phases| {
+            [
+                p.select, p.evaluate, p.describe, p.insert, p.train, p.reencode,
+            ]
+        };
+        assert!(parts(fixed).iter().sum::<Duration>() <= wall);
+        assert_eq!(
+            (fixed.train, fixed.reencode),
+            (Duration::ZERO, Duration::ZERO)
+        );
+        assert!(fixed.evaluate > Duration::ZERO && fixed.insert > Duration::ZERO);
+        // The incremental variant trains on its initial population (spec section 3).
+        let (learned, wall) = timed(Variant::Incremental);
+        assert!(parts(learned).iter().sum::<Duration>() <= wall);
+        assert!(learned.train > Duration::ZERO && learned.describe > Duration::ZERO);
     }
 
     #[test]
