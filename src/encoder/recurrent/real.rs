@@ -10,7 +10,7 @@ use std::iter::Sum;
 use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
 use std::thread::LocalKey;
 
-use super::{buffer, recycle, zeroed};
+use super::buffers::{buffer, recycle, zeroed};
 
 /// A floating-point type the engine computes in.
 pub trait Real:
@@ -44,7 +44,7 @@ pub trait Real:
     fn mul_add(self, a: Self, b: Self) -> Self;
     /// eˣ, branch-free so that loops over it vectorise (see the implementations).
     fn exp(self) -> Self;
-    /// This thread's spare buffers of this type (`super::recycle`).
+    /// This thread's spare buffers of this type (`super::buffers::recycle`).
     fn spares() -> &'static LocalKey<RefCell<Vec<Vec<Self>>>>;
     /// Runs `pass` on parameters (or any `f64` values) in this type: `p` itself for `f64`;
     /// for `f32` a rounded copy, in one of the thread's spare buffers.
