@@ -380,20 +380,37 @@ mod tests {
 
     use crate::encoder::testing::{check_gradient, perturbed};
 
+    /// A small `lstm` or `gru` encoder in `f64`.
+    fn small_recurrent(cell: Cell) -> RecurrentAe {
+        RecurrentAe {
+            frontend: Frontend {
+                cell,
+                hidden: 6,
+                quantisation: 0.05,
+                channels: 2,
+            },
+            dims: Dims::POINTS,
+            precision: Precision::F64,
+        }
+    }
+
+    /// A small `seq2seq` encoder in `f64`.
+    fn small_seq2seq() -> Seq2seqAe {
+        Seq2seqAe {
+            net: Seq2seq {
+                hidden: 5,
+                latent: 3,
+                channels: 2,
+            },
+            precision: Precision::F64,
+        }
+    }
+
     #[test]
     fn the_whole_lstm_and_gru_encoders_match_finite_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         for cell in [Cell::Lstm, Cell::Gru] {
-            let net = RecurrentAe {
-                frontend: Frontend {
-                    cell,
-                    hidden: 6,
-                    quantisation: 0.05,
-                    channels: 2,
-                },
-                dims: Dims::POINTS,
-                precision: Precision::F64,
-            };
+            let net = small_recurrent(cell);
             let p = perturbed(&net, &mut rng);
             check_gradient(&net, &p, &trajectory(0.7, 0.9), 400);
             // The front end's own tensors get gradient through the autoencoder.
@@ -408,14 +425,7 @@ mod tests {
     #[test]
     fn the_seq2seq_encoder_matches_finite_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(12);
-        let net = Seq2seqAe {
-            net: Seq2seq {
-                hidden: 5,
-                latent: 3,
-                channels: 2,
-            },
-            precision: Precision::F64,
-        };
+        let net = small_seq2seq();
         let p = perturbed(&net, &mut rng);
         check_gradient(&net, &p, &trajectory(0.4, 0.6), 300);
         assert_eq!(net.encode(&p, &trajectory(0.4, 0.6)).len(), 3);
@@ -481,16 +491,7 @@ mod tests {
     fn the_f32_path_agrees_with_the_f64_one_to_its_precision() {
         let mut rng = ChaCha8Rng::seed_from_u64(13);
         for cell in [Cell::Lstm, Cell::Gru] {
-            let wide = RecurrentAe {
-                frontend: Frontend {
-                    cell,
-                    hidden: 6,
-                    quantisation: 0.05,
-                    channels: 2,
-                },
-                dims: Dims::POINTS,
-                precision: Precision::F64,
-            };
+            let wide = small_recurrent(cell);
             let narrow = RecurrentAe {
                 precision: Precision::F32,
                 ..wide.clone()
@@ -499,14 +500,7 @@ mod tests {
             let front = wide.frontend.parameter_count();
             check_single_precision(&wide, &narrow, &p, [3, front]);
         }
-        let wide = Seq2seqAe {
-            net: Seq2seq {
-                hidden: 5,
-                latent: 3,
-                channels: 2,
-            },
-            precision: Precision::F64,
-        };
+        let wide = small_seq2seq();
         let narrow = Seq2seqAe {
             precision: Precision::F32,
             ..wide
