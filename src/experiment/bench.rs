@@ -326,27 +326,10 @@ fn phases(options: &BenchOptions) -> Result<()> {
         let t = Instant::now();
         let summary = run_once(c, options)?;
         let total = t.elapsed().as_secs_f64();
-        let p = summary.phases;
-        let parts = [
-            ("select", p.select),
-            ("evaluate", p.evaluate),
-            ("describe", p.describe),
-            ("insert", p.insert),
-            ("train", p.train),
-            ("re-encode", p.reencode),
-            ("write", summary.write),
-        ];
-        let shown: Vec<String> = parts
-            .iter()
-            .map(|(what, d)| {
-                let secs = d.as_secs_f64();
-                format!("{what} {secs:.2} ({:.0}%)", 100.0 * secs / total)
-            })
-            .collect();
         println!(
             "  {name:32} {total:8.2} s, final archive {:>6}: {}",
             summary.last.size,
-            shown.join(", ")
+            summary.phase_line(total)
         );
     }
     Ok(())

@@ -69,6 +69,22 @@ pub struct RunSummary {
     pub write: std::time::Duration,
 }
 
+impl RunSummary {
+    /// Where the run's time went: seconds and share of `total` seconds per phase.
+    pub fn phase_line(&self, total: f64) -> String {
+        let mut parts = self.phases.named().to_vec();
+        parts.push(("write", self.write));
+        let shown: Vec<String> = parts
+            .iter()
+            .map(|(what, d)| {
+                let secs = d.as_secs_f64();
+                format!("{what} {secs:.1} s ({:.0}%)", 100.0 * secs / total)
+            })
+            .collect();
+        shown.join(", ")
+    }
+}
+
 /// Set by Ctrl-C or SIGTERM: runs stop after the current generation, with a checkpoint.
 pub static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -594,7 +610,14 @@ fn drive(
     }
     write += started.elapsed();
     let last = records.pop().expect("at least one generation");
+    let summary = RunSummary {
+        dir: dir.to_path_buf(),
+        last,
+        phases: search.phases(),
+        write,
+    };
     if !options.quiet {
+        let last = &summary.last;
         eprintln!(
             "done: {} | {} generations in {:.1} s | archive {} | KLC mean {:.4} | coverage {:.3}",
             dir.display(),
@@ -604,13 +627,10 @@ fn drive(
             last.klc_mean,
             last.coverage
         );
+        let this_session = start.elapsed().as_secs_f64();
+        eprintln!("time this session: {}", summary.phase_line(this_session));
     }
-    Ok(RunSummary {
-        dir: dir.to_path_buf(),
-        last,
-        phases: search.phases(),
-        write,
-    })
+    Ok(summary)
 }
 
 /// Writes a training's `training-<generation>.csv` and `model-<generation>.json`, and adds

@@ -171,6 +171,20 @@ pub struct Phases {
     pub reencode: Duration,
 }
 
+impl Phases {
+    /// Each phase with its name, in the order of a generation.
+    pub fn named(&self) -> [(&'static str, Duration); 6] {
+        [
+            ("select", self.select),
+            ("evaluate", self.evaluate),
+            ("describe", self.describe),
+            ("insert", self.insert),
+            ("train", self.train),
+            ("re-encode", self.reencode),
+        ]
+    }
+}
+
 /// A running search: the state of one run between two calls.
 pub struct Search {
     settings: Settings,
@@ -830,12 +844,8 @@ mod tests {
             (s.phases(), start.elapsed())
         };
         let (fixed, wall) = timed(Variant::Handcoded);
-        let parts = |p: Phases| {
-            [
-                p.select, p.evaluate, p.describe, p.insert, p.train, p.reencode,
-            ]
-        };
-        assert!(parts(fixed).iter().sum::<Duration>() <= wall);
+        let sum = |p: Phases| p.named().iter().map(|(_, d)| *d).sum::<Duration>();
+        assert!(sum(fixed) <= wall);
         assert_eq!(
             (fixed.train, fixed.reencode),
             (Duration::ZERO, Duration::ZERO)
@@ -843,7 +853,7 @@ mod tests {
         assert!(fixed.evaluate > Duration::ZERO && fixed.insert > Duration::ZERO);
         // The incremental variant trains on its initial population (spec section 3).
         let (learned, wall) = timed(Variant::Incremental);
-        assert!(parts(learned).iter().sum::<Duration>() <= wall);
+        assert!(sum(learned) <= wall);
         assert!(learned.train > Duration::ZERO && learned.describe > Duration::ZERO);
     }
 
