@@ -264,14 +264,27 @@ fn recurrent(dir: &Path, encoder: &str, extra: &[&str]) {
     run_ok(&args);
 }
 
+/// `network.precision = "f32"`.
+const SINGLE: &[&str] = &["--set", "network.precision=f32"];
+
 #[test]
 fn recurrent_encoders_repeat_exactly_and_encode_their_archives() {
     let t = tempfile::tempdir().unwrap();
-    for encoder in ["lstm", "gru", "seq2seq", "lstm-thesis-code"] {
-        let one = t.path().join(format!("{encoder}-1"));
-        let two = t.path().join(format!("{encoder}-2"));
-        recurrent(&one, encoder, &["--threads", "1"]);
-        recurrent(&two, encoder, &["--threads", "2"]);
+    let cases = [
+        ("lstm", &[][..]),
+        ("gru", &[]),
+        ("seq2seq", &[]),
+        ("lstm-thesis-code", &[]),
+        ("lstm", SINGLE),
+        ("gru", SINGLE),
+        ("seq2seq", SINGLE),
+    ];
+    for (encoder, precision) in cases {
+        let name = format!("{encoder}-{}", precision.len());
+        let one = t.path().join(format!("{name}-1"));
+        let two = t.path().join(format!("{name}-2"));
+        recurrent(&one, encoder, &[&["--threads", "1"], precision].concat());
+        recurrent(&two, encoder, &[&["--threads", "2"], precision].concat());
         for name in [
             "model-0.json",
             "model-6.json",
@@ -288,6 +301,12 @@ fn recurrent_encoders_repeat_exactly_and_encode_their_archives() {
         // The epoch cap of the recurrent encoders is 100 unless set (here 3).
         assert!(read(&one, "config.toml").contains("epochs = 3"));
         check_encode(&one, "model-6.json", t.path());
+        if !precision.is_empty() {
+            // Single precision is another computation: another model from the same seed.
+            let wide = t.path().join(format!("{encoder}-0-1"));
+            assert!(read(&one, "config.toml").contains("precision = \"f32\""));
+            assert_ne!(read(&one, "model-6.json"), read(&wide, "model-6.json"));
+        }
     }
 }
 
@@ -363,13 +382,20 @@ fn a_diverging_training_is_abandoned_and_the_run_goes_on() {
 
 #[test]
 fn a_killed_learned_run_resumes_to_identical_files() {
+    let lstm: &[&str] = &["--encoder", "lstm", "--set", "network.hidden=6"];
+    for (name, encoder) in [("ae", &[][..]), ("lstm-f32", &[lstm, SINGLE].concat())] {
+        killed_and_resumed(name, encoder);
+    }
+}
+
+/// A run killed after its first retraining resumes to the files of the whole run.
+fn killed_and_resumed(name: &str, encoder: &[&str]) {
     let t = tempfile::tempdir().unwrap();
     let whole = t.path().join("whole");
-    incremental(&whole, &[]);
+    incremental(&whole, encoder);
     let dir = t.path().join("killed");
-    let mut child = command(&incremental_args(&dir, &["--checkpoint-every", "5"]))
-        .spawn()
-        .unwrap();
+    let args = [encoder, &["--checkpoint-every", "5"]].concat();
+    let mut child = command(&incremental_args(&dir, &args)).spawn().unwrap();
     // Kill it once the first retraining is on disk.
     let start = std::time::Instant::now();
     while !dir.join("training-10.csv").exists() && child.try_wait().unwrap().is_none() {
@@ -385,14 +411,14 @@ fn a_killed_learned_run_resumes_to_identical_files() {
         !stderr.contains("no usable checkpoint") && !stderr.contains("warning"),
         "{stderr}"
     );
-    for name in [
+    for file in [
         "archive.csv",
         "model-20.json",
         "training-20.csv",
         "log.txt",
         "archives/g20.csv",
     ] {
-        assert_eq!(read(&dir, name), read(&whole, name), "{name}");
+        assert_eq!(read(&dir, file), read(&whole, file), "{name}: {file}");
     }
 }
 

@@ -415,9 +415,7 @@ impl super::Network for Autoencoder {
     }
 
     fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let mut tr = Trace::default();
-        forward(self.dims, p, input, &mut tr);
-        (tr.latent, tr.output)
+        latent_and_output(self.dims, p, input)
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
@@ -432,11 +430,34 @@ impl super::Network for Autoencoder {
         weight: f64,
         grads: &mut [f64],
     ) -> f64 {
-        let mut tr = Trace::default();
-        forward(self.dims, p, input, &mut tr);
-        backward(self.dims, p, &tr, target, weight, grads);
-        squared_error(&tr.output, target)
+        sample_gradient(self.dims, p, [input, target], weight, grads, None)
     }
+}
+
+/// The latent code and the reconstruction of one input: the forward pass into a trace,
+/// then its latent and output.
+pub fn latent_and_output(d: Dims, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let mut tr = Trace::default();
+    forward(d, p, input, &mut tr);
+    (tr.latent, tr.output)
+}
+
+/// One sample's squared error against its target (`[input, target]`): the forward pass,
+/// then the backward one, which adds `weight ·` the parameter gradient into `grads` and,
+/// when given, dL/d(input) into `d_input`.
+pub fn sample_gradient(
+    d: Dims,
+    p: &[f64],
+    [input, target]: [&[f64]; 2],
+    weight: f64,
+    grads: &mut [f64],
+    d_input: Option<&mut [f64]>,
+) -> f64 {
+    let mut tr = Trace::default();
+    forward(d, p, input, &mut tr);
+    let d_out = squared_error_gradient(&tr.output, target, weight);
+    backward_output(d, p, &tr, &d_out, grads, d_input);
+    squared_error(&tr.output, target)
 }
 
 /// The latent code of one scaled trajectory.
@@ -458,12 +479,6 @@ pub fn squared_error(output: &[f64], target: &[f64]) -> f64 {
 /// `dy ⊙ (1 − y²)`: back through a tanh whose output was `y`.
 fn tanh_backward(dy: &[f64], y: &[f64]) -> Vec<f64> {
     dy.iter().zip(y).map(|(d, y)| d * (1.0 - y * y)).collect()
-}
-
-/// Adds `weight · ∂(squared error)/∂parameters` of the traced sample to `grads`.
-pub fn backward(d: Dims, p: &[f64], tr: &Trace, target: &[f64], weight: f64, grads: &mut [f64]) {
-    let d_out = squared_error_gradient(&tr.output, target, weight);
-    backward_output(d, p, tr, &d_out, grads, None);
 }
 
 /// `weight · ∂/∂output` of the squared error summed over the outputs.
@@ -687,15 +702,9 @@ mod tests {
         let n = d.input();
         let input: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
         let target: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let loss = |p: &[f64]| {
-            let mut tr = Trace::default();
-            forward(d, p, &input, &mut tr);
-            squared_error(&tr.output, &target)
-        };
-        let mut tr = Trace::default();
-        forward(d, &p, &input, &mut tr);
+        let loss = |p: &[f64]| squared_error(&latent_and_output(d, p, &input).1, &target);
         let mut grads = vec![0.0; d.parameter_count()];
-        backward(d, &p, &tr, &target, 1.0, &mut grads);
+        sample_gradient(d, &p, [&input, &target], 1.0, &mut grads, None);
         for (t, (name, _)) in d.tensors().iter().enumerate() {
             // Up to 6 parameters of each tensor, spread over it.
             let r = d.range(t);

@@ -18,7 +18,7 @@ use std::sync::{Arc, Mutex, Weak};
 
 use rand::RngCore;
 
-use super::network::{self, squared_error, squared_error_gradient, Dims, Trace, LATENT};
+use super::network::{self, squared_error, squared_error_gradient, Dims, LATENT};
 use super::recurrent::{Frontend, Real, Seq2seq};
 use super::thesis_code::{Frozen, ThesisCode};
 use super::{Network, Precision};
@@ -62,11 +62,7 @@ impl RecurrentAe {
         front
             .output
             .chunks_exact(self.dims.input())
-            .map(|values| {
-                let mut tr = Trace::default();
-                network::forward(self.dims, pa, &wide(values), &mut tr);
-                (tr.latent, tr.output)
-            })
+            .map(|values| network::latent_and_output(self.dims, pa, &wide(values)))
             .collect()
     }
 
@@ -93,13 +89,10 @@ impl RecurrentAe {
             let mut d_front = Vec::with_capacity(front.output.len());
             let mut loss = 0.0;
             for (values, target) in front.output.chunks_exact(n).zip(targets) {
-                let mut tr = Trace::default();
-                network::forward(self.dims, pa, &wide(values), &mut tr);
-                let d_out = squared_error_gradient(&tr.output, target, weight);
-                let mut d = vec![0.0; n];
-                network::backward_output(self.dims, pa, &tr, &d_out, ga, Some(&mut d));
+                let (values, mut d) = (wide(values), vec![0.0; n]);
+                let pair = [values.as_slice(), target];
+                loss += network::sample_gradient(self.dims, pa, pair, weight, ga, Some(&mut d));
                 d_front.extend(d.iter().map(|&v| T::of(v)));
-                loss += squared_error(&tr.output, target);
             }
             T::add_gradients(gf, |gf| {
                 self.frontend.backward_batch(pf, &front, &d_front, gf)

@@ -160,7 +160,7 @@ fn encoder(options: &BenchOptions) {
         Err(e) => return eprintln!("encoder bench: {e:#}"),
     };
     println!(
-        "encoders on ballistic trajectories ({} threads: batches above the network's chunk, 8 or 16 in f32, split their gradient; descriptors one thread), median of {}:",
+        "encoders on ballistic trajectories, one training of one epoch ({} threads: batches above the network's chunk, 8 or 16 in f32, split their gradient; descriptors one thread), median of {}:",
         pool.current_num_threads(),
         options.repeats
     );
@@ -187,9 +187,12 @@ fn encoder(options: &BenchOptions) {
         };
         let layout = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
         let initial = Model::initial(*kind, &shape, layout, &mut rng, data.iter().copied());
-        // The recurrent encoders time their epoch on 500 samples and scale it to 5000.
-        let n = if kind.is_recurrent() { 500 } else { 5000 };
         for batch_size in [1, 32, 256] {
+            // Batch 1 of the recurrent encoders, and `lstm-thesis-code` (whose cost is the
+            // decode before the first epoch), are timed on 500 samples and scaled to 5000;
+            // the rest on all 5000, so that a training's fixed costs are not multiplied.
+            let scaled = kind.is_recurrent() && (batch_size == 1 || !kind.trains_recurrent());
+            let n = if scaled { 500 } else { 5000 };
             let config = TrainingConfig {
                 epochs: 1,
                 batch_size,
