@@ -313,11 +313,13 @@ fn recurrent_encoders_repeat_exactly_and_encode_their_archives() {
 #[test]
 fn a_diverging_recurrent_training_is_abandoned() {
     let t = tempfile::tempdir().unwrap();
-    let dir = t.path().join("lstm-nan");
-    recurrent(&dir, "lstm", DIVERGING);
-    let log = read(&dir, "log.txt");
-    assert!(log.contains("previous weights kept"), "{log}");
-    assert_eq!(read(&dir, "model-6.json"), read(&dir, "model-0.json"));
+    for precision in [&[][..], SINGLE] {
+        let dir = t.path().join(format!("lstm-nan-{}", precision.len()));
+        recurrent(&dir, "lstm", &[DIVERGING, precision].concat());
+        let log = read(&dir, "log.txt");
+        assert!(log.contains("previous weights kept"), "{log}");
+        assert_eq!(read(&dir, "model-6.json"), read(&dir, "model-0.json"));
+    }
 }
 
 #[test]
