@@ -52,7 +52,7 @@ enum Command {
     Reproduce(ReproduceArgs),
     /// Redraw a run's figures from its files into DIR/figures/.
     Plot(PlotArgs),
-    /// Compare runs: one line per variant (median and IQR over seeds), and a summary table.
+    /// Compare runs: one line per setting (median and IQR over seeds), and a summary table.
     Compare(CompareArgs),
     /// The thesis's analyses of a learned run's encoder.
     #[command(subcommand)]
@@ -290,7 +290,7 @@ struct PlotArgs {
 
 #[derive(Args)]
 struct CompareArgs {
-    /// Run directories (several seeds of one variant are pooled).
+    /// Run directories (the seeds of one setting are pooled; runs that differ in anything else, a preset or an epoch cap, are separate lines labelled with the difference).
     #[arg(required = true)]
     dirs: Vec<PathBuf>,
     /// Where the figures and summary.csv go (never inside a run directory).

@@ -277,6 +277,49 @@ fn summary_run(
     std::fs::write(dir.join("archive.csv"), archive_csv(3)).unwrap();
 }
 
+#[test]
+fn runs_of_other_settings_are_never_pooled() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rows = [
+        (0, 5, 1.0, 1.0, 1.0, 0.1, 0.5, None),
+        (1, 9, 0.0, 2.0, 1.0, 0.2, 1.0, None),
+    ];
+    let mut dirs = Vec::new();
+    for (name, extra) in [
+        ("a", ""),
+        ("b", "preset = \"thesis-code\"\n"),
+        ("c", "seed = 2\n"),
+        ("d", "[training]\nepochs = 100\n"),
+    ] {
+        let dir = tmp.path().join(name);
+        let seed = if extra.starts_with("seed") {
+            ""
+        } else {
+            "seed = 1\n"
+        };
+        let config = format!("variant = \"handcoded\"\n{seed}{extra}");
+        write_run(&dir, &config, &rows, false);
+        std::fs::write(dir.join("archive.csv"), archive_csv(3)).unwrap();
+        dirs.push(dir);
+    }
+    let out = tmp.path().join("comparison");
+    let table = compare(&dirs, &out, false).unwrap();
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let rows: Vec<&str> = summary.lines().skip(1).collect();
+    // a and c differ by their seed only: one group of two, the first, unlabelled. b's preset
+    // (and the keys it sets) make a group, d's epoch cap another, each labelled with what
+    // differs from the first; a setting without a comma needs no quotes.
+    assert_eq!(rows.len(), 3, "{summary}");
+    assert!(rows[0].starts_with("handcoded,,2,"), "{}", rows[0]);
+    assert!(
+        rows[1].starts_with("handcoded,,1,") && rows[1].contains("preset = \"\"thesis-code\"\""),
+        "{}",
+        rows[1]
+    );
+    assert!(rows[2].ends_with(",training.epochs = 100"), "{}", rows[2]);
+    assert!(table.contains("training.epochs = 100"), "{table}");
+}
+
 fn parse_summary(text: &str) -> Vec<Vec<String>> {
     text.lines()
         .map(|l| l.split(',').map(String::from).collect())
@@ -311,7 +354,7 @@ fn summary_medians_and_quartiles_match_hand_computed_values() {
     let summary = parse_summary(&std::fs::read_to_string(out.join("summary.csv")).unwrap());
     assert_eq!(
         summary[0].join(","),
-        "variant,encoder,seeds,final_size_median,final_size_q1,final_size_q3,klc_mean_median,klc_mean_q1,klc_mean_q3,coverage_median,coverage_q1,coverage_q3,rmse_median,rmse_q1,rmse_q3,wall_seconds_median"
+        "variant,encoder,seeds,final_size_median,final_size_q1,final_size_q3,klc_mean_median,klc_mean_q1,klc_mean_q3,coverage_median,coverage_q1,coverage_q3,rmse_median,rmse_q1,rmse_q3,wall_seconds_median,settings"
     );
     assert_eq!(
         summary.len(),

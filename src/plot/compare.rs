@@ -1,4 +1,4 @@
-//! Several runs on one plot, grouped by (variant, encoder) — the thesis's comparison
+//! Several runs on one plot, grouped by their settings but the seed — the thesis's comparison
 //! figures 4.5–4.7 and 4.16–4.19 — and the summary table of their final values.
 
 use std::collections::BTreeMap;
@@ -13,12 +13,17 @@ use super::stats::{trailing_mean, Quartiles, MOVING_AVERAGE_GENERATIONS};
 use crate::files::{atomic_write, format_f64};
 
 /// Header of `summary.csv`.
-pub(crate) const SUMMARY_HEADER: &str = "variant,encoder,seeds,final_size_median,final_size_q1,final_size_q3,klc_mean_median,klc_mean_q1,klc_mean_q3,coverage_median,coverage_q1,coverage_q3,rmse_median,rmse_q1,rmse_q3,wall_seconds_median";
+pub(crate) const SUMMARY_HEADER: &str = "variant,encoder,seeds,final_size_median,final_size_q1,final_size_q3,klc_mean_median,klc_mean_q1,klc_mean_q3,coverage_median,coverage_q1,coverage_q3,rmse_median,rmse_q1,rmse_q3,wall_seconds_median,settings";
 
-/// The runs of one (variant, encoder).
+/// The runs of one setting: the same `config.toml` but for the seed.
 struct Group {
     variant: String,
     encoder: Option<String>,
+    /// The run's settings but the seed, as dotted keys and values.
+    settings: BTreeMap<String, String>,
+    /// What sets this group apart from the first group of its variant and encoder: `key =
+    /// value` of the settings in which it differs from that one (empty for the first).
+    differs: String,
     label: String,
     runs: Vec<Metrics>,
 }
@@ -171,23 +176,70 @@ fn check(dirs: &[PathBuf], ids: &[RunIdentity], out: &Path, replace: bool) -> Re
     Ok(())
 }
 
-/// Reads the runs and groups them by (variant, encoder), groups in order of first appearance.
+/// A run's resolved settings but its seed, as dotted keys and their values. Read through
+/// the configuration, so that a file an older build wrote (without a key added since)
+/// compares equal to one that spells the key's default.
+fn settings(dir: &Path) -> Result<BTreeMap<String, String>> {
+    fn flatten(table: &toml::Table, prefix: &str, out: &mut BTreeMap<String, String>) {
+        for (key, value) in table {
+            let key = format!("{prefix}{key}");
+            match value {
+                toml::Value::Table(t) => flatten(t, &format!("{key}."), out),
+                v => {
+                    out.insert(key, v.to_string());
+                }
+            }
+        }
+    }
+    let path = dir.join("config.toml");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let config = crate::experiment::config::Config::parse(&text)
+        .with_context(|| format!("{}", path.display()))?;
+    let table = toml::Table::try_from(&config).context("a configuration serialises")?;
+    let mut out = BTreeMap::new();
+    flatten(&table, "", &mut out);
+    out.remove("seed");
+    Ok(out)
+}
+
+/// Reads the runs and groups them by their settings but the seed (so runs of one variant
+/// under two presets, or with another epoch cap, are two groups, never pooled), groups in
+/// order of first appearance; a group that shares its variant and encoder with an earlier
+/// one is labelled with the settings in which it differs from the first of them.
 fn groups(dirs: &[PathBuf], ids: Vec<RunIdentity>) -> Result<Vec<Group>> {
     let mut groups: Vec<Group> = Vec::new();
     for (dir, id) in dirs.iter().zip(ids) {
         let metrics = Metrics::read(dir)?;
-        match groups
-            .iter_mut()
-            .find(|g| g.variant == id.variant && g.encoder == id.encoder)
-        {
+        let settings = settings(dir)?;
+        match groups.iter_mut().find(|g| g.settings == settings) {
             Some(group) => group.runs.push(metrics),
             None => groups.push(Group {
                 label: id.group_label(),
                 variant: id.variant,
                 encoder: id.encoder,
+                settings,
+                differs: String::new(),
                 runs: vec![metrics],
             }),
         }
+    }
+    for i in 0..groups.len() {
+        let first = groups
+            .iter()
+            .position(|g| g.variant == groups[i].variant && g.encoder == groups[i].encoder)
+            .expect("a group is its own kin");
+        if first == i {
+            continue;
+        }
+        let differs: Vec<String> = groups[i]
+            .settings
+            .iter()
+            .filter(|(key, value)| groups[first].settings.get(*key) != Some(value))
+            .map(|(key, value)| format!("{key} = {value}"))
+            .collect();
+        groups[i].differs = differs.join("; ");
+        groups[i].label = format!("{} [{}]", groups[i].label, groups[i].differs);
     }
     Ok(groups)
 }
@@ -258,6 +310,8 @@ fn comparison_figure(
 struct SummaryRow {
     variant: String,
     encoder: Option<String>,
+    /// [`Group::differs`].
+    settings: String,
     seeds: usize,
     size: Option<Quartiles>,
     klc_mean: Option<Quartiles>,
@@ -271,6 +325,7 @@ impl SummaryRow {
         Self {
             variant: group.variant.clone(),
             encoder: group.encoder.clone(),
+            settings: group.differs.clone(),
             seeds: group.runs.len(),
             size: group.final_values(Metric::Size),
             klc_mean: group.final_values(Metric::KlcMean),
@@ -296,8 +351,18 @@ impl SummaryRow {
             self.wall_seconds
                 .map(|q| format_f64(q.median))
                 .unwrap_or_default(),
+            csv_field(&self.settings),
         ]
         .join(",")
+    }
+}
+
+/// A CSV field: quoted (with its quotes doubled) when it holds a comma or a quote.
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
     }
 }
 
@@ -321,6 +386,7 @@ fn table_text(rows: &[SummaryRow]) -> String {
         "coverage",
         "RMSE",
         "wall time",
+        "settings",
     ]
     .map(String::from);
     let mut cells = vec![header.to_vec()];
@@ -335,6 +401,7 @@ fn table_text(rows: &[SummaryRow]) -> String {
             spread(row.rmse, 4),
             row.wall_seconds
                 .map_or("-".into(), |q| format!("{:.1} s", q.median)),
+            row.settings.clone(),
         ]);
     }
     let widths: Vec<usize> = (0..header.len())
