@@ -157,8 +157,8 @@ const PARAMETER_CHUNK: usize = 1 << 14;
 /// Mean over `batch` of the summed squared error, and its gradient into `grads`. A batch
 /// larger than the network's [`Network::chunk`] is split into chunks of that size whose gradients are
 /// computed in parallel (on the caller's rayon pool) into `parts` (kept from step to step,
-/// so that no step pays for fresh pages) and added in chunk order, so the result does not
-/// depend on the thread count.
+/// all zeros between steps, so that no step pays for fresh pages or a pass to clear them)
+/// and added in chunk order, so the result does not depend on the thread count.
 fn batch_gradient(
     network: &dyn Network,
     params: &[f64],
@@ -179,27 +179,35 @@ fn batch_gradient(
         return chunk_gradient(batch, grads) * w;
     }
     let n = batch.len().div_ceil(chunk);
+    // The parts are all zeros between steps: made so, and zeroed again as they are added up.
     parts.resize_with(n.max(parts.len()), || vec![0.0; grads.len()]);
     let parts = &mut parts[..n];
     let losses: Vec<f64> = batch
         .par_chunks(chunk)
         .zip(parts.par_iter_mut())
-        .map(|(chunk, g)| {
-            g.fill(0.0);
-            chunk_gradient(chunk, g)
-        })
+        .map(|(chunk, g)| chunk_gradient(chunk, g))
         .collect();
-    // Element by element: 0 + part 0 + part 1 + …, in chunk order.
-    let parts = &*parts;
+    // Element by element: 0 + part 0 + part 1 + …, in chunk order; each part's elements are
+    // zeroed once read.
+    let mut columns: Vec<Vec<&mut [f64]>> = Vec::new();
+    for part in parts.iter_mut() {
+        for (i, piece) in part.chunks_mut(PARAMETER_CHUNK).enumerate() {
+            if columns.len() <= i {
+                columns.push(Vec::with_capacity(n));
+            }
+            columns[i].push(piece);
+        }
+    }
     grads
         .par_chunks_mut(PARAMETER_CHUNK)
-        .enumerate()
-        .for_each(|(i, sums)| {
-            let at = i * PARAMETER_CHUNK;
+        .zip(columns.into_par_iter())
+        .for_each(|(sums, pieces)| {
             sums.iter_mut().for_each(|g| *g = 0.0);
-            for part in parts {
-                let part = &part[at..][..sums.len()];
-                sums.iter_mut().zip(part).for_each(|(a, b)| *a += b);
+            for piece in pieces {
+                for (a, b) in sums.iter_mut().zip(piece.iter_mut()) {
+                    *a += *b;
+                    *b = 0.0;
+                }
             }
         });
     losses.iter().sum::<f64>() * w

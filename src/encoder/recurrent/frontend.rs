@@ -33,6 +33,10 @@ pub(super) fn project<T: Real>(hs: &[T], k: &[T], b: &[T], hidden: usize, out: &
 }
 
 /// Backward of [`project`]: adds into `dk` and `db` and appends dL/dh_t, [T, H], to `d_h`.
+/// The kernel and its gradient are worked on transposed, [C, H], so that every loop runs
+/// over the hidden units and vectorises; each value gets the same terms in the same order
+/// as term by term on [H, C] (dL/dh_t = k₀d₀ + k₁d₁ for the built-in tasks' C = 2, and
+/// every step's h·d added into dk in step order).
 pub(super) fn project_backward<T: Real>(
     hs: &[T],
     k: &[T],
@@ -42,30 +46,43 @@ pub(super) fn project_backward<T: Real>(
     d_h: &mut Vec<T>,
 ) {
     let (steps, channels) = (hs.len() / hidden, db.len());
+    let transposed = |m: &[T]| -> Vec<T> {
+        (0..channels)
+            .flat_map(|c| m.iter().skip(c).step_by(channels).copied())
+            .collect()
+    };
+    let (kt, mut dkt) = (transposed(k), transposed(dk));
     let at = d_h.len();
     d_h.resize(at + hs.len(), T::ZERO);
-    let mut d = vec![T::ZERO; channels];
     for (t, (h, dh)) in hs
         .chunks_exact(hidden)
         .zip(d_h[at..].chunks_exact_mut(hidden))
         .enumerate()
     {
-        for (c, dc) in d.iter_mut().enumerate() {
-            *dc = d_out[c * steps + t];
+        let d = |c: usize| d_out[c * steps + t];
+        for (c, dbc) in db.iter_mut().enumerate() {
+            *dbc += d(c);
         }
-        for (dbc, dc) in db.iter_mut().zip(&d) {
-            *dbc += *dc;
+        let (d0, k0) = (d(0), &kt[..hidden]);
+        for (dh, &k) in dh.iter_mut().zip(k0) {
+            *dh = k * d0;
         }
-        let rows = k.chunks_exact(channels).zip(dk.chunks_exact_mut(channels));
-        for ((dh, &h), (k, dk)) in dh.iter_mut().zip(h).zip(rows) {
-            // Term by term in channel order: k₀d₀ + k₁d₁ for the built-in tasks.
-            *dh = k[0] * d[0];
-            for c in 1..channels {
-                *dh += k[c] * d[c];
+        for (c, kc) in kt.chunks_exact(hidden).enumerate().skip(1) {
+            let dc = d(c);
+            for (dh, &k) in dh.iter_mut().zip(kc) {
+                *dh += k * dc;
             }
-            for (dkc, dc) in dk.iter_mut().zip(&d) {
-                *dkc += h * *dc;
+        }
+        for (c, dkc) in dkt.chunks_exact_mut(hidden).enumerate() {
+            let dc = d(c);
+            for (g, &h) in dkc.iter_mut().zip(h) {
+                *g += h * dc;
             }
+        }
+    }
+    for (j, row) in dk.chunks_exact_mut(channels).enumerate() {
+        for (c, g) in row.iter_mut().enumerate() {
+            *g = dkt[c * hidden + j];
         }
     }
 }

@@ -4,13 +4,13 @@
 //! the bytes. Parameters are stored and optimised in `f64` either way; a pass in `f32`
 //! rounds them on the way in and widens its gradients on the way out.
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::fmt::Debug;
 use std::iter::Sum;
 use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
 use std::thread::LocalKey;
 
-use super::buffers::{buffer, recycle, zeroed};
+use super::buffers::{buffer, recycle};
 
 /// A floating-point type the engine computes in.
 pub trait Real:
@@ -62,6 +62,9 @@ thread_local! {
     /// so no locks.
     static SPARE_F64: RefCell<Vec<Vec<f64>>> = const { RefCell::new(Vec::new()) };
     static SPARE_F32: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
+    /// The thread's `f32` gradient buffer, all zeros between uses ([`Real::add_gradients`]
+    /// zeroes what it widens, so no use pays for a pass to clear it).
+    static ZEROS_F32: Cell<Vec<f32>> = const { Cell::new(Vec::new()) };
 }
 
 const LN2_HI: f64 = 0.693_147_180_369_123_8;
@@ -203,12 +206,16 @@ impl Real for f32 {
     }
 
     fn add_gradients<R>(grads: &mut [f64], pass: impl FnOnce(&mut [Self]) -> R) -> R {
-        let mut narrow = zeroed(grads.len());
-        let result = pass(&mut narrow);
-        for (g, &n) in grads.iter_mut().zip(&narrow) {
-            *g += f64::from(n);
+        let mut narrow = ZEROS_F32.take();
+        if narrow.len() != grads.len() {
+            narrow = vec![0.0; grads.len()];
         }
-        recycle(narrow);
+        let result = pass(&mut narrow);
+        for (g, n) in grads.iter_mut().zip(narrow.iter_mut()) {
+            *g += f64::from(*n);
+            *n = 0.0;
+        }
+        ZEROS_F32.set(narrow);
         result
     }
 }
