@@ -4,8 +4,8 @@
 use super::Real;
 
 /// Spares kept per thread, and the smallest buffer worth keeping. A `seq2seq` forward and
-/// backward pass holds at most 11 big buffers at once (two traces of 4, then 3 more), so
-/// in a steady state the spares are about one pass's own memory.
+/// backward pass holds at most 13 big buffers at once (two traces of 4, then 3 more, and the
+/// panels of a recurrent kernel), so in a steady state the spares are about one pass's memory.
 const SPARES: usize = 16;
 const SPARE_MIN: usize = 1 << 10;
 

@@ -4,6 +4,7 @@
 
 use std::ops::Range;
 
+use super::buffers::{recycle, zeroed};
 use super::Real;
 
 /// `y += a·x`.
@@ -169,12 +170,21 @@ impl<'a, T: Real> Sequences<'a, T> {
 
 /// A matrix [depth, width] laid out for [`gemm`]: its columns in panels of `nr`, each panel
 /// its `depth` rows one after another, zero past `width`. A tile then reads one contiguous
-/// panel instead of rows G·H apart (which would all fall in the same L1 set).
-pub(super) struct Panels<T> {
+/// panel instead of rows G·H apart (which would all fall in the same L1 set). The data is
+/// one of the thread's spare buffers, given back on drop: a fresh one per pass would be
+/// mapped and unmapped by the allocator each time, and every unmap interrupts the other
+/// cores to flush their address caches.
+pub(super) struct Panels<T: Real> {
     depth: usize,
     width: usize,
     nr: usize,
     data: Vec<T>,
+}
+
+impl<T: Real> Drop for Panels<T> {
+    fn drop(&mut self) {
+        recycle(std::mem::take(&mut self.data));
+    }
 }
 
 impl<T: Real> Panels<T> {
@@ -187,7 +197,7 @@ impl<T: Real> Panels<T> {
         nr: usize,
     ) -> Self {
         let width = cols.len();
-        let mut data = vec![T::ZERO; width.div_ceil(nr) * depth * nr];
+        let mut data = zeroed(width.div_ceil(nr) * depth * nr);
         for (q, panel) in data.chunks_exact_mut(depth * nr).enumerate() {
             let (from, n) = (cols.start + q * nr, nr.min(width - q * nr));
             for (k, row) in panel.chunks_exact_mut(nr).enumerate() {
@@ -212,7 +222,7 @@ impl<T: Real> Panels<T> {
         nr: usize,
     ) -> Self {
         let depth = cols.len();
-        let mut data = vec![T::ZERO; width.div_ceil(nr) * depth * nr];
+        let mut data = zeroed(width.div_ceil(nr) * depth * nr);
         for (q, panel) in data.chunks_exact_mut(depth * nr).enumerate() {
             for i in 0..nr.min(width - q * nr) {
                 let row = &m[(q * nr + i) * stride + cols.start..][..depth];
