@@ -45,6 +45,17 @@ fn chunk(precision: Precision) -> usize {
     }
 }
 
+/// `$net.$pass::<T>(…)` with `T` the element type of `$net.precision`: the one place a
+/// precision becomes a type.
+macro_rules! in_precision {
+    ($net:expr, $pass:ident($($arg:expr),*)) => {
+        match $net.precision {
+            Precision::F64 => $net.$pass::<f64>($($arg),*),
+            Precision::F32 => $net.$pass::<f32>($($arg),*),
+        }
+    };
+}
+
 /// Widened to `f64`.
 fn wide<T: Real>(v: &[T]) -> Vec<f64> {
     v.iter().map(|x| x.wide()).collect()
@@ -127,17 +138,11 @@ impl Network for RecurrentAe {
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        match self.precision {
-            Precision::F64 => self.encode_in::<f64>(p, input),
-            Precision::F32 => self.encode_in::<f32>(p, input),
-        }
+        in_precision!(self, encode_in(p, input))
     }
 
     fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
-        match self.precision {
-            Precision::F64 => self.forward_in::<f64>(p, inputs),
-            Precision::F32 => self.forward_in::<f32>(p, inputs),
-        }
+        in_precision!(self, forward_in(p, inputs))
     }
 
     fn gradient_batch(
@@ -148,10 +153,7 @@ impl Network for RecurrentAe {
         weight: f64,
         grads: &mut [f64],
     ) -> f64 {
-        match self.precision {
-            Precision::F64 => self.gradient_in::<f64>(p, inputs, targets, weight, grads),
-            Precision::F32 => self.gradient_in::<f32>(p, inputs, targets, weight, grads),
-        }
+        in_precision!(self, gradient_in(p, inputs, targets, weight, grads))
     }
 
     fn gradient(
@@ -243,17 +245,11 @@ impl Network for Seq2seqAe {
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        match self.precision {
-            Precision::F64 => self.encode_in::<f64>(p, input),
-            Precision::F32 => self.encode_in::<f32>(p, input),
-        }
+        in_precision!(self, encode_in(p, input))
     }
 
     fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
-        match self.precision {
-            Precision::F64 => self.forward_in::<f64>(p, inputs),
-            Precision::F32 => self.forward_in::<f32>(p, inputs),
-        }
+        in_precision!(self, forward_in(p, inputs))
     }
 
     fn gradient_batch(
@@ -264,10 +260,7 @@ impl Network for Seq2seqAe {
         weight: f64,
         grads: &mut [f64],
     ) -> f64 {
-        match self.precision {
-            Precision::F64 => self.gradient_in::<f64>(p, inputs, targets, weight, grads),
-            Precision::F32 => self.gradient_in::<f32>(p, inputs, targets, weight, grads),
-        }
+        in_precision!(self, gradient_in(p, inputs, targets, weight, grads))
     }
 
     fn gradient(

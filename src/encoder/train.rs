@@ -155,10 +155,10 @@ impl Samples {
 const PARAMETER_CHUNK: usize = 1 << 14;
 
 /// Mean over `batch` of the summed squared error, and its gradient into `grads`. A batch
-/// larger than the network's [`Network::chunk`] is split into chunks of that size whose gradients are
-/// computed in parallel (on the caller's rayon pool) into `parts` (kept from step to step,
-/// all zeros between steps, so that no step pays for fresh pages or a pass to clear them)
-/// and added in chunk order, so the result does not depend on the thread count.
+/// larger than the network's [`Network::chunk`] is split into chunks of that size whose
+/// gradients are computed in parallel (on the caller's rayon pool) into `parts` (kept from
+/// step to step, all zeros between steps, so that no step pays for fresh pages or a pass to
+/// clear them) and added in chunk order, so the result does not depend on the thread count.
 fn batch_gradient(
     network: &dyn Network,
     params: &[f64],
@@ -233,7 +233,8 @@ fn validation_loss(network: &dyn Network, params: &[f64], data: &Samples, set: &
 }
 
 /// Trains `model` on raw trajectories, warm-starting from its weights and refitting its
-/// scaler. Runs on the caller's rayon pool; the result does not depend on its size. Without `validate` (the pretrained dataset) it runs E epochs on all the data.
+/// scaler. Runs on the caller's rayon pool; the result does not depend on its size. Without
+/// `validate` (the pretrained dataset) it runs E epochs on all the data.
 pub fn train<R: Rng>(
     model: &mut Model,
     trajectories: &[&[f64]],

@@ -1,5 +1,5 @@
 //! The front end of the `lstm` and `gru` encoders ([`Frontend`]): tokens, the cell, and the
-//! Dense(H→C) projection of every step ([`project`]), which [`super::Seq2seq`] shares.
+//! Dense(H→C) projection of every step of a batch ([`project`]), which [`super::Seq2seq`] shares.
 
 use rand::RngCore;
 
@@ -14,69 +14,71 @@ use super::{
 /// means 40 002 one-hot inputs per step, and 20 million parameters with H = 128.
 const QUANTISATION_RANGE: (f64, f64) = (1e-4, 2.0);
 
-/// Dense(H→C) on every step's h_t (`hs`, [T, H]), in block layout: channel c of step t at
-/// c·T + t (x̂_t at t, ŷ_t at T + t for the built-in tasks' C = 2); appended to `out`. The
-/// channels C are the bias's length.
-pub(super) fn project<T: Real>(hs: &[T], k: &[T], b: &[T], hidden: usize, out: &mut Vec<T>) {
-    let (steps, channels) = (hs.len() / hidden, b.len());
-    let at = out.len();
-    out.resize(at + channels * steps, T::ZERO);
-    let out = &mut out[at..];
+/// Dense(H→C) on every step's h_t of every sample of `tr`, in block layout: channel c of
+/// step t at c·T + t (x̂_t at t, ŷ_t at T + t for the built-in tasks' C = 2), one sample
+/// after another, [B, C·T]. The channels C are the bias's length.
+pub(super) fn project<T: Real>(tr: &Trace<T>, k: &[T], b: &[T], hidden: usize) -> Vec<T> {
+    let (steps, channels) = (tr.steps(), b.len());
+    let mut out = vec![T::ZERO; tr.batch() * channels * steps];
     let mut v = vec![T::ZERO; channels];
-    for (t, h) in hs.chunks_exact(hidden).enumerate() {
-        v.copy_from_slice(b);
-        add_product(&mut v, h, k, channels);
-        for (c, &vc) in v.iter().enumerate() {
-            out[c * steps + t] = vc;
+    for (s, out) in out.chunks_exact_mut((channels * steps).max(1)).enumerate() {
+        for (t, h) in tr.hidden_states(s).chunks_exact(hidden).enumerate() {
+            v.copy_from_slice(b);
+            add_product(&mut v, h, k, channels);
+            for (c, &vc) in v.iter().enumerate() {
+                out[c * steps + t] = vc;
+            }
         }
     }
+    out
 }
 
-/// Backward of [`project`]: adds into `dk` and `db` and appends dL/dh_t, [T, H], to `d_h`.
-/// The kernel and its gradient are worked on transposed, [C, H], so that every loop runs
-/// over the hidden units and vectorises; each value gets the same terms in the same order
-/// as term by term on [H, C] (dL/dh_t = k₀d₀ + k₁d₁ for the built-in tasks' C = 2, and
-/// every step's h·d added into dk in step order).
+/// Backward of [`project`] for `d_outputs` = dL/d(output) laid out like its output: adds
+/// into `dk` and `db` and returns dL/dh_t of every sample and step, [B, T, H] (a spare
+/// buffer). The kernel and its gradient are worked on transposed, [C, H], once for the
+/// batch, so that every loop runs over the hidden units and vectorises; each value gets the
+/// same terms in the same order as term by term on [H, C] (dL/dh_t = k₀d₀ + k₁d₁ for the
+/// built-in tasks' C = 2, and every step's h·d added into dk in sample and step order).
 pub(super) fn project_backward<T: Real>(
-    hs: &[T],
+    tr: &Trace<T>,
     k: &[T],
-    d_out: &[T],
+    d_outputs: &[T],
     [dk, db]: [&mut [T]; 2],
     hidden: usize,
-    d_h: &mut Vec<T>,
-) {
-    let (steps, channels) = (hs.len() / hidden, db.len());
+) -> Vec<T> {
+    let (steps, channels) = (tr.steps(), db.len());
     let transposed = |m: &[T]| -> Vec<T> {
         (0..channels)
             .flat_map(|c| m.iter().skip(c).step_by(channels).copied())
             .collect()
     };
     let (kt, mut dkt) = (transposed(k), transposed(dk));
-    let at = d_h.len();
-    d_h.resize(at + hs.len(), T::ZERO);
-    for (t, (h, dh)) in hs
-        .chunks_exact(hidden)
-        .zip(d_h[at..].chunks_exact_mut(hidden))
-        .enumerate()
-    {
-        let d = |c: usize| d_out[c * steps + t];
-        for (c, dbc) in db.iter_mut().enumerate() {
-            *dbc += d(c);
-        }
-        let (d0, k0) = (d(0), &kt[..hidden]);
-        for (dh, &k) in dh.iter_mut().zip(k0) {
-            *dh = k * d0;
-        }
-        for (c, kc) in kt.chunks_exact(hidden).enumerate().skip(1) {
-            let dc = d(c);
-            for (dh, &k) in dh.iter_mut().zip(kc) {
-                *dh += k * dc;
+    let mut d_h = buffer(tr.batch() * steps * hidden);
+    d_h.resize(tr.batch() * steps * hidden, T::ZERO);
+    let per_sample = channels * steps;
+    for (s, d_hs) in d_h.chunks_exact_mut((steps * hidden).max(1)).enumerate() {
+        let d_out = &d_outputs[s * per_sample..][..per_sample];
+        let rows = tr.hidden_states(s).chunks_exact(hidden);
+        for (t, (h, dh)) in rows.zip(d_hs.chunks_exact_mut(hidden)).enumerate() {
+            let d = |c: usize| d_out[c * steps + t];
+            for (c, dbc) in db.iter_mut().enumerate() {
+                *dbc += d(c);
             }
-        }
-        for (c, dkc) in dkt.chunks_exact_mut(hidden).enumerate() {
-            let dc = d(c);
-            for (g, &h) in dkc.iter_mut().zip(h) {
-                *g += h * dc;
+            let (d0, k0) = (d(0), &kt[..hidden]);
+            for (dh, &k) in dh.iter_mut().zip(k0) {
+                *dh = k * d0;
+            }
+            for (c, kc) in kt.chunks_exact(hidden).enumerate().skip(1) {
+                let dc = d(c);
+                for (dh, &k) in dh.iter_mut().zip(kc) {
+                    *dh += k * dc;
+                }
+            }
+            for (c, dkc) in dkt.chunks_exact_mut(hidden).enumerate() {
+                let dc = d(c);
+                for (g, &h) in dkc.iter_mut().zip(h) {
+                    *g += h * dc;
+                }
             }
         }
     }
@@ -85,6 +87,7 @@ pub(super) fn project_backward<T: Real>(
             *g = dkt[c * hidden + j];
         }
     }
+    d_h
 }
 
 /// Token index of a scaled coordinate on a grid of step `q` over [−1, 1], clamped to the
@@ -228,10 +231,7 @@ impl Frontend {
             per_step: channels,
         };
         let recurrent = self.layer().forward_batch(lp, one_hot, inputs.len(), None);
-        let mut output = Vec::with_capacity(inputs.len() * len);
-        for s in 0..inputs.len() {
-            project(recurrent.hidden_states(s), k, b, self.hidden, &mut output);
-        }
+        let output = project(&recurrent, k, b, self.hidden);
         FrontendTrace { recurrent, output }
     }
 
@@ -265,13 +265,7 @@ impl Frontend {
         );
         let [lp, k, _] = split(p, self.sizes());
         let [lg, dk, db] = split_mut(grads, self.sizes());
-        let per_sample = self.channels * tr.recurrent.steps();
-        let mut d_h = buffer(tr.batch() * tr.recurrent.steps() * self.hidden);
-        for s in 0..tr.batch() {
-            let d = &d_outputs[s * per_sample..][..per_sample];
-            let hs = tr.recurrent.hidden_states(s);
-            project_backward(hs, k, d, [&mut *dk, &mut *db], self.hidden, &mut d_h);
-        }
+        let d_h = project_backward(&tr.recurrent, k, d_outputs, [dk, db], self.hidden);
         self.layer().backward(lp, &tr.recurrent, &d_h, None, lg);
         recycle(d_h);
     }

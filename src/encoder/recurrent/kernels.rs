@@ -84,8 +84,9 @@ macro_rules! kernels {
             const NR: usize = $nr;
             kernels! {
                 @methods [$($features)?] [$nr];
-                tiled fn gemm(c: &mut [T], at: [usize; 2], a: Strided<T>, rows: usize, p: &Panels<T>)
-                    => gemm;
+                tiled fn gemm(
+                    c: &mut [T], at: [usize; 2], a: Strided<T>, rows: usize, p: &Panels<T>
+                ) => gemm;
                 tiled fn add_outer(
                     dm: &mut [T], at: [usize; 3], x: Sequences<T>, d: Sequences<T>, rows: [usize; 2]
                 ) => add_outer;

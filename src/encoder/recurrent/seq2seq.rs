@@ -5,7 +5,7 @@ use rand::RngCore;
 
 use crate::encoder::isa::Isa;
 
-use super::buffers::{buffer, recycle, zeroed};
+use super::buffers::{recycle, zeroed};
 use super::frontend::{project, project_backward};
 use super::products::{add_product, axpy, product_backward};
 use super::{
@@ -171,10 +171,7 @@ impl Seq2seq {
         let decoder = self
             .decoder()
             .forward_batch(dp, Input::Dense(repeated), inputs.len(), None);
-        let mut output = Vec::with_capacity(inputs.len() * self.channels * steps);
-        for s in 0..inputs.len() {
-            project(decoder.hidden_states(s), k, b, self.hidden, &mut output);
-        }
+        let output = project(&decoder, k, b, self.hidden);
         Seq2seqTrace {
             encoder,
             decoder,
@@ -213,13 +210,7 @@ impl Seq2seq {
         let (hn, nl, batch, steps) = (self.hidden, self.latent, tr.batch(), tr.encoder.steps());
         let [ep, lk, _, dp, ok, _] = split(p, self.sizes());
         let [eg, dlk, dlb, dg, dok, dob] = split_mut(grads, self.sizes());
-        let mut d_h = buffer(batch * steps * hn);
-        for s in 0..batch {
-            let per_sample = self.channels * steps;
-            let d = &d_outputs[s * per_sample..][..per_sample];
-            let hs = tr.decoder.hidden_states(s);
-            project_backward(hs, ok, d, [&mut *dok, &mut *dob], hn, &mut d_h);
-        }
+        let d_h = project_backward(&tr.decoder, ok, d_outputs, [dok, dob], hn);
         let from_decoder = self.decoder().backward(dp, &tr.decoder, &d_h, None, dg);
         recycle(d_h);
         // The latent vector is every decoder step's input: its gradient is their sum.
