@@ -5,8 +5,8 @@
 
 use rand::{Rng, RngCore};
 
-use super::network::{dense, dense_backward, squared_error, squared_error_gradient};
-use super::Network;
+use super::network::{dense, dense_backward};
+use super::TracedNetwork;
 
 /// Widths of the encoder's layers before the latent; the decoder mirrors them.
 const HIDDEN: [usize; 2] = [32, 8];
@@ -51,7 +51,10 @@ impl Mlp {
     }
 }
 
-impl Network for Mlp {
+impl TracedNetwork for Mlp {
+    /// Every layer's activations, the input first.
+    type Trace = Vec<Vec<f64>>;
+
     fn parameter_count(&self) -> usize {
         self.layers().iter().map(|(i, o, _)| i * o + o).sum()
     }
@@ -61,7 +64,7 @@ impl Network for Mlp {
     }
 
     fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64> {
-        let mut p = Vec::with_capacity(self.parameter_count());
+        let mut p = Vec::with_capacity(TracedNetwork::parameter_count(self));
         for (n_in, n_out, _) in self.layers() {
             let bound = (1.0 / (n_in + n_out) as f64).sqrt();
             p.extend((0..n_in * n_out).map(|_| rng.random_range(-bound..bound)));
@@ -70,23 +73,27 @@ impl Network for Mlp {
         p
     }
 
-    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let mut acts = self.activations(p, input);
-        let output = acts.pop().expect("the output");
-        (acts.swap_remove(3), output)
+    fn trace(&self, p: &[f64], input: &[f64]) -> Vec<Vec<f64>> {
+        self.activations(p, input)
     }
 
-    fn gradient(
+    fn latent<'t>(&self, acts: &'t Vec<Vec<f64>>) -> &'t [f64] {
+        &acts[3]
+    }
+
+    fn output<'t>(&self, acts: &'t Vec<Vec<f64>>) -> &'t [f64] {
+        &acts[6]
+    }
+
+    fn backward(
         &self,
         p: &[f64],
-        input: &[f64],
-        target: &[f64],
-        weight: f64,
+        acts: &Vec<Vec<f64>>,
+        d_output: &[f64],
         grads: &mut [f64],
-    ) -> f64 {
-        let acts = self.activations(p, input);
-        let output = &acts[6];
-        let mut d = squared_error_gradient(output, target, weight);
+        d_input: Option<&mut [f64]>,
+    ) {
+        let mut d = d_output.to_vec();
         let layers = self.layers();
         let mut end = p.len();
         for (l, &(n_in, n_out, relu)) in layers.iter().enumerate().rev() {
@@ -101,7 +108,7 @@ impl Network for Mlp {
             let start = end - n_in * n_out - n_out;
             let (dk, db) = grads[start..end].split_at_mut(n_in * n_out);
             let mut dx = vec![0.0; n_in];
-            let wants_dx = l > 0;
+            let wants_dx = l > 0 || d_input.is_some();
             dense_backward(
                 &acts[l],
                 &p[start..start + n_in * n_out],
@@ -113,14 +120,17 @@ impl Network for Mlp {
             d = dx;
             end = start;
         }
-        squared_error(output, target)
+        if let Some(d_input) = d_input {
+            d_input.copy_from_slice(&d);
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::*;
-    use rand::SeedableRng;
+    use super::Mlp;
+    use crate::encoder::Network;
+    use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
     #[test]

@@ -269,6 +269,11 @@ impl Shape {
 /// other methods take its result as `input`; for every other network `input` is the
 /// trajectory itself. The reconstruction is always compared with the scaled trajectory,
 /// `target`.
+///
+/// A network implements the two batch methods, which a batch engine (the recurrent layers)
+/// computes together; the single-sample methods are the batch of one. A network that
+/// handles one sample at a time through a trace of its forward pass implements
+/// [`TracedNetwork`] instead and gets this trait from it.
 pub trait Network: Send + Sync {
     /// Length of the parameter vector.
     fn parameter_count(&self) -> usize;
@@ -281,14 +286,36 @@ pub trait Network: Send + Sync {
     fn prepare(&self, _p: &[f64], trajectories: &[&[f64]]) -> Vec<Vec<f64>> {
         trajectories.iter().map(|t| t.to_vec()).collect()
     }
-    /// The latent code and the reconstruction of a prepared input.
-    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>);
+    /// The latent code and the reconstruction of each prepared input (each result must not
+    /// depend on the others).
+    fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)>;
+    /// The squared error of the reconstruction of each input against its target, summed
+    /// over the values and the samples (in their order); adds `weight ·` its gradient with
+    /// respect to the parameters to `grads`.
+    fn gradient_batch(
+        &self,
+        p: &[f64],
+        inputs: &[&[f64]],
+        targets: &[&[f64]],
+        weight: f64,
+        grads: &mut [f64],
+    ) -> f64;
+    /// Samples one thread takes at a time in training ([`train::train`]): each part of a
+    /// batch, and its gradient, is computed on its own and the parts are added in order, so
+    /// this, not the thread count, fixes the numbers. 8 unless a network says otherwise.
+    fn chunk(&self) -> usize {
+        8
+    }
+    /// [`Network::forward_batch`] of one input.
+    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let mut one = self.forward_batch(p, &[input]);
+        one.pop().expect("one result per input")
+    }
     /// The latent code alone.
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
         self.forward(p, input).0
     }
-    /// The squared error of the reconstruction of `input` against `target`, summed over
-    /// the values; adds `weight ·` its gradient with respect to the parameters to `grads`.
+    /// [`Network::gradient_batch`] of one sample.
     fn gradient(
         &self,
         p: &[f64],
@@ -296,19 +323,95 @@ pub trait Network: Send + Sync {
         target: &[f64],
         weight: f64,
         grads: &mut [f64],
-    ) -> f64;
-    /// [`Network::forward`] of several inputs (a network may process them together; each
-    /// result must not depend on the others).
+    ) -> f64 {
+        self.gradient_batch(p, &[input], &[target], weight, grads)
+    }
+}
+
+/// A network computed one sample at a time: a forward pass into a trace that holds the
+/// latent code, the reconstruction and whatever the backward pass needs. Implementing it
+/// gives [`Network`]: the forward pass is the trace's latent and output, and the gradient is
+/// the trace, the squared error's gradient and the backward pass, sample after sample.
+pub trait TracedNetwork: Send + Sync {
+    /// What the forward pass records.
+    type Trace;
+    /// Length of the parameter vector.
+    fn parameter_count(&self) -> usize;
+    /// Latent dimension.
+    fn latent_dim(&self) -> usize;
+    /// Freshly initialised parameters.
+    fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64>;
+    /// As [`Network::prepare`].
+    fn prepare(&self, _p: &[f64], trajectories: &[&[f64]]) -> Vec<Vec<f64>> {
+        trajectories.iter().map(|t| t.to_vec()).collect()
+    }
+    /// The forward pass of one prepared input.
+    fn trace(&self, p: &[f64], input: &[f64]) -> Self::Trace;
+    /// The latent code a trace holds.
+    fn latent<'t>(&self, trace: &'t Self::Trace) -> &'t [f64];
+    /// The reconstruction a trace holds.
+    fn output<'t>(&self, trace: &'t Self::Trace) -> &'t [f64];
+    /// Back-propagates `d_output` (∂loss/∂output) of the traced sample: adds the parameters'
+    /// gradient to `grads` and, if given, the input's to `d_input` (for a network that feeds
+    /// this one).
+    fn backward(
+        &self,
+        p: &[f64],
+        trace: &Self::Trace,
+        d_output: &[f64],
+        grads: &mut [f64],
+        d_input: Option<&mut [f64]>,
+    );
+    /// The latent code alone (a network may skip its decoder here).
+    fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+        self.latent(&self.trace(p, input)).to_vec()
+    }
+    /// One sample's squared error against its target: the trace, then the backward pass,
+    /// which adds `weight ·` the parameter gradient into `grads` and, when given,
+    /// dL/d(input) into `d_input`.
+    fn sample_gradient(
+        &self,
+        p: &[f64],
+        [input, target]: [&[f64]; 2],
+        weight: f64,
+        grads: &mut [f64],
+        d_input: Option<&mut [f64]>,
+    ) -> f64 {
+        let trace = self.trace(p, input);
+        let output = self.output(&trace);
+        let d_output = network::squared_error_gradient(output, target, weight);
+        self.backward(p, &trace, &d_output, grads, d_input);
+        network::squared_error(output, target)
+    }
+}
+
+impl<N: TracedNetwork> Network for N {
+    fn parameter_count(&self) -> usize {
+        TracedNetwork::parameter_count(self)
+    }
+
+    fn latent_dim(&self) -> usize {
+        TracedNetwork::latent_dim(self)
+    }
+
+    fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64> {
+        TracedNetwork::initial_parameters(self, rng)
+    }
+
+    fn prepare(&self, p: &[f64], trajectories: &[&[f64]]) -> Vec<Vec<f64>> {
+        TracedNetwork::prepare(self, p, trajectories)
+    }
+
     fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
-        inputs.iter().map(|x| self.forward(p, x)).collect()
+        inputs
+            .iter()
+            .map(|x| {
+                let trace = self.trace(p, x);
+                (self.latent(&trace).to_vec(), self.output(&trace).to_vec())
+            })
+            .collect()
     }
-    /// Samples one thread takes at a time in training ([`train::train`]): each part of a
-    /// batch, and its gradient, is computed on its own and the parts are added in order, so
-    /// this, not the thread count, fixes the numbers. 8 unless a network says otherwise.
-    fn chunk(&self) -> usize {
-        8
-    }
-    /// [`Network::gradient`] summed over several samples, in their order.
+
     fn gradient_batch(
         &self,
         p: &[f64],
@@ -320,8 +423,12 @@ pub trait Network: Send + Sync {
         inputs
             .iter()
             .zip(targets)
-            .map(|(x, t)| self.gradient(p, x, t, weight, grads))
+            .map(|(x, t)| self.sample_gradient(p, [x, t], weight, grads, None))
             .sum()
+    }
+
+    fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+        TracedNetwork::encode(self, p, input)
     }
 }
 

@@ -401,7 +401,9 @@ pub struct Autoencoder {
     pub dims: Dims,
 }
 
-impl super::Network for Autoencoder {
+impl super::TracedNetwork for Autoencoder {
+    type Trace = Trace;
+
     fn parameter_count(&self) -> usize {
         self.dims.parameter_count()
     }
@@ -414,50 +416,34 @@ impl super::Network for Autoencoder {
         self.dims.initial_parameters(&mut rng)
     }
 
-    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        latent_and_output(self.dims, p, input)
+    fn trace(&self, p: &[f64], input: &[f64]) -> Trace {
+        let mut tr = Trace::default();
+        forward(self.dims, p, input, &mut tr);
+        tr
+    }
+
+    fn latent<'t>(&self, trace: &'t Trace) -> &'t [f64] {
+        &trace.latent
+    }
+
+    fn output<'t>(&self, trace: &'t Trace) -> &'t [f64] {
+        &trace.output
+    }
+
+    fn backward(
+        &self,
+        p: &[f64],
+        trace: &Trace,
+        d_output: &[f64],
+        grads: &mut [f64],
+        d_input: Option<&mut [f64]>,
+    ) {
+        backward_output(self.dims, p, trace, d_output, grads, d_input);
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
         encode(self.dims, p, input).to_vec()
     }
-
-    fn gradient(
-        &self,
-        p: &[f64],
-        input: &[f64],
-        target: &[f64],
-        weight: f64,
-        grads: &mut [f64],
-    ) -> f64 {
-        sample_gradient(self.dims, p, [input, target], weight, grads, None)
-    }
-}
-
-/// The latent code and the reconstruction of one input: the forward pass into a trace,
-/// then its latent and output.
-pub fn latent_and_output(d: Dims, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
-    let mut tr = Trace::default();
-    forward(d, p, input, &mut tr);
-    (tr.latent, tr.output)
-}
-
-/// One sample's squared error against its target (`[input, target]`): the forward pass,
-/// then the backward one, which adds `weight ·` the parameter gradient into `grads` and,
-/// when given, dL/d(input) into `d_input`.
-pub fn sample_gradient(
-    d: Dims,
-    p: &[f64],
-    [input, target]: [&[f64]; 2],
-    weight: f64,
-    grads: &mut [f64],
-    d_input: Option<&mut [f64]>,
-) -> f64 {
-    let mut tr = Trace::default();
-    forward(d, p, input, &mut tr);
-    let d_out = squared_error_gradient(&tr.output, target, weight);
-    backward_output(d, p, &tr, &d_out, grads, d_input);
-    squared_error(&tr.output, target)
 }
 
 /// The latent code of one scaled trajectory.
@@ -584,6 +570,7 @@ pub fn backward_output(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::encoder::{Network, TracedNetwork};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -702,9 +689,10 @@ mod tests {
         let n = d.input();
         let input: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
         let target: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let loss = |p: &[f64]| squared_error(&latent_and_output(d, p, &input).1, &target);
+        let ae = Autoencoder { dims: d };
+        let loss = |p: &[f64]| squared_error(&ae.forward(p, &input).1, &target);
         let mut grads = vec![0.0; d.parameter_count()];
-        sample_gradient(d, &p, [&input, &target], 1.0, &mut grads, None);
+        ae.sample_gradient(&p, [&input, &target], 1.0, &mut grads, None);
         for (t, (name, _)) in d.tensors().iter().enumerate() {
             // Up to 6 parameters of each tensor, spread over it.
             let r = d.range(t);

@@ -21,7 +21,7 @@ use rand::RngCore;
 use super::network::{self, squared_error, squared_error_gradient, Dims, LATENT};
 use super::recurrent::{Frontend, Real, Seq2seq};
 use super::thesis_code::{Frozen, ThesisCode};
-use super::{Network, Precision};
+use super::{Network, Precision, TracedNetwork};
 
 /// A recurrent front end under the section-9 autoencoder (`lstm`, `gru`), for trajectories
 /// of `dims` (channels × steps; the front end's channels are `dims.rows`). The front end
@@ -67,13 +67,18 @@ impl RecurrentAe {
         p.split_at(self.frontend.parameter_count())
     }
 
+    /// The section-9 autoencoder over the front end's output.
+    fn autoencoder(&self) -> network::Autoencoder {
+        network::Autoencoder { dims: self.dims }
+    }
+
     fn forward_in<T: Real>(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
         let (pf, pa) = self.split(p);
         let front = T::with_params(pf, |pf| self.frontend.forward_batch(pf, inputs));
         front
             .output
             .chunks_exact(self.dims.input())
-            .map(|values| network::latent_and_output(self.dims, pa, &wide(values)))
+            .map(|values| self.autoencoder().forward(pa, &wide(values)))
             .collect()
     }
 
@@ -94,6 +99,7 @@ impl RecurrentAe {
     ) -> f64 {
         let (pf, pa) = self.split(p);
         let (gf, ga) = grads.split_at_mut(pf.len());
+        let ae = self.autoencoder();
         T::with_params(pf, |pf| {
             let front = self.frontend.forward_batch(pf, inputs);
             let n = self.dims.input();
@@ -102,7 +108,7 @@ impl RecurrentAe {
             for (values, target) in front.output.chunks_exact(n).zip(targets) {
                 let (values, mut d) = (wide(values), vec![0.0; n]);
                 let pair = [values.as_slice(), target];
-                loss += network::sample_gradient(self.dims, pa, pair, weight, ga, Some(&mut d));
+                loss += ae.sample_gradient(pa, pair, weight, ga, Some(&mut d));
                 d_front.extend(d.iter().map(|&v| T::of(v)));
             }
             T::add_gradients(gf, |gf| {
@@ -128,11 +134,6 @@ impl Network for RecurrentAe {
         p
     }
 
-    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let mut one = self.forward_batch(p, &[input]);
-        one.pop().expect("one result per input")
-    }
-
     fn chunk(&self) -> usize {
         chunk(self.precision)
     }
@@ -154,17 +155,6 @@ impl Network for RecurrentAe {
         grads: &mut [f64],
     ) -> f64 {
         in_precision!(self, gradient_in(p, inputs, targets, weight, grads))
-    }
-
-    fn gradient(
-        &self,
-        p: &[f64],
-        input: &[f64],
-        target: &[f64],
-        weight: f64,
-        grads: &mut [f64],
-    ) -> f64 {
-        self.gradient_batch(p, &[input], &[target], weight, grads)
     }
 }
 
@@ -235,11 +225,6 @@ impl Network for Seq2seqAe {
         self.net.initial_parameters(rng)
     }
 
-    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let mut one = self.forward_batch(p, &[input]);
-        one.pop().expect("one result per input")
-    }
-
     fn chunk(&self) -> usize {
         chunk(self.precision)
     }
@@ -261,17 +246,6 @@ impl Network for Seq2seqAe {
         grads: &mut [f64],
     ) -> f64 {
         in_precision!(self, gradient_in(p, inputs, targets, weight, grads))
-    }
-
-    fn gradient(
-        &self,
-        p: &[f64],
-        input: &[f64],
-        target: &[f64],
-        weight: f64,
-        grads: &mut [f64],
-    ) -> f64 {
-        self.gradient_batch(p, &[input], &[target], weight, grads)
     }
 }
 
@@ -312,7 +286,7 @@ const THESIS_CODE_AE: network::Autoencoder = network::Autoencoder { dims: Dims::
 
 impl Network for ThesisCodeAe {
     fn parameter_count(&self) -> usize {
-        THESIS_CODE_AE.parameter_count()
+        THESIS_CODE_AE.dims.parameter_count()
     }
 
     fn latent_dim(&self) -> usize {
@@ -320,7 +294,7 @@ impl Network for ThesisCodeAe {
     }
 
     fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64> {
-        THESIS_CODE_AE.initial_parameters(rng)
+        TracedNetwork::initial_parameters(&THESIS_CODE_AE, rng)
     }
 
     /// The argmax-decoded trajectories: the autoencoder's input.
@@ -328,23 +302,23 @@ impl Network for ThesisCodeAe {
         self.frozen.decode_batch(trajectories)
     }
 
-    fn forward(&self, p: &[f64], input: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        THESIS_CODE_AE.forward(p, input)
+    fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
+        THESIS_CODE_AE.forward_batch(p, inputs)
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        THESIS_CODE_AE.encode(p, input)
+        TracedNetwork::encode(&THESIS_CODE_AE, p, input)
     }
 
-    fn gradient(
+    fn gradient_batch(
         &self,
         p: &[f64],
-        input: &[f64],
-        target: &[f64],
+        inputs: &[&[f64]],
+        targets: &[&[f64]],
         weight: f64,
         grads: &mut [f64],
     ) -> f64 {
-        THESIS_CODE_AE.gradient(p, input, target, weight, grads)
+        THESIS_CODE_AE.gradient_batch(p, inputs, targets, weight, grads)
     }
 }
 
