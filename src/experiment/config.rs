@@ -141,12 +141,13 @@ impl Config {
             Some(v) => Some(parse_value("encoder", v)?),
             None => None,
         };
-        let mut table = toml::Table::try_from(Self::defaults(preset, task, variant, encoder))
+        let defaults = toml::Table::try_from(Self::defaults(preset, task, variant, encoder))
             .expect("a config serialises to a table");
-        check_keys(&table, &file_table, "")?;
-        check_keys(&table, &flags, "")?;
-        merge(&mut table, file_table);
-        merge(&mut table, flags);
+        check_keys(&defaults, &file_table, "")?;
+        check_keys(&defaults, &flags, "")?;
+        let mut table = defaults.clone();
+        merge(&mut table, file_table.clone());
+        merge(&mut table, flags.clone());
         // Counts are unsigned: name a negative one plainly rather than as a type error.
         for key in COUNT_KEYS {
             if let Some(v) = table
@@ -159,9 +160,7 @@ impl Config {
         }
         let config: Self = toml::Value::Table(table)
             .try_into()
-            .map_err(|e: toml::de::Error| {
-                UsageError(format!("config: {}", one_line(&e.to_string())))
-            })?;
+            .map_err(|e: toml::de::Error| locate(&defaults, [&file_table, &flags], &e))?;
         config.validate()?;
         Ok(config)
     }
@@ -373,6 +372,55 @@ fn parse_value<T: serde::de::DeserializeOwned>(key: &str, v: toml::Value) -> Res
         .map_err(|e: toml::de::Error| UsageError(format!("{key}: {}", one_line(&e.to_string()))))
 }
 
+/// The error of a configuration that does not deserialise, naming the setting at fault:
+/// serde's `flatten` loses the path of the search settings, so each given value is tried
+/// alone over the defaults until one fails.
+fn locate(defaults: &toml::Table, given: [&toml::Table; 2], error: &toml::de::Error) -> UsageError {
+    let mut leaves = Vec::new();
+    for table in given {
+        collect_leaves(table, "", &mut leaves);
+    }
+    for (path, value) in leaves {
+        let mut one = defaults.clone();
+        let mut single = toml::Table::new();
+        let mut at = &mut single;
+        let mut keys: Vec<&str> = path.split('.').collect();
+        let last = keys.pop().expect("a path has a key");
+        for key in keys {
+            at = at
+                .entry(key)
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .expect("the path's tables were just made");
+        }
+        at.insert(last.to_string(), value.clone());
+        merge(&mut one, single);
+        if let Err(e) = toml::Value::Table(one).try_into::<Config>() {
+            return UsageError(format!("{path}: {}", one_line(&e.to_string())));
+        }
+    }
+    UsageError(format!("config: {}", one_line(&error.to_string())))
+}
+
+/// Every value of `table` that is not a table, with its dotted path.
+fn collect_leaves<'t>(
+    table: &'t toml::Table,
+    prefix: &str,
+    out: &mut Vec<(String, &'t toml::Value)>,
+) {
+    for (key, value) in table {
+        let path = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        match value {
+            toml::Value::Table(t) => collect_leaves(t, &path, out),
+            v => out.push((path, v)),
+        }
+    }
+}
+
 /// Refuses a key of `given` that the configuration does not have; `known` is a whole
 /// configuration's table (whose only optional key is `encoder`).
 fn check_keys(known: &toml::Table, given: &toml::Table, prefix: &str) -> Result<(), UsageError> {
@@ -549,6 +597,14 @@ mod tests {
         assert!(err(&[("variant", "nope".into())]).contains("variant"));
         assert!(err(&[("rule", "nope".into())]).contains("cully2019"));
         assert!(err(&[("no_such_key", 1.into())]).contains("no_such_key"));
+        // Values of the flattened search settings are named by their path too.
+        let network = toml::Table::from_iter([("precision".to_string(), "f16".into())]);
+        let msg = err(&[("network", network.into())]);
+        assert!(
+            msg.starts_with("network.precision: unknown variant `f16`"),
+            "{msg}"
+        );
+        assert!(err(&[("offspring", "many".into())]).starts_with("offspring: "));
         assert!(err(&[("generations", (-5).into())])
             .contains("generations must be at least 1 (got -5)"));
         for msg in [

@@ -1,0 +1,309 @@
+#!/usr/bin/env python3
+"""Figures and numbers of the results page (docs/results.md) from the runs of its run set.
+
+    python3 scripts/results.py ROOT [--aurora target/release/aurora] [--out docs/results]
+
+ROOT holds the folders that docs/results.md's run commands write: `thesis/`, `thesis-code/`
+(`aurora reproduce --encoders ae`), `thesis-ltc/`, `thesis-code-ltc/` (`--encoders
+lstm-thesis-code`), and the sweeps `e100/`, `ltc-special/`, `ltc-e200/`. For each
+comparison set and preset this calls `aurora compare` (figures, median and IQR bands) and keeps
+its PNGs in OUT/<set>-<preset>/; it runs `aurora analyse latent-fill` and `aurora analyse
+shuffle` on every learned run (their one-line answers are cached in ROOT/.results-cache, since
+a recurrent latent-fill takes minutes); and it writes OUT/numbers.md: for every group of seeds
+the median and inter-quartile range of each number the page quotes. Quartiles are numpy's
+linear ones, as in `aurora compare`. Only runs that reached their last generation count;
+the others are listed as incomplete.
+
+Standard library only.
+"""
+
+import argparse
+import csv
+import glob
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+
+PRESETS = ["thesis", "thesis-code"]
+FIGURES = ["size", "klc_x", "klc_y", "klc_mean-ma50", "coverage", "rmse-ma50"]
+SHUFFLE_SAMPLES = "20"
+LATENT_FILL_PER_GENE = "150"
+
+
+def quantile(sorted_values, q):
+    """Linear interpolation between order statistics (numpy's default, Hyndman-Fan type 7)."""
+    if not sorted_values:
+        return float("nan")
+    h = (len(sorted_values) - 1) * q
+    lo = int(h)
+    hi = min(lo + 1, len(sorted_values) - 1)
+    return sorted_values[lo] + (h - lo) * (sorted_values[hi] - sorted_values[lo])
+
+
+def summary(values):
+    """(median, q1, q3) of the finite values, or None when there are none."""
+    v = sorted(x for x in values if x is not None and x == x)
+    if not v:
+        return None
+    return quantile(v, 0.5), quantile(v, 0.25), quantile(v, 0.75)
+
+
+def fmt(s, digits):
+    if s is None:
+        return "–"
+    m, a, b = s
+    return f"{m:.{digits}f} [{a:.{digits}f}, {b:.{digits}f}]"
+
+
+def is_dead(g0, g1):
+    """Spec section 1 (`thesis` genes): θ = g0·π/2, F = 200·g1; dead when F·sin θ ≤ 3·9.81."""
+    import math
+
+    return 200.0 * g1 * math.sin(g0 * math.pi / 2.0) <= 3.0 * 9.81
+
+
+def number(text):
+    return float(text) if text not in ("", None) else None
+
+
+class Run:
+    """One finished run directory: its metrics, archive and analyses."""
+
+    def __init__(self, path):
+        self.path = path
+        with open(os.path.join(path, "metrics.csv"), newline="") as f:
+            self.rows = list(csv.DictReader(f))
+        self.last = self.rows[-1] if self.rows else None
+
+    def generation(self):
+        return int(self.last["generation"]) if self.last else -1
+
+    def column(self, name):
+        return [number(r[name]) for r in self.rows]
+
+    def at(self, name, generation):
+        for r in self.rows:
+            if int(r["generation"]) == generation:
+                return number(r[name])
+        return None
+
+    def final(self, name):
+        return number(self.last[name])
+
+    def trailing_mean(self, name, window=50):
+        """Mean of the last `window` generations' values (the `-ma50` curves' last point)."""
+        values = [v for v in self.column(name)[-window:] if v is not None]
+        return sum(values) / len(values) if values else None
+
+    def first_negative_curiosity(self):
+        for r in self.rows:
+            v = number(r.get("min_curiosity"))
+            if v is not None and v < 0:
+                return int(r["generation"])
+        return None
+
+    def dead_share(self):
+        with open(os.path.join(self.path, "archive.csv"), newline="") as f:
+            members = list(csv.DictReader(f))
+        dead = sum(is_dead(float(m["g0"]), float(m["g1"])) for m in members)
+        return dead / len(members) if members else None
+
+
+def analyse(aurora, root, run, kind):
+    """The one-line answer of `aurora analyse KIND` on a run, cached under ROOT/.results-cache."""
+    rel = os.path.relpath(run.path, root).replace(os.sep, "__")
+    cache = os.path.join(root, ".results-cache", f"{rel}.{kind}.txt")
+    if os.path.exists(cache):
+        with open(cache) as f:
+            return f.read().strip()
+    args = [aurora, "analyse", kind, run.path]
+    args += ["--samples", SHUFFLE_SAMPLES, "--seed", "0"] if kind == "shuffle" else []
+    args += ["--per-gene", LATENT_FILL_PER_GENE] if kind == "latent-fill" else []
+    print(f"  analyse {kind} {rel}", file=sys.stderr, flush=True)
+    out = subprocess.run(args, capture_output=True, text=True, check=True).stdout.strip()
+    line = out.splitlines()[-1]
+    os.makedirs(os.path.dirname(cache), exist_ok=True)
+    with open(cache + ".tmp", "w") as f:
+        f.write(line + "\n")
+    os.replace(cache + ".tmp", cache)
+    return line
+
+
+def parse_fill(line):
+    """`N grid points cover F of the latent bounding box (k of 900 cells)` → F."""
+    m = re.search(r"cover ([0-9.]+) of", line)
+    return float(m.group(1)) if m else None
+
+
+def parse_shuffle(line):
+    """`... descriptors D = R x the archive's median nearest-neighbour distance ...` → (D, R)."""
+    m = re.search(r"descriptors ([0-9.e+-]+) = ([0-9.e+-]+) x", line)
+    return (float(m.group(1)), float(m.group(2))) if m else (None, None)
+
+
+def group_key(name):
+    """A run directory's name without its seed: the runs of one group differ only there."""
+    return re.sub(r"_?seed=\d+", "", name)
+
+
+def collect(patterns, last_generation):
+    """Finished runs matching the glob patterns, grouped by name without the seed, and the
+    unfinished ones."""
+    groups, unfinished = {}, []
+    for pattern in patterns:
+        for path in sorted(glob.glob(pattern)):
+            if not os.path.exists(os.path.join(path, "metrics.csv")):
+                continue
+            run = Run(path)
+            if run.generation() != last_generation:
+                unfinished.append(f"{path} (at generation {run.generation()})")
+                continue
+            key = os.path.basename(os.path.dirname(os.path.dirname(path)))
+            key += "/" + group_key(os.path.basename(path))
+            groups.setdefault(key, []).append(run)
+    return groups, unfinished
+
+
+def table(groups, aurora, root):
+    learned = lambda runs: "variant=handcoded" not in runs[0].path and "variant=genotype" not in runs[0].path  # noqa: E731
+    header = (
+        "| group | seeds | final size | final size, min–max | size at g0 / g50 / g350 | growth 0–999 | growth 3999–4999 | KLC mean | KLC x | KLC y "
+        "| KLC mean, last 50 | coverage | RMSE | RMSE, last 50 | dead share | first c < 0 "
+        "| latent fill | shuffle ratio |"
+    )
+    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    for key, runs in groups.items():
+        size = lambda g: [r.at("size", g) for r in runs]  # noqa: E731
+        growth = lambda a, b: [y - x for x, y in zip(size(a), size(b))]  # noqa: E731
+        fill = ratio = None
+        if learned(runs):
+            fill = summary([parse_fill(analyse(aurora, root, r, "latent-fill")) for r in runs])
+            ratio = summary([parse_shuffle(analyse(aurora, root, r, "shuffle"))[1] for r in runs])
+        cells = [
+            key,
+            str(len(runs)),
+            fmt(summary(size(runs[0].generation())), 0),
+            "{:.0f}–{:.0f}".format(min(size(runs[0].generation())), max(size(runs[0].generation()))),
+            " / ".join(f"{summary(size(g))[0]:.0f}" for g in (0, 50, 350)),
+            fmt(summary(growth(0, 999)), 0),
+            fmt(summary(growth(3999, 4999)), 0),
+            fmt(summary([r.final("klc_mean") for r in runs]), 3),
+            fmt(summary([r.final("klc_x") for r in runs]), 3),
+            fmt(summary([r.final("klc_y") for r in runs]), 3),
+            fmt(summary([r.trailing_mean("klc_mean") for r in runs]), 3),
+            fmt(summary([r.final("coverage") for r in runs]), 3),
+            fmt(summary([r.final("rmse") for r in runs]), 4),
+            fmt(summary([r.trailing_mean("rmse") for r in runs]), 4),
+            fmt(summary([r.dead_share() for r in runs]), 3),
+            fmt(summary([r.first_negative_curiosity() for r in runs]), 0),
+            fmt(fill, 3),
+            fmt(ratio, 1),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def pairs(groups, a, b):
+    """How many seeds have final size of group `a` above that of group `b`, seed by seed."""
+    seed = lambda r: int(re.search(r"seed=(\d+)", r.path).group(1))  # noqa: E731
+    sa = {seed(r): r.final("size") for r in groups.get(a, [])}
+    sb = {seed(r): r.final("size") for r in groups.get(b, [])}
+    common = sorted(set(sa) & set(sb))
+    return sum(sa[s] > sb[s] for s in common), len(common)
+
+
+def compare(aurora, dirs, out):
+    """`aurora compare` over the run directories, keeping the chosen figures' PNGs in `out`."""
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([aurora, "compare", *dirs, "--out", tmp], check=True, capture_output=True)
+        os.makedirs(out, exist_ok=True)
+        for name in FIGURES:
+            if not os.path.exists(os.path.join(tmp, f"{name}.png")):
+                continue  # rmse figures exist only where a run learns
+            shutil.copyfile(os.path.join(tmp, f"{name}.png"), os.path.join(out, f"{name}.png"))
+        shutil.copyfile(os.path.join(tmp, "summary.csv"), os.path.join(out, "summary.csv"))
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("root", help="the folder the run set was written into")
+    parser.add_argument("--aurora", default="target/release/aurora", help="the aurora binary")
+    parser.add_argument("--out", default="docs/results", help="where the figures and numbers go")
+    args = parser.parse_args()
+    root, aurora = args.root, os.path.abspath(args.aurora)
+    if not os.path.isdir(root):
+        sys.exit(f"error: {root} is not a folder; give the folder the run set was written into")
+    if not os.access(aurora, os.X_OK):
+        sys.exit(f"error: {aurora} is not an executable; build it (cargo build --release) or pass --aurora")
+
+    doc = ["# Numbers of the results page", ""]
+    doc += [
+        "Written by `python3 scripts/results.py` from the run set of `docs/results.md`; do not edit.",
+        "Each cell is the median [q1, q3] over the group's seeds, at the last generation unless",
+        "the column says otherwise. *Size at g*: medians.
+*Growth a–b*: size(b) − size(a). *Last 50*: the mean of the",
+        "last 50 generations (the `-ma50` curves' final point). *Dead share*: members of the final",
+        "archive that are dead throws (spec section 1). *First c < 0*: the first generation whose",
+        "`min_curiosity` is negative (runs where none is count as missing). *Latent fill*:",
+        f"`aurora analyse latent-fill --per-gene {LATENT_FILL_PER_GENE}`, the fraction of the grid's",
+        f"latent bounding box its codes cover. *Shuffle ratio*: `aurora analyse shuffle --samples "
+        f"{SHUFFLE_SAMPLES} --seed 0`, the median true-to-shuffled distance over the archive's",
+        "median nearest-neighbour distance.",
+        "",
+    ]
+    sets = {
+        "ae500": lambda p: [f"{root}/{p}/runs/*"],
+        "e100": lambda p: [
+            f"{root}/{p}/runs/variant=*",
+            f"{root}/e100/runs/*_preset={p}_*",
+            f"{root}/{p}-ltc/runs/encoder=*",
+        ],
+        "ltc": lambda p: [
+            f"{root}/{p}-ltc/runs/encoder=*_variant=pretrained_*",
+            f"{root}/ltc-special/runs/*_preset={p}_*",
+            f"{root}/ltc-e200/runs/preset={p}_*",
+        ],
+    }
+    titles = {
+        "ae500": "Section 4.1 set: handcoded, genotype, AURORA-AE at E = 500",
+        "e100": "Section 4.2 set: AURORA-AE at E = 100 beside the thesis-code LSTM",
+        "ltc": "The pretrained thesis-code LSTM: default, 170×170 grid, 200 epochs",
+    }
+    all_groups = {}
+    for name, patterns in sets.items():
+        for preset in PRESETS:
+            print(f"{name}-{preset}", file=sys.stderr, flush=True)
+            groups, unfinished = collect(patterns(preset), 4999)
+            if not groups:
+                doc += [f"## {titles[name]} (`{preset}`)", "", "No finished runs.", ""]
+                continue
+            compare(aurora, [r.path for runs in groups.values() for r in runs], f"{args.out}/{name}-{preset}")
+            doc += [f"## {titles[name]} (`{preset}`)", ""]
+            doc += [f"Figures: `{name}-{preset}/`.", ""]
+            doc += table(groups, aurora, root)
+            if unfinished:
+                doc += ["", "Incomplete, left out: " + "; ".join(os.path.relpath(u, root) for u in unfinished)]
+            doc.append("")
+            all_groups.update({f"{preset}:{k}": v for k, v in groups.items()})
+
+    doc += ["## Pretrained against incremental, seed by seed (final size)", ""]
+    doc += ["| pretrained group | incremental group | seeds where pretrained is larger |", "|---|---|---|"]
+    for k in sorted(all_groups):
+        if "variant=pretrained" in k and "encoder=" in k and "pretrain_grid" not in k:
+            other = k.replace("variant=pretrained", "variant=incremental")
+            if other in all_groups:
+                wins, n = pairs(all_groups, k, other)
+                doc.append(f"| {k} | {other} | {wins} of {n} |")
+    doc.append("")
+    os.makedirs(args.out, exist_ok=True)
+    with open(f"{args.out}/numbers.md.tmp", "w") as f:
+        f.write("\n".join(doc))
+    os.replace(f"{args.out}/numbers.md.tmp", f"{args.out}/numbers.md")
+    print(f"wrote {args.out}/numbers.md", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
