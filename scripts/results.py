@@ -12,7 +12,8 @@ shuffle` on every learned run (their one-line answers are cached in ROOT/.result
 a recurrent latent-fill takes minutes); and it writes OUT/numbers.md: for every group of seeds
 the median and inter-quartile range of each number the page quotes. Quartiles are numpy's
 linear ones, as in `aurora compare`. Only runs that reached their last generation count;
-the others are listed as incomplete.
+the others are listed as incomplete. Runs of one group all have the same number of
+generations.
 
 Standard library only.
 """
@@ -20,6 +21,7 @@ Standard library only.
 import argparse
 import csv
 import glob
+import math
 import os
 import re
 import shutil
@@ -31,6 +33,17 @@ PRESETS = ["thesis", "thesis-code"]
 FIGURES = ["size", "klc_x", "klc_y", "klc_mean-ma50", "coverage", "rmse-ma50"]
 SHUFFLE_SAMPLES = "20"
 LATENT_FILL_PER_GENE = "150"
+INTRO = f"""Written by `python3 scripts/results.py` from the run set of `docs/results.md`; do
+not edit. Each cell is the median [q1, q3] over the group's seeds, at the last generation unless the
+column says otherwise. *Size at g*: medians. *Growth, first 1000*: size at generation 999 less size
+at 0; *last 1000*: the last generation's less 1000 generations before. *Last 50*: the
+mean of the last 50 generations (the `-ma50` curves' final point). *Dead share*: members of
+the final archive that are dead throws (spec section 1). *First c < 0*: the first generation
+whose `min_curiosity` is negative (runs where none is count as missing). *Latent fill*:
+`aurora analyse latent-fill --per-gene {LATENT_FILL_PER_GENE}`, the fraction of the grid's
+latent bounding box its codes cover. *Shuffle ratio*: `aurora analyse shuffle --samples
+{SHUFFLE_SAMPLES} --seed 0`, the median true-to-shuffled distance over the archive's median
+nearest-neighbour distance."""
 
 
 def quantile(sorted_values, q):
@@ -59,9 +72,7 @@ def fmt(s, digits):
 
 
 def is_dead(g0, g1):
-    """Spec section 1 (`thesis` genes): θ = g0·π/2, F = 200·g1; dead when F·sin θ ≤ 3·9.81."""
-    import math
-
+    """Spec section 1 (`thesis` genes): θ = g0·π/2, F = 200·g1, dead when F·sin θ ≤ 3·9.81."""
     return 200.0 * g1 * math.sin(g0 * math.pi / 2.0) <= 3.0 * 9.81
 
 
@@ -77,6 +88,12 @@ class Run:
         with open(os.path.join(path, "metrics.csv"), newline="") as f:
             self.rows = list(csv.DictReader(f))
         self.last = self.rows[-1] if self.rows else None
+        with open(os.path.join(path, "config.toml")) as f:
+            # `generations` is a top-level key of config.toml, before any table.
+            self.generations = int(re.search(r"^generations = (\d+)$", f.read(), re.M).group(1))
+
+    def finished(self):
+        return self.generation() == self.generations - 1
 
     def generation(self):
         return int(self.last["generation"]) if self.last else -1
@@ -149,7 +166,7 @@ def group_key(name):
     return re.sub(r"_?seed=\d+", "", name)
 
 
-def collect(patterns, last_generation):
+def collect(patterns):
     """Finished runs matching the glob patterns, grouped by name without the seed, and the
     unfinished ones."""
     groups, unfinished = {}, []
@@ -158,7 +175,7 @@ def collect(patterns, last_generation):
             if not os.path.exists(os.path.join(path, "metrics.csv")):
                 continue
             run = Run(path)
-            if run.generation() != last_generation:
+            if not run.finished():
                 unfinished.append(f"{path} (at generation {run.generation()})")
                 continue
             key = os.path.basename(os.path.dirname(os.path.dirname(path)))
@@ -167,40 +184,57 @@ def collect(patterns, last_generation):
     return groups, unfinished
 
 
+COLUMNS = [
+    "group", "seeds", "final size", "final size, min–max", "size at g0 / g50 / g350",
+    "growth, first 1000", "growth, last 1000", "KLC mean", "KLC x", "KLC y",
+    "KLC mean, last 50", "coverage", "RMSE", "RMSE, last 50", "dead share", "first c < 0",
+    "latent fill", "shuffle ratio",
+]
+
+
+def learned(run):
+    """Whether a run's variant has an encoder (the analyses need one)."""
+    return not re.search(r"variant=(handcoded|genotype)", os.path.basename(run.path))
+
+
 def table(groups, aurora, root):
-    learned = lambda runs: "variant=handcoded" not in runs[0].path and "variant=genotype" not in runs[0].path  # noqa: E731
-    header = (
-        "| group | seeds | final size | final size, min–max | size at g0 / g50 / g350 | growth 0–999 | growth 3999–4999 | KLC mean | KLC x | KLC y "
-        "| KLC mean, last 50 | coverage | RMSE | RMSE, last 50 | dead share | first c < 0 "
-        "| latent fill | shuffle ratio |"
-    )
-    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    """The markdown table of the groups, one row each, the columns of COLUMNS."""
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     for key, runs in groups.items():
-        size = lambda g: [r.at("size", g) for r in runs]  # noqa: E731
-        growth = lambda a, b: [y - x for x, y in zip(size(a), size(b))]  # noqa: E731
-        fill = ratio = None
-        if learned(runs):
-            fill = summary([parse_fill(analyse(aurora, root, r, "latent-fill")) for r in runs])
-            ratio = summary([parse_shuffle(analyse(aurora, root, r, "shuffle"))[1] for r in runs])
+        last = runs[0].generation()
+
+        def size(g):
+            return [r.at("size", g) for r in runs]
+
+        def growth(a, b):
+            return [y - x for x, y in zip(size(a), size(b)) if x is not None and y is not None]
+
+        def of(values, digits):
+            return fmt(summary(values), digits)
+
+        fill = ratio = "–"
+        if learned(runs[0]):
+            fill = of([parse_fill(analyse(aurora, root, r, "latent-fill")) for r in runs], 3)
+            ratio = of([parse_shuffle(analyse(aurora, root, r, "shuffle"))[1] for r in runs], 1)
         cells = [
             key,
             str(len(runs)),
-            fmt(summary(size(runs[0].generation())), 0),
-            "{:.0f}–{:.0f}".format(min(size(runs[0].generation())), max(size(runs[0].generation()))),
-            " / ".join(f"{summary(size(g))[0]:.0f}" for g in (0, 50, 350)),
-            fmt(summary(growth(0, 999)), 0),
-            fmt(summary(growth(3999, 4999)), 0),
-            fmt(summary([r.final("klc_mean") for r in runs]), 3),
-            fmt(summary([r.final("klc_x") for r in runs]), 3),
-            fmt(summary([r.final("klc_y") for r in runs]), 3),
-            fmt(summary([r.trailing_mean("klc_mean") for r in runs]), 3),
-            fmt(summary([r.final("coverage") for r in runs]), 3),
-            fmt(summary([r.final("rmse") for r in runs]), 4),
-            fmt(summary([r.trailing_mean("rmse") for r in runs]), 4),
-            fmt(summary([r.dead_share() for r in runs]), 3),
-            fmt(summary([r.first_negative_curiosity() for r in runs]), 0),
-            fmt(fill, 3),
-            fmt(ratio, 1),
+            of(size(last), 0),
+            f"{min(size(last)):.0f}–{max(size(last)):.0f}",
+            " / ".join(of(size(g), 0).split(" ")[0] for g in (0, 50, 350)),
+            of(growth(0, 999), 0),
+            of(growth(last - 1000, last), 0),
+            of([r.final("klc_mean") for r in runs], 3),
+            of([r.final("klc_x") for r in runs], 3),
+            of([r.final("klc_y") for r in runs], 3),
+            of([r.trailing_mean("klc_mean") for r in runs], 3),
+            of([r.final("coverage") for r in runs], 3),
+            of([r.final("rmse") for r in runs], 4),
+            of([r.trailing_mean("rmse") for r in runs], 4),
+            of([r.dead_share() for r in runs], 3),
+            of([r.first_negative_curiosity() for r in runs], 0),
+            fill,
+            ratio,
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
@@ -237,23 +271,9 @@ def main():
     if not os.path.isdir(root):
         sys.exit(f"error: {root} is not a folder; give the folder the run set was written into")
     if not os.access(aurora, os.X_OK):
-        sys.exit(f"error: {aurora} is not an executable; build it (cargo build --release) or pass --aurora")
+        sys.exit(f"error: {aurora} is not an executable; run cargo build --release or pass --aurora")
 
-    doc = ["# Numbers of the results page", ""]
-    doc += [
-        "Written by `python3 scripts/results.py` from the run set of `docs/results.md`; do not edit.",
-        "Each cell is the median [q1, q3] over the group's seeds, at the last generation unless",
-        "the column says otherwise. *Size at g*: medians.
-*Growth a–b*: size(b) − size(a). *Last 50*: the mean of the",
-        "last 50 generations (the `-ma50` curves' final point). *Dead share*: members of the final",
-        "archive that are dead throws (spec section 1). *First c < 0*: the first generation whose",
-        "`min_curiosity` is negative (runs where none is count as missing). *Latent fill*:",
-        f"`aurora analyse latent-fill --per-gene {LATENT_FILL_PER_GENE}`, the fraction of the grid's",
-        f"latent bounding box its codes cover. *Shuffle ratio*: `aurora analyse shuffle --samples "
-        f"{SHUFFLE_SAMPLES} --seed 0`, the median true-to-shuffled distance over the archive's",
-        "median nearest-neighbour distance.",
-        "",
-    ]
+    doc = ["# Numbers of the results page", "", INTRO, ""]
     sets = {
         "ae500": lambda p: [f"{root}/{p}/runs/*"],
         "e100": lambda p: [
@@ -276,21 +296,24 @@ def main():
     for name, patterns in sets.items():
         for preset in PRESETS:
             print(f"{name}-{preset}", file=sys.stderr, flush=True)
-            groups, unfinished = collect(patterns(preset), 4999)
+            groups, unfinished = collect(patterns(preset))
             if not groups:
                 doc += [f"## {titles[name]} (`{preset}`)", "", "No finished runs.", ""]
                 continue
-            compare(aurora, [r.path for runs in groups.values() for r in runs], f"{args.out}/{name}-{preset}")
+            dirs = [r.path for runs in groups.values() for r in runs]
+            compare(aurora, dirs, f"{args.out}/{name}-{preset}")
             doc += [f"## {titles[name]} (`{preset}`)", ""]
             doc += [f"Figures: `{name}-{preset}/`.", ""]
             doc += table(groups, aurora, root)
             if unfinished:
-                doc += ["", "Incomplete, left out: " + "; ".join(os.path.relpath(u, root) for u in unfinished)]
+                left_out = "; ".join(os.path.relpath(u, root) for u in unfinished)
+                doc += ["", "Incomplete, left out: " + left_out]
             doc.append("")
             all_groups.update({f"{preset}:{k}": v for k, v in groups.items()})
 
     doc += ["## Pretrained against incremental, seed by seed (final size)", ""]
-    doc += ["| pretrained group | incremental group | seeds where pretrained is larger |", "|---|---|---|"]
+    doc += ["| pretrained group | incremental group | seeds where pretrained is larger |"]
+    doc += ["|---|---|---|"]
     for k in sorted(all_groups):
         if "variant=pretrained" in k and "encoder=" in k and "pretrain_grid" not in k:
             other = k.replace("variant=pretrained", "variant=incremental")
