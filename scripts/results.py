@@ -10,7 +10,9 @@ comparison set and preset this calls `aurora compare` (figures, median and IQR b
 its PNGs in OUT/<set>-<preset>/; it runs `aurora analyse latent-fill` and `aurora analyse
 shuffle` on every learned run (their one-line answers are cached in ROOT/.results-cache, since
 a recurrent latent-fill takes minutes); and it writes OUT/numbers.md: for every group of seeds
-the median and inter-quartile range of each number the page quotes. Quartiles are numpy's
+the median and inter-quartile range of each number the page quotes (the analyses only in the
+sets whose claims use them: the 170×170 and 200-epoch attempts are compared on their searches
+alone). Quartiles are numpy's
 linear ones, as in `aurora compare`. Only runs that reached their last generation count;
 the others are listed as incomplete. Runs of one group all have the same number of
 generations.
@@ -197,8 +199,9 @@ def learned(run):
     return not re.search(r"variant=(handcoded|genotype)", os.path.basename(run.path))
 
 
-def table(groups, aurora, root):
-    """The markdown table of the groups, one row each, the columns of COLUMNS."""
+def table(groups, aurora, root, analyses):
+    """The markdown table of the groups, one row each, the columns of COLUMNS; the analyses'
+    columns only where `analyses` is set."""
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     for key, runs in groups.items():
         last = runs[0].generation()
@@ -213,7 +216,7 @@ def table(groups, aurora, root):
             return fmt(summary(values), digits)
 
         fill = ratio = "–"
-        if learned(runs[0]):
+        if analyses and learned(runs[0]):
             fill = of([parse_fill(analyse(aurora, root, r, "latent-fill")) for r in runs], 3)
             ratio = of([parse_shuffle(analyse(aurora, root, r, "shuffle"))[1] for r in runs], 1)
         cells = [
@@ -304,7 +307,7 @@ def main():
             compare(aurora, dirs, f"{args.out}/{name}-{preset}")
             doc += [f"## {titles[name]} (`{preset}`)", ""]
             doc += [f"Figures: `{name}-{preset}/`.", ""]
-            doc += table(groups, aurora, root)
+            doc += table(groups, aurora, root, analyses=name != "ltc")
             if unfinished:
                 left_out = "; ".join(os.path.relpath(u, root) for u in unfinished)
                 doc += ["", "Incomplete, left out: " + left_out]
