@@ -524,20 +524,12 @@ fn hint(e: &anyhow::Error) -> Option<String> {
     })
 }
 
-/// A `--threads` value: 0 (one per core) up to 64 or 4 per core, whichever is more. More
-/// threads than that only cost their start-up (10 000 threads make a 50-generation run take
-/// minutes instead of a fraction of a second).
+/// A `--threads` value: 0 (one per core) up to [`aurora::search::check_threads`]'s limit.
 fn thread_count(s: &str) -> Result<usize, String> {
     let n: usize = s
         .parse()
         .map_err(|_| format!("`{s}` is not a thread count"))?;
-    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-    let limit = (4 * cores).max(64);
-    if n > limit {
-        return Err(format!(
-            "{n} threads is more than this machine can use (at most {limit}: 64 or 4 per core, {cores} cores here); results do not depend on the thread count"
-        ));
-    }
+    aurora::search::check_threads(n)?;
     Ok(n)
 }
 

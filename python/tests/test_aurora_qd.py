@@ -134,6 +134,8 @@ def test_a_task_of_ones_own_with_a_recurrent_encoder(tmp_path):
 
 
 def test_bad_input_raises_python_exceptions_with_one_line_messages(tmp_path):
+    with pytest.raises(ValueError, match="more than this machine can use"):
+        aurora_qd.Search(task="ballistic", variant="handcoded", threads=100_000)
     s = aurora_qd.Search(task="ballistic", variant="handcoded", threads=1)
     with pytest.raises(ValueError, match="without an ask"):
         s.tell(np.zeros((1, 50, 2)))

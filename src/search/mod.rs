@@ -101,7 +101,7 @@ pub enum Error {
     NoEncoder,
     #[error("{0}")]
     Encoder(String),
-    #[error("cannot start the worker threads: {0}")]
+    #[error("worker threads: {0}")]
     Threads(String),
     #[error(
         "the reference distribution needs a task with a ground truth, and this one declares none"
@@ -109,8 +109,24 @@ pub enum Error {
     NoReferenceSpace,
 }
 
-/// A worker pool of `threads` threads (0: one per core) to evaluate, describe and train on.
+/// Refuses a thread count above 64 or 4 per core, whichever is more. More threads than that
+/// only cost their start-up (10 000 threads make a 50-generation run take minutes instead of
+/// a fraction of a second), and results do not depend on the count.
+pub fn check_threads(threads: usize) -> Result<(), String> {
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let limit = (4 * cores).max(64);
+    if threads > limit {
+        return Err(format!(
+            "{threads} threads is more than this machine can use (at most {limit}: 64 or 4 per core, {cores} cores here); results do not depend on the thread count"
+        ));
+    }
+    Ok(())
+}
+
+/// A worker pool of `threads` threads (0: one per core) to evaluate, describe and train on;
+/// [`check_threads`] bounds the count.
 pub fn worker_pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
+    check_threads(threads).map_err(Error::Threads)?;
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
