@@ -128,7 +128,7 @@ fn list(run_dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
     Ok(found)
 }
 
-/// Saves a checkpoint atomically and removes all but the newest [`KEEP`].
+/// Saves a checkpoint atomically and removes all but the newest `KEEP`.
 pub fn save(run_dir: &Path, checkpoint: &Checkpoint) -> Result<PathBuf> {
     write_encoded(run_dir, checkpoint.search.generation, &encode(checkpoint))
 }

@@ -13,7 +13,7 @@
 //! - last, `index.txt`: the names of the files drawn, one per line. A folder without it was
 //!   not drawn to the end ([`figures_complete`]).
 //!
-//! [`compare`] groups several runs by their settings but the seed (a group that shares its
+//! [`compare()`] groups several runs by their settings but the seed (a group that shares its
 //! variant and encoder with an earlier one is labelled with the keys in which it differs
 //! from the first) and draws one figure per metric
 //! (`size`, `klc_x`, `klc_y`, `klc_mean`, `coverage`, `rmse`, and the moving averages

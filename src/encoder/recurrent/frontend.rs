@@ -104,7 +104,7 @@ fn token(v: f64, q: f64, levels: usize) -> usize {
 ///
 /// Parameters, flat in this order: `{cell}_kernel` [2·levels, G·H] (rows 0..levels for the
 /// x token, then the y token's), `{cell}_recurrent_kernel` [H, G·H], `{cell}_bias` [G·H],
-/// `output_kernel` [H, 2], `output_bias` [2].
+/// `output_kernel` `[H, 2]`, `output_bias` `[2]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Frontend {
     pub cell: Cell,

@@ -18,10 +18,10 @@ use super::{
 /// c_T; an LSTM(H) decoder from zero state whose input at every step is the latent vector;
 /// Dense(H→2) per step, giving the reconstruction in block layout.
 ///
-/// Parameters, flat in this order: `encoder_kernel` [2, 4H], `encoder_recurrent_kernel`
-/// [H, 4H], `encoder_bias` [4H], `latent_kernel` [H, latent], `latent_bias` [latent],
-/// `decoder_kernel` [latent, 4H], `decoder_recurrent_kernel` [H, 4H], `decoder_bias` [4H],
-/// `output_kernel` [H, 2], `output_bias` [2].
+/// Parameters, flat in this order: `encoder_kernel` `[2, 4H]`, `encoder_recurrent_kernel`
+/// `[H, 4H]`, `encoder_bias` `[4H]`, `latent_kernel` `[H, latent]`, `latent_bias` `[latent]`,
+/// `decoder_kernel` `[latent, 4H]`, `decoder_recurrent_kernel` `[H, 4H]`, `decoder_bias` `[4H]`,
+/// `output_kernel` `[H, 2]`, `output_bias` `[2]`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Seq2seq {
     /// H, of both LSTMs.

@@ -69,9 +69,9 @@ impl Kernel {
 
 /// The `f32` Dense layer in the layout of its [`Kernel`].
 pub(super) enum Scan {
-    /// The kernel [H][logits] (Keras's [in, out]) and the bias.
+    /// The kernel `[H][logits]` (Keras's `[in, out]`) and the bias.
     Gemm { kernel: Vec<f32>, bias: Vec<f32> },
-    /// Panels of [`avx512::NR`] logits, [panel][H][NR], and the bias in panels, −∞ in the
+    /// Panels of [`avx512::NR`] logits, `[panel][H][NR]`, and the bias in panels, −∞ in the
     /// last panel's padding.
     #[cfg(target_arch = "x86_64")]
     Avx512 {

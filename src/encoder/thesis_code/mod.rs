@@ -146,10 +146,10 @@ impl ThesisCode {
 
 /// The frozen weights. Read only, so shared by clones (and so is the prefix cache).
 struct Weights {
-    /// LSTM input kernel [1, 4H], recurrent kernel [H, 4H] and bias [4H], row-major, in
+    /// LSTM input kernel `[1, 4H]`, recurrent kernel `[H, 4H]` and bias `[4H]`, row-major, in
     /// that order, gates i, f, g, o of H columns each.
     lstm: Vec<f64>,
-    /// Dense kernel transposed, [logits][H]: one logit's weights are contiguous, for the
+    /// Dense kernel transposed, `[logits][H]`: one logit's weights are contiguous, for the
     /// `f64` re-check.
     kernel_t: Vec<f64>,
     bias: Vec<f64>,
@@ -217,7 +217,7 @@ impl Frozen {
     }
 
     /// A front end with the given weights: `lstm` as [`Frozen::lstm_parameters`], `kernel`
-    /// [H, logits] row-major, `bias` [logits].
+    /// `[H, logits]` row-major, `bias` `[logits]`.
     fn from_parts(
         spec: &ThesisCode,
         seed: u64,
