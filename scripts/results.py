@@ -286,7 +286,7 @@ def main():
         ],
         "ltc": lambda p: [
             f"{root}/{p}-ltc/runs/encoder=*_variant=pretrained_*",
-            f"{root}/ltc-special/runs/*_preset={p}_*",
+            f"{root}/ltc-special/runs/preset={p}_*",
             f"{root}/ltc-e200/runs/preset={p}_*",
         ],
     }
