@@ -45,7 +45,8 @@ whose `min_curiosity` is negative (runs where none is count as missing). *Latent
 `aurora analyse latent-fill --per-gene {LATENT_FILL_PER_GENE}`, the fraction of the grid's
 latent bounding box its codes cover. *Shuffle ratio*: `aurora analyse shuffle --samples
 {SHUFFLE_SAMPLES} --seed 0`, the median true-to-shuffled distance over the archive's median
-nearest-neighbour distance."""
+nearest-neighbour distance; *closest shuffled pair*: the smallest true-to-shuffled distance
+of a run's sample, over the same spacing."""
 
 
 def quantile(sorted_values, q):
@@ -158,9 +159,14 @@ def parse_fill(line):
 
 
 def parse_shuffle(line):
-    """`... descriptors D = R x the archive's median nearest-neighbour distance ...` → (D, R)."""
-    m = re.search(r"descriptors ([0-9.e+-]+) = ([0-9.e+-]+) x", line)
-    return (float(m.group(1)), float(m.group(2))) if m else (None, None)
+    """`… descriptors D = R x the archive's median nearest-neighbour distance N (… the
+    closest pair C apart)` → (R, C / N)."""
+    m = re.search(r"descriptors [0-9.e+-]+ = ([0-9.e+-]+) x .* distance ([0-9.e+-]+) ", line)
+    closest = re.search(r"the closest pair ([0-9.e+-]+) apart", line)
+    if not m:
+        return None, None
+    ratio, spacing = float(m.group(1)), float(m.group(2))
+    return ratio, (float(closest.group(1)) / spacing if closest and spacing > 0 else None)
 
 
 def group_key(name):
@@ -190,7 +196,7 @@ COLUMNS = [
     "group", "seeds", "final size", "final size, min–max", "size at g0 / g50 / g350",
     "growth, first 1000", "growth, last 1000", "KLC mean", "KLC x", "KLC y",
     "KLC mean, last 50", "coverage", "RMSE", "RMSE, last 50", "dead share", "first c < 0",
-    "latent fill", "shuffle ratio",
+    "latent fill", "shuffle ratio", "closest shuffled pair",
 ]
 
 
@@ -215,10 +221,12 @@ def table(groups, aurora, root, analyses):
         def of(values, digits):
             return fmt(summary(values), digits)
 
-        fill = ratio = "–"
+        fill = ratio = closest = "–"
         if analyses and learned(runs[0]):
             fill = of([parse_fill(analyse(aurora, root, r, "latent-fill")) for r in runs], 3)
-            ratio = of([parse_shuffle(analyse(aurora, root, r, "shuffle"))[1] for r in runs], 1)
+            shuffles = [parse_shuffle(analyse(aurora, root, r, "shuffle")) for r in runs]
+            ratio = of([r for r, _ in shuffles], 1)
+            closest = of([c for _, c in shuffles], 2)
         cells = [
             key,
             str(len(runs)),
@@ -238,6 +246,7 @@ def table(groups, aurora, root, analyses):
             of([r.first_negative_curiosity() for r in runs], 0),
             fill,
             ratio,
+            closest,
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return lines

@@ -210,10 +210,11 @@ fn shuffle_test_compares_with_the_archive_spacing() {
     assert!(test.median_distance > 0.0, "{test}");
     assert_eq!(test.ratio, test.median_distance / test.neighbour_distance);
     assert!(test.ratio.is_finite() && test.ratio > 0.0);
+    assert_eq!(test.closest_distance(), distances[0]);
     let line = test.to_string();
     assert!(
         line.starts_with("shuffle test: median distance between true and shuffled descriptors ")
-            && line.ends_with(" (20 controllers)"),
+            && line.contains(" (20 controllers; the closest pair "),
         "{line}"
     );
 

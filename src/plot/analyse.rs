@@ -310,15 +310,27 @@ pub struct ShuffleTest {
     pub figures: Vec<PathBuf>,
 }
 
+impl ShuffleTest {
+    /// The smallest of the pairs' distances (infinite without pairs): 0 when some
+    /// trajectory's shuffled copy has its descriptor (thesis Fig 4.15's overlapping point).
+    pub fn closest_distance(&self) -> f64 {
+        self.pairs
+            .iter()
+            .map(ShuffledPair::distance)
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
 impl fmt::Display for ShuffleTest {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "shuffle test: median distance between true and shuffled descriptors {} = {} x the archive's median nearest-neighbour distance {} ({} controllers)",
+            "shuffle test: median distance between true and shuffled descriptors {} = {} x the archive's median nearest-neighbour distance {} ({} controllers; the closest pair {} apart)",
             significant(self.median_distance),
             significant(self.ratio),
             significant(self.neighbour_distance),
-            self.pairs.len()
+            self.pairs.len(),
+            significant(self.closest_distance())
         )
     }
 }
@@ -801,8 +813,14 @@ mod tests {
             true_descriptor: [0.0, 0.0],
             shuffled_descriptor: [0.0123, 0.0],
         };
+        let near = ShuffledPair {
+            shuffled_descriptor: [0.0, 0.0004],
+            ..pair
+        };
+        let mut pairs = vec![pair; 19];
+        pairs.insert(7, near);
         let test = ShuffleTest {
-            pairs: vec![pair; 20],
+            pairs,
             median_distance: 0.0123,
             mean_distance: 0.0123,
             archive_size: 100,
@@ -813,7 +831,7 @@ mod tests {
         };
         assert_eq!(
             test.to_string(),
-            "shuffle test: median distance between true and shuffled descriptors 0.0123 = 1.52 x the archive's median nearest-neighbour distance 0.0081 (20 controllers)"
+            "shuffle test: median distance between true and shuffled descriptors 0.0123 = 1.52 x the archive's median nearest-neighbour distance 0.0081 (20 controllers; the closest pair 0.0004 apart)"
         );
     }
 
