@@ -91,6 +91,7 @@ class Run:
         with open(os.path.join(path, "metrics.csv"), newline="") as f:
             self.rows = list(csv.DictReader(f))
         self.last = self.rows[-1] if self.rows else None
+        self.by_generation = {int(r["generation"]): r for r in self.rows}
         with open(os.path.join(path, "config.toml")) as f:
             # `generations` is a top-level key of config.toml, before any table.
             self.generations = int(re.search(r"^generations = (\d+)$", f.read(), re.M).group(1))
@@ -105,10 +106,8 @@ class Run:
         return [number(r[name]) for r in self.rows]
 
     def at(self, name, generation):
-        for r in self.rows:
-            if int(r["generation"]) == generation:
-                return number(r[name])
-        return None
+        row = self.by_generation.get(generation)
+        return number(row[name]) if row else None
 
     def final(self, name):
         return number(self.last[name])

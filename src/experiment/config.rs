@@ -376,49 +376,42 @@ fn parse_value<T: serde::de::DeserializeOwned>(key: &str, v: toml::Value) -> Res
 /// serde's `flatten` loses the path of the search settings, so each given value is tried
 /// alone over the defaults until one fails.
 fn locate(defaults: &toml::Table, given: [&toml::Table; 2], error: &toml::de::Error) -> UsageError {
-    let mut leaves = Vec::new();
-    for table in given {
-        collect_leaves(table, "", &mut leaves);
-    }
-    for (path, value) in leaves {
-        let mut one = defaults.clone();
-        let mut single = toml::Table::new();
-        let mut at = &mut single;
-        let mut keys: Vec<&str> = path.split('.').collect();
-        let last = keys.pop().expect("a path has a key");
-        for key in keys {
-            at = at
-                .entry(key)
-                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
-                .as_table_mut()
-                .expect("the path's tables were just made");
+    for (path, value) in given.into_iter().flat_map(leaves) {
+        // The one value, in its tables from the innermost out.
+        let mut single = value.clone();
+        for key in path.iter().rev() {
+            single = toml::Value::Table(toml::Table::from_iter([(key.to_string(), single)]));
         }
-        at.insert(last.to_string(), value.clone());
-        merge(&mut one, single);
+        let mut one = defaults.clone();
+        if let toml::Value::Table(single) = single {
+            merge(&mut one, single);
+        }
         if let Err(e) = toml::Value::Table(one).try_into::<Config>() {
-            return UsageError(format!("{path}: {}", one_line(&e.to_string())));
+            return UsageError(format!("{}: {}", path.join("."), one_line(&e.to_string())));
         }
     }
     UsageError(format!("config: {}", one_line(&error.to_string())))
 }
 
-/// Every value of `table` that is not a table, with its dotted path.
-fn collect_leaves<'t>(
-    table: &'t toml::Table,
-    prefix: &str,
-    out: &mut Vec<(String, &'t toml::Value)>,
-) {
-    for (key, value) in table {
-        let path = if prefix.is_empty() {
-            key.clone()
-        } else {
-            format!("{prefix}.{key}")
-        };
-        match value {
-            toml::Value::Table(t) => collect_leaves(t, &path, out),
-            v => out.push((path, v)),
+/// Every value of `table` that is not a table, with its path of keys.
+pub(crate) fn leaves(table: &toml::Table) -> Vec<(Vec<&str>, &toml::Value)> {
+    fn walk<'t>(
+        table: &'t toml::Table,
+        prefix: &mut Vec<&'t str>,
+        out: &mut Vec<(Vec<&'t str>, &'t toml::Value)>,
+    ) {
+        for (key, value) in table {
+            prefix.push(key);
+            match value {
+                toml::Value::Table(t) => walk(t, prefix, out),
+                v => out.push((prefix.clone(), v)),
+            }
+            prefix.pop();
         }
     }
+    let mut out = Vec::new();
+    walk(table, &mut Vec::new(), &mut out);
+    out
 }
 
 /// Refuses a key of `given` that the configuration does not have; `known` is a whole

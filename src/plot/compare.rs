@@ -180,25 +180,16 @@ fn check(dirs: &[PathBuf], ids: &[RunIdentity], out: &Path, replace: bool) -> Re
 /// the configuration, so that a file an older build wrote (without a key added since)
 /// compares equal to one that spells the key's default.
 fn settings(dir: &Path) -> Result<BTreeMap<String, String>> {
-    fn flatten(table: &toml::Table, prefix: &str, out: &mut BTreeMap<String, String>) {
-        for (key, value) in table {
-            let key = format!("{prefix}{key}");
-            match value {
-                toml::Value::Table(t) => flatten(t, &format!("{key}."), out),
-                v => {
-                    out.insert(key, v.to_string());
-                }
-            }
-        }
-    }
     let path = dir.join("config.toml");
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("cannot read {}", path.display()))?;
     let config = crate::experiment::config::Config::parse(&text)
         .with_context(|| format!("{}", path.display()))?;
     let table = toml::Table::try_from(&config).context("a configuration serialises")?;
-    let mut out = BTreeMap::new();
-    flatten(&table, "", &mut out);
+    let mut out: BTreeMap<String, String> = crate::experiment::config::leaves(&table)
+        .into_iter()
+        .map(|(path, value)| (path.join("."), value.to_string()))
+        .collect();
     out.remove("seed");
     Ok(out)
 }
