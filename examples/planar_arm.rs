@@ -60,11 +60,9 @@ impl Task for PlanarArm {
             return None;
         }
         let last = path[STEPS - 1];
-        Some(Evaluation {
-            // Step after step: x0, y0, angle0, x1, …
-            sensory: path.iter().flatten().copied().collect(),
-            ground_truth: [last[0], last[1]],
-        })
+        // Step after step: x0, y0, angle0, x1, …
+        let sensory = path.iter().flatten().copied().collect();
+        Some(Evaluation::new(sensory, [last[0], last[1]]))
     }
 
     fn sensory_shape(&self) -> SensoryShape {

@@ -22,6 +22,7 @@ use aurora::files::{atomic_write, enum_name, one_line};
 use aurora::metrics::reference;
 use aurora::plot::CompareError;
 use aurora::search::curiosity::Weights;
+use aurora::search::Selector;
 use aurora::UsageError;
 
 #[derive(Parser)]
@@ -267,6 +268,15 @@ struct SettingsArgs {
     /// Curiosity wheel weights [default: the preset's].
     #[arg(long)]
     curiosity: Option<Weights>,
+    /// How parents are drawn: the curiosity wheel, uniformly, or a roulette on novelty,
+    /// on the encoder's reconstruction error (surprise), or on either by a coin each
+    /// generation [default: curiosity].
+    #[arg(long)]
+    selector: Option<Selector>,
+    /// Let the archive's rules compare the task's fitness (air-hockey: −energy); it is
+    /// recorded either way.
+    #[arg(long)]
+    use_fitness: bool,
     /// Encoder of the learned variants [default: ae for ballistic, mlp for air-hockey].
     #[arg(long)]
     encoder: Option<EncoderKind>,
@@ -418,6 +428,11 @@ impl SettingsArgs {
         );
         put("epsilon", self.epsilon.map(toml::Value::Float));
         put("curiosity", self.curiosity.map(|v| name(enum_name(&v))));
+        put("selector", self.selector.map(|v| name(enum_name(&v))));
+        put(
+            "use_fitness",
+            self.use_fitness.then_some(toml::Value::Boolean(true)),
+        );
         put("encoder", self.encoder.map(|v| name(enum_name(&v))));
         let mut training = toml::Table::new();
         for (key, v) in [("epochs", self.epochs), ("batch_size", self.batch_size)] {

@@ -5,7 +5,7 @@
 use std::sync::Arc;
 
 use aurora::experiment::config::Config;
-use aurora::experiment::output::archive_csv;
+use aurora::experiment::output::search_archive_csv;
 use aurora::search::{worker_pool, Search};
 use aurora::task::Task;
 
@@ -67,11 +67,7 @@ fn ask_and_tell_with_the_callers_own_task_reproduce_aurora_run() {
                 generations += 1;
             }
         }
-        let archive = archive_csv(
-            search.archive.members(),
-            own.genotype_len(),
-            search.archive.descriptor_dim(),
-        );
+        let archive = search_archive_csv(&search);
         assert!(archive == read(&dir, "archive.csv"), "case {flags:?}");
     }
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 mod common;
 use common::{command, read, run_ok, without_seconds};
 
-const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped,min_curiosity";
+const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped,min_curiosity,grid_coverage,entropy,uniformity";
 
 /// metrics.csv without its wall-clock `seconds` column, the one that varies between runs.
 fn metrics_without_seconds(dir: &Path) -> String {
@@ -45,7 +45,7 @@ fn a_run_writes_its_directory() {
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 40);
     for (g, row) in rows.iter().enumerate() {
-        assert_eq!(row.len(), 16);
+        assert_eq!(row.len(), 19);
         assert_eq!(row[0], g.to_string());
         let n = |i: usize| row[i].parse::<f64>().unwrap();
         // evaluated = added + replaced + rejected
@@ -53,6 +53,9 @@ fn a_run_writes_its_directory() {
         assert_eq!(n(2), 0.01); // handcoded: l fixed
         assert!((0.0..=1.0).contains(&n(7)));
         assert!((n(5) - (n(3) + n(4)) / 2.0).abs() < 1e-12);
+        // Grid coverage, entropy and uniformity are shares (uniformity ≥ 1 − √ln 2).
+        assert!((0.0..=1.0).contains(&n(16)) && (0.0..=1.0).contains(&n(17)));
+        assert!((1.0 - 2f64.ln().sqrt()..=1.0).contains(&n(18)));
     }
     let archive = read(&dir, "archive.csv");
     let mut lines = archive.lines();

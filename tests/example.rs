@@ -60,10 +60,7 @@ mod refusals {
             (0.0, 1.0)
         }
         fn evaluate(&self, genes: &[f64]) -> Option<Evaluation> {
-            Some(Evaluation {
-                sensory: vec![genes[0]; 4],
-                ground_truth: [0.0; 2],
-            })
+            Some(Evaluation::new(vec![genes[0]; 4], [0.0; 2]))
         }
         fn sensory_shape(&self) -> SensoryShape {
             SensoryShape {

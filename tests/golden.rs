@@ -1,5 +1,6 @@
-//! Golden runs: short runs of every variant and encoder whose `archive.csv` and `metrics.csv`
-//! (less the wall-clock `seconds` column) must stay byte-identical to the files in
+//! Golden runs: short runs of every variant and encoder whose `archive.csv` (less the
+//! `fitness` column that air-hockey's gained later) and `metrics.csv` (less the wall-clock
+//! `seconds` column and the columns appended later) must stay byte-identical to the files in
 //! `tests/golden/`, which the binary of commit 66c449f wrote, before the search became an
 //! ask/tell library core. A change that alters any result fails here.
 //!
@@ -181,6 +182,22 @@ fn metrics_without_seconds(dir: &Path) -> String {
         .collect()
 }
 
+/// `archive.csv` less a last `fitness` column (air-hockey's, which the golden files
+/// predate); the column must hold a value on every row.
+fn archive_without_fitness(dir: &Path) -> String {
+    let text = read(dir, "archive.csv");
+    if !text.lines().next().is_some_and(|h| h.ends_with(",fitness")) {
+        return text;
+    }
+    text.lines()
+        .map(|l| {
+            let (rest, fitness) = l.rsplit_once(',').unwrap();
+            assert!(!fitness.is_empty(), "a member without fitness: {l}");
+            format!("{rest}\n")
+        })
+        .collect()
+}
+
 #[test]
 fn every_variant_and_encoder_matches_its_golden_run() {
     let bless = std::env::var_os("AURORA_BLESS").is_some();
@@ -204,7 +221,7 @@ fn every_variant_and_encoder_matches_its_golden_run() {
         args.extend_from_slice(&flags);
         run_ok(&args);
         let got = [
-            ("archive.csv", read(&out, "archive.csv")),
+            ("archive.csv", archive_without_fitness(&out)),
             ("metrics.csv", metrics_without_seconds(&out)),
         ];
         let golden = golden_dir(case);

@@ -83,8 +83,9 @@ fn strings(names: &[&str]) -> Vec<String> {
     names.iter().map(|s| s.to_string()).collect()
 }
 
-/// The stems of the per-snapshot scatters of a run directory: one per `archives/g<G>.csv`.
-fn snapshot_stems(dir: &Path, latent: bool) -> Vec<String> {
+/// The stems of the per-snapshot scatters of a run directory, coloured as `by` says (`""`:
+/// by rank; `"-fitness"`): one per `archives/g<G>.csv`.
+fn snapshot_stems(dir: &Path, latent: bool, by: &str) -> Vec<String> {
     let Ok(entries) = std::fs::read_dir(dir.join("archives")) else {
         return Vec::new();
     };
@@ -92,9 +93,9 @@ fn snapshot_stems(dir: &Path, latent: bool) -> Vec<String> {
     for entry in entries {
         let name = entry.unwrap().file_name().into_string().unwrap();
         if let Some(g) = name.strip_prefix('g').and_then(|n| n.strip_suffix(".csv")) {
-            stems.push(format!("ground-truth-g{g}"));
+            stems.push(format!("ground-truth{by}-g{g}"));
             if latent {
-                stems.push(format!("latent-g{g}"));
+                stems.push(format!("latent{by}-g{g}"));
             }
         }
     }
@@ -108,15 +109,66 @@ fn a_real_run_gets_every_figure() {
         let dir = tmp.path().join(variant);
         aurora_run(&dir, variant);
         let written = draw_run(&dir).unwrap();
-        let mut stems = strings(&["reference", "ground-truth-final", "size", "klc", "coverage"]);
+        let mut stems = strings(&[
+            "reference",
+            "ground-truth-final",
+            "size",
+            "klc",
+            "coverage",
+            "diversity",
+        ]);
         if latent {
             stems.push("latent-final".into());
         }
-        stems.extend(snapshot_stems(&dir, latent));
+        stems.extend(snapshot_stems(&dir, latent, ""));
         check_figures(&dir, &written, &stems);
         // Drawing again replaces the figures.
         let again = draw_run(&dir).unwrap();
         check_figures(&dir, &again, &stems);
+    }
+}
+
+#[test]
+fn a_run_with_fitness_gets_its_fitness_figures() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (variant, latent) in [("genotype", true), ("handcoded", false)] {
+        let dir = tmp.path().join(variant);
+        let d = dir.to_str().unwrap();
+        run_ok(&[
+            "run",
+            "--task",
+            "air-hockey",
+            "--variant",
+            variant,
+            "--generations",
+            "4",
+            "--offspring",
+            "64",
+            "--set",
+            "reference_grid=400",
+            "--quiet",
+            "--out",
+            d,
+        ]);
+        let written = draw_run(&dir).unwrap();
+        let mut stems = strings(&[
+            "reference",
+            "ground-truth-final",
+            "ground-truth-fitness-final",
+            "size",
+            "klc",
+            "coverage",
+            "diversity",
+            "fitness",
+            "qd-score",
+            "grid-qd-score",
+        ]);
+        if latent {
+            stems.extend(strings(&["latent-final", "latent-fitness-final"]));
+        }
+        stems.extend(snapshot_stems(&dir, latent, ""));
+        stems.extend(snapshot_stems(&dir, latent, "-fitness"));
+        check_figures(&dir, &written, &stems);
     }
 }
 
@@ -316,7 +368,13 @@ fn runs_of_other_settings_are_never_pooled() {
         "{}",
         rows[1]
     );
-    assert!(rows[2].ends_with(",training.epochs = 100"), "{}", rows[2]);
+    // The quality-diversity columns after it are empty: these runs recorded none.
+    let empty = ",".repeat(24);
+    assert!(
+        rows[2].ends_with(&format!(",training.epochs = 100{empty}")),
+        "{}",
+        rows[2]
+    );
     assert!(table.contains("training.epochs = 100"), "{table}");
 }
 
@@ -354,7 +412,7 @@ fn summary_medians_and_quartiles_match_hand_computed_values() {
     let summary = parse_summary(&std::fs::read_to_string(out.join("summary.csv")).unwrap());
     assert_eq!(
         summary[0].join(","),
-        "variant,encoder,seeds,final_size_median,final_size_q1,final_size_q3,klc_mean_median,klc_mean_q1,klc_mean_q3,coverage_median,coverage_q1,coverage_q3,rmse_median,rmse_q1,rmse_q3,wall_seconds_median,settings"
+        "variant,encoder,seeds,final_size_median,final_size_q1,final_size_q3,klc_mean_median,klc_mean_q1,klc_mean_q3,coverage_median,coverage_q1,coverage_q3,rmse_median,rmse_q1,rmse_q3,wall_seconds_median,settings,grid_coverage_median,grid_coverage_q1,grid_coverage_q3,entropy_median,entropy_q1,entropy_q3,uniformity_median,uniformity_q1,uniformity_q3,max_fitness_median,max_fitness_q1,max_fitness_q3,mean_fitness_median,mean_fitness_q1,mean_fitness_q3,qd_score_median,qd_score_q1,qd_score_q3,grid_mean_fitness_median,grid_mean_fitness_q1,grid_mean_fitness_q3,grid_qd_score_median,grid_qd_score_q1,grid_qd_score_q3"
     );
     assert_eq!(
         summary.len(),

@@ -250,7 +250,10 @@ class Search:
     ``step()``; otherwise describe your own task with ``genotype_len``, ``gene_bounds``
     (every gene's interval) and ``sensory_shape=(steps, channels)``, and evaluate what
     ``ask()`` gives yourself. ``reference`` (an (m, 2) array of ground truths) turns on the
-    KLC and coverage metrics, binned over ``ground_truth_bounds``. Other settings are the
+    KLC and coverage metrics, binned over ``ground_truth_bounds``. A task with a fitness
+    (higher is better) declares ``fitness_bounds=(f_min, f_max)`` and tells each
+    evaluation's fitness; it is recorded (QD-score, grid mean fitness, ...) and, with
+    ``use_fitness=True``, read by the archive's rules. Other settings are the
     ``config.toml`` keys, as for :func:`run`.
     """
 
@@ -262,6 +265,7 @@ class Search:
         gene_bounds: Optional[tuple] = None,
         sensory_shape: Optional[tuple] = None,
         ground_truth_bounds: tuple = ((-1.0, 1.0), (-1.0, 1.0)),
+        fitness_bounds: Optional[tuple] = None,
         variant: str = "incremental",
         encoder: Optional[str] = "lstm",
         preset: str = "thesis",
@@ -283,9 +287,17 @@ class Search:
                     "(or name a built-in task: task='ballistic' or 'air-hockey')")
             steps, channels = sensory_shape
             (g0, g1), (h0, h1) = ground_truth_bounds
+            fit = None
+            if fitness_bounds is not None:
+                fit = (float(fitness_bounds[0]), float(fitness_bounds[1]))
             declared = (int(genotype_len), (float(gene_bounds[0]), float(gene_bounds[1])),
-                        int(steps), int(channels), ((float(g0), float(g1)), (float(h0), float(h1))))
+                        int(steps), int(channels), ((float(g0), float(g1)), (float(h0), float(h1))),
+                        fit)
         else:
+            if fitness_bounds is not None:
+                raise ValueError(
+                    f"fitness_bounds is for a task of your own; the built-in task {task!r} "
+                    "declares its own")
             table["task"] = task
         ref = None
         if reference is not None:
@@ -311,11 +323,15 @@ class Search:
         raw, n, g = self._core.ask()
         return _array(raw, (n, g))
 
-    def tell(self, sensory: Any, *, ground_truth: Any = None, alive: Any = None) -> Optional[dict]:
+    def tell(self, sensory: Any, *, ground_truth: Any = None, alive: Any = None,
+             fitness: Any = None) -> Optional[dict]:
         """The evaluations of the last ``ask()``: ``sensory`` of shape (n, steps, channels),
         ``ground_truth`` (n, 2) or None, ``alive`` a boolean mask of length n (dead rows are
-        not read). Returns the generation's metrics row, or None for the batches before
-        the first generation (the pretraining dataset, the initial population)."""
+        not read), ``fitness`` a float64 array of shape (n,) (higher is better; required
+        when the task declares ``fitness_bounds``, refused otherwise; each live value must be
+        finite and inside the bounds). Returns the generation's metrics row, or None for the
+        batches before the first generation (the pretraining dataset, the initial
+        population)."""
         n = self._core.asked
         if n is None:
             raise ValueError("tell was called without an ask; ask for the genotypes to evaluate first")
@@ -325,7 +341,8 @@ class Search:
         if alive is not None:
             mask = [bool(v) for v in np.asarray(alive, dtype=bool).reshape(-1)]
         gt = None if ground_truth is None else _floats(ground_truth, (n, 2), "ground_truth")
-        return self._core.tell(raw, n, gt, mask)
+        fit = None if fitness is None else _floats(fitness, (n,), "fitness")
+        return self._core.tell(raw, n, gt, mask, fit)
 
     def step(self) -> Optional[dict]:
         """One ask, evaluation with the built-in task's simulator (in parallel), and tell."""
@@ -346,9 +363,9 @@ class Search:
         return len(self._core)
 
     def data(self, return_type: str = "dict"):
-        """Every member's genes, ground truth, descriptor and curiosity, as a dict of arrays
-        (``return_type="dict"``) or a pandas DataFrame (``"pandas"``, columns as in
-        ``archive.csv``)."""
+        """Every member's genes, ground truth, descriptor, curiosity and (a task with a
+        fitness) fitness, as a dict of arrays (``return_type="dict"``) or a pandas DataFrame
+        (``"pandas"``, columns as in ``archive.csv``)."""
         d = self._core.data()
         n, g, k = d["n"], d["genotype_len"], d["descriptor_dim"]
         out = {
@@ -357,6 +374,8 @@ class Search:
             "descriptor": _array(d["descriptor"], (n, k)),
             "curiosity": _array(d["curiosity"], (n,)),
         }
+        if "fitness" in d:
+            out["fitness"] = _array(d["fitness"], (n,))
         if return_type == "dict":
             return out
         if return_type == "pandas":
@@ -366,6 +385,8 @@ class Search:
             columns.update({f"gt{i}": out["ground_truth"][:, i] for i in range(2)})
             columns.update({f"bd{i}": out["descriptor"][:, i] for i in range(k)})
             columns["curiosity"] = out["curiosity"]
+            if "fitness" in out:
+                columns["fitness"] = out["fitness"]
             return pd.DataFrame(columns)
         raise ValueError(f"return_type must be 'dict' or 'pandas', not {return_type!r}")
 

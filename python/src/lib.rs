@@ -26,7 +26,7 @@ use aurora::experiment::config::Config;
 use aurora::experiment::{Interrupted, RunError, RunOptions, STOP};
 use aurora::files::one_line;
 use aurora::search::{self, GenerationStats, Search as CoreSearch};
-use aurora::task::{Evaluation, GroundTruth, Layout, SensoryShape, Task};
+use aurora::task::{Evaluation, FitnessBounds, GroundTruth, Layout, SensoryShape, Task};
 use aurora::UsageError;
 
 /// The Python exception for a library error.
@@ -89,15 +89,24 @@ fn bytes<'py>(py: Python<'py>, values: impl IntoIterator<Item = f64>) -> Bound<'
 /// A configuration from settings given as JSON (the Python keywords, dotted keys nested),
 /// resolved and checked as `aurora run` resolves a config file.
 fn resolve(settings_json: &str) -> anyhow::Result<(Config, toml::Table)> {
+    let (table, own) = settings_table(settings_json)?;
+    Ok((Config::resolve_tables(table, toml::Table::new())?, own))
+}
+
+/// [`resolve`] for a search of the caller's own task, whose settings the search itself
+/// checks against that task.
+fn resolve_for_own_task(settings_json: &str) -> anyhow::Result<(Config, toml::Table)> {
+    let (table, own) = settings_table(settings_json)?;
+    Ok((Config::resolve_settings(table, toml::Table::new())?, own))
+}
+
+/// The settings JSON as a TOML table (twice: one to resolve, one to keep).
+fn settings_table(settings_json: &str) -> anyhow::Result<(toml::Table, toml::Table)> {
     let json: serde_json::Value = serde_json::from_str(settings_json)?;
-    let table = match to_toml(json) {
-        Some(toml::Value::Table(t)) => t,
-        _ => return Err(UsageError("settings must be a table of keys".into()).into()),
-    };
-    Ok((
-        Config::resolve_tables(table.clone(), toml::Table::new())?,
-        table,
-    ))
+    match to_toml(json) {
+        Some(toml::Value::Table(t)) => Ok((t.clone(), t)),
+        _ => Err(UsageError("settings must be a table of keys".into()).into()),
+    }
 }
 
 /// JSON to TOML; `null`s are dropped (a keyword left at `None`).
@@ -185,13 +194,14 @@ fn run_dir(
 }
 
 /// A task the caller evaluates: its genotype, sensory shape (steps × channels, step after
-/// step) and ground-truth box; `evaluate` has no simulator behind it and says every
-/// controller is dead, so only ask/tell drives it.
+/// step), ground-truth box and fitness bounds (if it has a fitness); `evaluate` has no
+/// simulator behind it and says every controller is dead, so only ask/tell drives it.
 struct Declared {
     genotype_len: usize,
     gene_bounds: (f64, f64),
     shape: SensoryShape,
     ground_truth: [(f64, f64); 2],
+    fitness_bounds: Option<FitnessBounds>,
 }
 
 impl Task for Declared {
@@ -219,6 +229,10 @@ impl Task for Declared {
         })
     }
 
+    fn fitness_bounds(&self) -> Option<FitnessBounds> {
+        self.fitness_bounds
+    }
+
     fn key(&self) -> String {
         "declared".into()
     }
@@ -233,9 +247,16 @@ struct Saved {
     reference: Option<Vec<[f64; 2]>>,
 }
 
-/// A declared task as Python passes it: genotype length, gene bounds, steps, channels and
-/// the ground truth's box.
-type DeclaredArgs = (usize, (f64, f64), usize, usize, [(f64, f64); 2]);
+/// A declared task as Python passes it: genotype length, gene bounds, steps, channels, the
+/// ground truth's box and the fitness bounds (`None`: no fitness).
+type DeclaredArgs = (
+    usize,
+    (f64, f64),
+    usize,
+    usize,
+    [(f64, f64); 2],
+    Option<(f64, f64)>,
+);
 
 #[derive(Clone, serde::Serialize, serde::Deserialize)]
 struct DeclaredSpec {
@@ -244,6 +265,8 @@ struct DeclaredSpec {
     steps: usize,
     channels: usize,
     ground_truth: [(f64, f64); 2],
+    #[serde(default)]
+    fitness_bounds: Option<FitnessBounds>,
 }
 
 /// `n` rows of step-major values (Python's (n, steps, channels) arrays), each reordered
@@ -308,7 +331,10 @@ impl Search {
         threads: usize,
         state: Option<aurora::search::SearchState<'_>>,
     ) -> anyhow::Result<Self> {
-        let (config, given) = resolve(settings_json)?;
+        let (config, given) = match &declared {
+            Some(_) => resolve_for_own_task(settings_json)?,
+            None => resolve(settings_json)?,
+        };
         let mut settings = config.search.clone();
         let task: Arc<dyn Task> = match &declared {
             None => config.task(),
@@ -322,6 +348,7 @@ impl Search {
                         layout: Layout::Interleaved,
                     },
                     ground_truth: d.ground_truth,
+                    fitness_bounds: d.fitness_bounds,
                 };
                 // The built-in task's budget does not apply to the caller's: the trait's
                 // default one does.
@@ -371,6 +398,21 @@ impl Search {
         d.set_item("rmse", s.rmse)?;
         d.set_item("dropped", s.dropped)?;
         d.set_item("min_curiosity", s.min_curiosity)?;
+        if let Some(v) = &s.diversity {
+            d.set_item("grid_coverage", v.grid_coverage)?;
+            d.set_item("entropy", v.entropy)?;
+            d.set_item("uniformity", v.uniformity)?;
+        }
+        if let Some(q) = &s.quality {
+            d.set_item("max_fitness", q.max_fitness)?;
+            d.set_item("mean_fitness", q.mean_fitness)?;
+            d.set_item("qd_score", q.qd_score)?;
+            if let Some(g) = &q.grid {
+                d.set_item("grid_mean_fitness", g.mean_fitness)?;
+                d.set_item("grid_qd_score", g.qd_score)?;
+                d.set_item("grid_qd_score_norm", g.qd_score_norm)?;
+            }
+        }
         Ok(d)
     }
 
@@ -396,7 +438,7 @@ impl Search {
         threads: usize,
     ) -> PyResult<Self> {
         guarded(|| {
-            if let Some((g, bounds, steps, channels, gt)) = &declared {
+            if let Some((g, bounds, steps, channels, gt, _)) = &declared {
                 let interval = |(lo, hi): (f64, f64)| lo.is_finite() && hi.is_finite() && lo < hi;
                 if *g < 1 || *steps < 1 || *channels < 1 {
                     return Err(value_error(format!(
@@ -409,13 +451,20 @@ impl Search {
                     )));
                 }
             }
-            let declared = declared.map(|(g, b, steps, channels, gt)| DeclaredSpec {
-                genotype_len: g,
-                gene_bounds: b,
-                steps,
-                channels,
-                ground_truth: gt,
-            });
+            let declared = match declared {
+                Some((g, b, steps, channels, gt, fitness)) => Some(DeclaredSpec {
+                    genotype_len: g,
+                    gene_bounds: b,
+                    steps,
+                    channels,
+                    ground_truth: gt,
+                    fitness_bounds: match fitness {
+                        Some((lo, hi)) => Some(FitnessBounds::new(lo, hi).map_err(value_error)?),
+                        None => None,
+                    },
+                }),
+                None => None,
+            };
             let reference = match reference {
                 Some(r) => Some(floats(r)?.chunks_exact(2).map(|p| [p[0], p[1]]).collect()),
                 None => None,
@@ -435,7 +484,7 @@ impl Search {
         })
     }
 
-    #[pyo3(signature = (sensory, n, ground_truth=None, alive=None))]
+    #[pyo3(signature = (sensory, n, ground_truth=None, alive=None, fitness=None))]
     fn tell<'py>(
         &mut self,
         py: Python<'py>,
@@ -443,6 +492,7 @@ impl Search {
         n: usize,
         ground_truth: Option<&[u8]>,
         alive: Option<Vec<bool>>,
+        fitness: Option<&[u8]>,
     ) -> PyResult<Option<Bound<'py, PyDict>>> {
         guarded(|| {
             let Some(expected) = self.asked else {
@@ -484,14 +534,29 @@ impl Search {
                     alive.len()
                 )));
             }
+            let fitness: Vec<Option<f64>> = match fitness {
+                Some(f) => {
+                    let f = floats(f)?;
+                    if f.len() != n {
+                        return Err(value_error(format!(
+                            "fitness must have shape ({n},); got {} values",
+                            f.len()
+                        )));
+                    }
+                    f.into_iter().map(Some).collect()
+                }
+                None => vec![None; n],
+            };
             let evaluations = rows
                 .into_iter()
                 .zip(truths)
                 .zip(alive)
-                .map(|((sensory, ground_truth), live)| {
+                .zip(fitness)
+                .map(|(((sensory, ground_truth), live), fitness)| {
                     live.then_some(Evaluation {
                         sensory,
                         ground_truth,
+                        fitness,
                     })
                 })
                 .collect();
@@ -573,16 +638,18 @@ impl Search {
             ),
         )?;
         d.set_item("curiosity", bytes(py, members.iter().map(|m| m.curiosity)))?;
+        if self.inner.task().fitness_bounds().is_some() {
+            let fitness = members
+                .iter()
+                .map(|m| m.evaluation.fitness.unwrap_or(f64::NAN));
+            d.set_item("fitness", bytes(py, fitness))?;
+        }
         Ok(d)
     }
 
     /// The archive as `aurora run` writes `archive.csv`.
     fn archive_csv(&self) -> String {
-        aurora::experiment::output::archive_csv(
-            self.inner.archive.members(),
-            self.inner.task().genotype_len(),
-            self.inner.archive.descriptor_dim(),
-        )
+        aurora::experiment::output::search_archive_csv(&self.inner)
     }
 
     /// Latent codes of step-major sensory rows with the current encoder.

@@ -115,6 +115,7 @@ impl Describer for Learned {
         });
         for (ind, e) in batch.iter_mut().zip(encodings.iter()) {
             ind.descriptor = e.latent.clone();
+            ind.reconstruction_error = Some(e.rmse);
         }
         (!encodings.is_empty())
             .then(|| encodings.iter().map(|e| e.rmse).sum::<f64>() / encodings.len() as f64)

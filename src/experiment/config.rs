@@ -124,6 +124,18 @@ impl Config {
 
     /// [`Config::resolve`] from tables already read.
     pub fn resolve_tables(file_table: toml::Table, flags: toml::Table) -> Result<Self, UsageError> {
+        let config = Self::resolve_settings(file_table, flags)?;
+        config.check_task()?;
+        Ok(config)
+    }
+
+    /// [`Config::resolve_tables`] for settings that will search another task than the
+    /// configuration's (a caller's own, from Python): every check but those of the task the
+    /// settings serve, which [`crate::search::Search::new`] makes.
+    pub fn resolve_settings(
+        file_table: toml::Table,
+        flags: toml::Table,
+    ) -> Result<Self, UsageError> {
         let pick = |key: &str| flags.get(key).or_else(|| file_table.get(key)).cloned();
         let preset: Preset = match pick("preset") {
             Some(v) => parse_value("preset", v)?,
@@ -291,6 +303,14 @@ impl Config {
             ));
         }
         Ok(())
+    }
+
+    /// Checks the search settings against the configured task (fitness used where it has
+    /// one, and the like: [`Settings::check`]).
+    pub fn check_task(&self) -> Result<(), UsageError> {
+        self.search
+            .check(self.task().as_ref())
+            .map_err(|e| UsageError(e.to_string()))
     }
 
     /// The configured task.

@@ -25,7 +25,7 @@ use crate::UsageError;
 use checkpoint::Checkpoint;
 use config::Config;
 use lock::{RunLock, LOCK_FILE};
-use output::{archive_csv, metrics_csv, training_csv, GenerationRecord};
+use output::{metrics_csv, search_archive_csv, training_csv, GenerationRecord};
 
 /// How a run is carried out (none of it changes the results).
 #[derive(Clone, Debug)]
@@ -263,6 +263,8 @@ fn record(stats: &GenerationStats, seconds: f64) -> GenerationRecord {
         rmse: stats.rmse,
         dropped: stats.dropped,
         min_curiosity: stats.min_curiosity,
+        diversity: stats.diversity,
+        quality: stats.quality,
     }
 }
 
@@ -506,6 +508,7 @@ fn drive(
         mut log,
     } = progress;
     let config_toml = config.to_toml();
+    let fitness = search.task().fitness_bounds().is_some();
     let mut writer = checkpoint::Writer::default();
     let mut save = |search: &Search, records: &[GenerationRecord], log: &[String]| -> Result<()> {
         if options.checkpoint_every == 0 {
@@ -562,12 +565,15 @@ fn drive(
                 record_training(dir, event, &mut log, &bar)?;
             }
             if stats.generation == 0 || !trainings.is_empty() {
-                write_snapshot(dir, config, &search, stats.generation)?;
+                write_snapshot(dir, &search, stats.generation)?;
             }
             let done = search.generation;
             let stop = STOP.load(Ordering::SeqCst);
             if stop || done.is_multiple_of(METRICS_FLUSH_EVERY) {
-                atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
+                atomic_write(
+                    &dir.join("metrics.csv"),
+                    metrics_csv(&records, fitness).as_bytes(),
+                )?;
             }
             let periodic =
                 options.checkpoint_every > 0 && done.is_multiple_of(options.checkpoint_every);
@@ -600,10 +606,13 @@ fn drive(
             })
         }
     })?;
-    atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
+    atomic_write(
+        &dir.join("metrics.csv"),
+        metrics_csv(&records, fitness).as_bytes(),
+    )?;
     atomic_write(
         &dir.join("archive.csv"),
-        archive_text(config, &search).as_bytes(),
+        search_archive_csv(&search).as_bytes(),
     )?;
     if !options.keep_checkpoints {
         checkpoint::remove_all(dir)?;
@@ -663,21 +672,12 @@ fn record_training(
     atomic_write(&dir.join("log.txt"), text.as_bytes())
 }
 
-/// The archive as it stands, as `archive.csv`.
-fn archive_text(config: &Config, search: &Search) -> String {
-    archive_csv(
-        search.archive.members(),
-        config.task().genotype_len(),
-        search.archive.descriptor_dim(),
-    )
-}
-
 /// Saves the archive as it stands into `archives/g<generation>.csv` (for the figures).
-fn write_snapshot(dir: &Path, config: &Config, search: &Search, generation: u64) -> Result<()> {
+fn write_snapshot(dir: &Path, search: &Search, generation: u64) -> Result<()> {
     let folder = dir.join("archives");
     std::fs::create_dir_all(&folder)
         .with_context(|| format!("cannot create {}", folder.display()))?;
-    let csv = archive_text(config, search);
+    let csv = search_archive_csv(search);
     atomic_write(&folder.join(format!("g{generation}.csv")), csv.as_bytes())
 }
 

@@ -3,9 +3,14 @@
 
 use crate::archive::Individual;
 use crate::files::format_f64;
+use crate::metrics::quality::{Diversity, Quality};
 
-/// Header of `metrics.csv`.
-pub const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped,min_curiosity";
+/// Header of `metrics.csv`, less the fitness columns.
+pub const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped,min_curiosity,grid_coverage,entropy,uniformity";
+
+/// The last columns of `metrics.csv` for a task with a fitness (spec section 16).
+pub const FITNESS_COLUMNS: &str =
+    "max_fitness,mean_fitness,qd_score,grid_mean_fitness,grid_qd_score,grid_qd_score_norm";
 
 /// One row of `metrics.csv`.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -33,13 +38,20 @@ pub struct GenerationRecord {
     /// The lowest curiosity in the archive after the generation (the `thesis` wheel stalls
     /// until it is first negative, spec section 15).
     pub min_curiosity: f64,
+    /// Grid coverage, entropy and uniformity of the ground truths (spec section 16).
+    pub diversity: Option<Diversity>,
+    /// The fitness metrics (a task with a fitness).
+    pub quality: Option<Quality>,
 }
 
 impl GenerationRecord {
-    pub fn csv_row(&self) -> String {
+    /// The row, with the fitness columns when `fitness` (empty where a value is missing).
+    pub fn csv_row(&self, fitness: bool) -> String {
         let f = format_f64;
-        format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+        let opt = |v: Option<f64>| v.map(f).unwrap_or_default();
+        let d = self.diversity.as_ref();
+        let mut row = format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.generation,
             self.size,
             f(self.threshold),
@@ -56,7 +68,28 @@ impl GenerationRecord {
             self.rmse.map(f).unwrap_or_default(),
             self.dropped.map(|d| d.to_string()).unwrap_or_default(),
             f(self.min_curiosity),
-        )
+            opt(d.map(|d| d.grid_coverage)),
+            opt(d.map(|d| d.entropy)),
+            opt(d.map(|d| d.uniformity)),
+        );
+        if fitness {
+            let q = self.quality.as_ref();
+            let g = q.and_then(|q| q.grid.as_ref());
+            let values = [
+                q.map(|q| q.max_fitness),
+                q.map(|q| q.mean_fitness),
+                q.map(|q| q.qd_score),
+                g.map(|g| g.mean_fitness),
+                g.map(|g| g.qd_score),
+                g.map(|g| g.qd_score_norm),
+            ];
+            for v in values {
+                row.push(',');
+                row.push_str(&opt(v));
+            }
+        }
+        row.push('\n');
+        row
     }
 }
 
@@ -83,24 +116,47 @@ pub fn training_csv(report: &crate::encoder::train::TrainingReport) -> String {
     out
 }
 
-/// `metrics.csv` for the rows so far.
-pub fn metrics_csv(records: &[GenerationRecord]) -> String {
-    let mut out = String::with_capacity(128 * (records.len() + 1));
+/// `metrics.csv` for the rows so far, with the fitness columns when the task has a fitness.
+pub fn metrics_csv(records: &[GenerationRecord], fitness: bool) -> String {
+    let mut out = String::with_capacity(160 * (records.len() + 1));
     out.push_str(METRICS_HEADER);
+    if fitness {
+        out.push(',');
+        out.push_str(FITNESS_COLUMNS);
+    }
     out.push('\n');
     for r in records {
-        out.push_str(&r.csv_row());
+        out.push_str(&r.csv_row(fitness));
     }
     out
 }
 
-/// `archive.csv`: `g0..g{n-1},gt0,gt1,bd0..bd{d-1},curiosity`, one row per member in slot
-/// order.
-pub fn archive_csv(members: &[Individual], genes: usize, descriptor_dim: usize) -> String {
+/// A search's archive as it stands, as `archive.csv`.
+pub fn search_archive_csv(search: &crate::search::Search) -> String {
+    let task = search.task();
+    archive_csv(
+        search.archive.members(),
+        task.genotype_len(),
+        search.archive.descriptor_dim(),
+        task.fitness_bounds().is_some(),
+    )
+}
+
+/// `archive.csv`: `g0..g{n-1},gt0,gt1,bd0..bd{d-1},curiosity`, and `fitness` last when the
+/// task has one, one row per member in slot order.
+pub fn archive_csv(
+    members: &[Individual],
+    genes: usize,
+    descriptor_dim: usize,
+    fitness: bool,
+) -> String {
     let mut cols: Vec<String> = (0..genes).map(|i| format!("g{i}")).collect();
     cols.extend(["gt0".to_string(), "gt1".to_string()]);
     cols.extend((0..descriptor_dim).map(|i| format!("bd{i}")));
     cols.push("curiosity".into());
+    if fitness {
+        cols.push("fitness".into());
+    }
     let mut out = cols.join(",");
     out.push('\n');
     for m in members {
@@ -110,7 +166,10 @@ pub fn archive_csv(members: &[Individual], genes: usize, descriptor_dim: usize) 
             .chain(&m.evaluation.ground_truth)
             .chain(&m.descriptor)
             .chain(std::iter::once(&m.curiosity));
-        let row: Vec<String> = values.map(|&v| format_f64(v)).collect();
+        let mut row: Vec<String> = values.map(|&v| format_f64(v)).collect();
+        if fitness {
+            row.push(m.evaluation.fitness.map(format_f64).unwrap_or_default());
+        }
         out.push_str(&row.join(","));
         out.push('\n');
     }

@@ -1,6 +1,8 @@
 //! Metrics recorded every generation (spec section 12): KLC in its thesis and joint forms and
-//! coverage, all on ground-truth histograms, plus the reference distribution they compare to.
+//! coverage, all on ground-truth histograms, plus the reference distribution they compare to;
+//! and the quality-diversity metrics of spec section 16 on a ground-truth grid ([`quality`]).
 
+pub mod quality;
 pub mod reference;
 
 /// Bins per ground-truth dimension, on [-1, 1].
@@ -35,11 +37,8 @@ impl Default for GroundTruthHistogram {
 
 /// The bin of a value on `[lo, hi]`, if it lies there. With the bounds (-1, 1) this is
 /// `(v + 1)/2·30` to the bit.
-fn bin(v: f64, (lo, hi): (f64, f64)) -> Option<usize> {
-    if !(lo..=hi).contains(&v) {
-        return None;
-    }
-    Some((((v - lo) / (hi - lo) * BINS as f64) as usize).min(BINS - 1))
+fn bin(v: f64, bounds: (f64, f64)) -> Option<usize> {
+    quality::cell(v, bounds, BINS)
 }
 
 /// The metrics of one archive against the reference.

@@ -39,18 +39,17 @@ pub fn build(task: &dyn Task, spec: &ReferenceSpec) -> Vec<[f64; 2]> {
         rule: Rule::Thesis,
         epsilon: spec.epsilon,
         novelty_neighbours: 2,
+        use_fitness: false,
     };
     let mut archive = Archive::new(2, params, spec.threshold);
     for (id, gt) in grounds.into_iter().enumerate() {
         archive.insert(Individual {
             id: id as u64,
             genes: Vec::new(),
-            evaluation: crate::task::Evaluation {
-                sensory: Vec::new(),
-                ground_truth: gt,
-            },
+            evaluation: crate::task::Evaluation::new(Vec::new(), gt),
             descriptor: gt.to_vec(),
             curiosity: 0.0,
+            reconstruction_error: None,
         });
     }
     archive

@@ -12,8 +12,19 @@ use super::run_dir::{Metric, Metrics, RunIdentity};
 use super::stats::{trailing_mean, Quartiles, MOVING_AVERAGE_GENERATIONS};
 use crate::files::{atomic_write, format_f64};
 
-/// Header of `summary.csv`.
+/// Header of `summary.csv`, less the quality-diversity columns appended after `settings`
+/// (`<metric>_median,<metric>_q1,<metric>_q3` for each of [`Metric::QUALITY_DIVERSITY`]).
 pub(crate) const SUMMARY_HEADER: &str = "variant,encoder,seeds,final_size_median,final_size_q1,final_size_q3,klc_mean_median,klc_mean_q1,klc_mean_q3,coverage_median,coverage_q1,coverage_q3,rmse_median,rmse_q1,rmse_q3,wall_seconds_median,settings";
+
+/// The whole header of `summary.csv`.
+fn summary_header() -> String {
+    let mut header = SUMMARY_HEADER.to_string();
+    for m in Metric::QUALITY_DIVERSITY {
+        let c = m.column();
+        header.push_str(&format!(",{c}_median,{c}_q1,{c}_q3"));
+    }
+    header
+}
 
 /// The runs of one setting: the same `config.toml` but for the seed.
 struct Group {
@@ -255,7 +266,7 @@ pub(crate) fn compare(dirs: &[PathBuf], out: &Path, replace: bool) -> Result<Str
         comparison_figure(&groups, metric, average, &what, out)?;
     }
     let rows: Vec<SummaryRow> = groups.iter().map(SummaryRow::of).collect();
-    let mut csv = String::from(SUMMARY_HEADER);
+    let mut csv = summary_header();
     csv.push('\n');
     for row in &rows {
         csv.push_str(&row.csv());
@@ -309,6 +320,8 @@ struct SummaryRow {
     coverage: Option<Quartiles>,
     rmse: Option<Quartiles>,
     wall_seconds: Option<Quartiles>,
+    /// Each of [`Metric::QUALITY_DIVERSITY`], in order.
+    quality_diversity: Vec<Option<Quartiles>>,
 }
 
 impl SummaryRow {
@@ -323,7 +336,19 @@ impl SummaryRow {
             coverage: group.final_values(Metric::Coverage),
             rmse: group.final_values(Metric::Rmse),
             wall_seconds: group.wall_seconds(),
+            quality_diversity: Metric::QUALITY_DIVERSITY
+                .iter()
+                .map(|&m| group.final_values(m))
+                .collect(),
         }
+    }
+
+    /// The final values of a quality-diversity metric.
+    fn of_metric(&self, metric: Metric) -> Option<Quartiles> {
+        let i = Metric::QUALITY_DIVERSITY
+            .iter()
+            .position(|&m| m == metric)?;
+        self.quality_diversity[i]
     }
 
     fn csv(&self) -> String {
@@ -344,6 +369,9 @@ impl SummaryRow {
                 .unwrap_or_default(),
             csv_field(&self.settings),
         ]
+        .into_iter()
+        .chain(self.quality_diversity.iter().map(|&q| quartiles(q)))
+        .collect::<Vec<_>>()
         .join(",")
     }
 }
@@ -366,9 +394,18 @@ fn spread(q: Option<Quartiles>, decimals: usize) -> String {
     }
 }
 
-/// The summary as an aligned text table for the terminal.
+/// The summary as an aligned text table for the terminal; the fitness columns only where
+/// some run has a fitness.
 fn table_text(rows: &[SummaryRow]) -> String {
-    let header = [
+    let fitness = [
+        (Metric::GridMeanFitness, "grid mean fitness"),
+        (Metric::QdScore, "QD-score"),
+    ];
+    let fitness: Vec<_> = fitness
+        .into_iter()
+        .filter(|&(m, _)| rows.iter().any(|r| r.of_metric(m).is_some()))
+        .collect();
+    let mut header: Vec<String> = [
         "variant",
         "encoder",
         "seeds",
@@ -376,13 +413,14 @@ fn table_text(rows: &[SummaryRow]) -> String {
         "KLC mean",
         "coverage",
         "RMSE",
-        "wall time",
-        "settings",
     ]
-    .map(String::from);
-    let mut cells = vec![header.to_vec()];
+    .map(String::from)
+    .to_vec();
+    header.extend(fitness.iter().map(|(_, name)| name.to_string()));
+    header.extend(["wall time", "settings"].map(String::from));
+    let mut cells = vec![header.clone()];
     for row in rows {
-        cells.push(vec![
+        let mut line = vec![
             row.variant.clone(),
             row.encoder.clone().unwrap_or_else(|| "-".into()),
             row.seeds.to_string(),
@@ -390,10 +428,14 @@ fn table_text(rows: &[SummaryRow]) -> String {
             spread(row.klc_mean, 4),
             spread(row.coverage, 3),
             spread(row.rmse, 4),
+        ];
+        line.extend(fitness.iter().map(|&(m, _)| spread(row.of_metric(m), 2)));
+        line.push(
             row.wall_seconds
                 .map_or("-".into(), |q| format!("{:.1} s", q.median)),
-            row.settings.clone(),
-        ]);
+        );
+        line.push(row.settings.clone());
+        cells.push(line);
     }
     let widths: Vec<usize> = (0..header.len())
         .map(|c| {

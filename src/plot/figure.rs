@@ -116,6 +116,36 @@ pub(crate) fn rank_colours(ground_truth: &[[f64; 2]]) -> Vec<RGBColor> {
     colours
 }
 
+/// Colour of each point by its value on the Viridis map, lowest to highest, and the legend
+/// entries that key it (five values from the lowest to the highest). Non-finite values are
+/// grey.
+pub(crate) fn value_colours(values: &[f64], name: &str) -> (Vec<RGBColor>, Vec<(String, Swatch)>) {
+    let range = extent(values.iter().copied()).unwrap_or(0.0..0.0);
+    let span = range.end - range.start;
+    let at = |t: f64| {
+        let c = colorous::VIRIDIS.eval_continuous(t.clamp(0.0, 1.0));
+        RGBColor(c.r, c.g, c.b)
+    };
+    let colours = values
+        .iter()
+        .map(|&v| match v.is_finite() {
+            true if span > 0.0 => at((v - range.start) / span),
+            true => at(1.0),
+            false => RGBColor(160, 160, 160),
+        })
+        .collect();
+    let decimals = decimals_for(span.max(range.start.abs()).max(range.end.abs()) / 100.0);
+    let key = (0..5)
+        .map(|i| {
+            let t = i as f64 / 4.0;
+            let v = range.start + t * span;
+            let label = format!("{name} {}", decimal(v, decimals));
+            (label, Swatch::Marker(Marker::Dot(5), at(t)))
+        })
+        .collect();
+    (colours, key)
+}
+
 /// Colour of the `i`-th line of a figure: the Tableau 10 palette (matplotlib's default
 /// cycle), so groups stay distinguishable and the same group keeps its colour across
 /// figures.

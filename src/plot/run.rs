@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use super::figure::{line_colour, rank_colours, save, Curves, Line, Scatter};
+use super::figure::{line_colour, rank_colours, save, value_colours, Curves, Line, Scatter};
 use super::run_dir::{numbered_files, Archive, Metric, Metrics, RunIdentity, TrainingLog};
 use super::stats::{trailing_mean, MOVING_AVERAGE_GENERATIONS};
 use crate::metrics::reference;
@@ -80,21 +80,32 @@ fn archive_figures(
 ) -> Result<Vec<PathBuf>> {
     let latent = !id.searches_ground_truth();
     let archive = Archive::read(path, latent)?;
-    let colours = rank_colours(&archive.ground_truth);
     let name = run_name(id);
-    let title = format!("Ground truth: {name}, {when}");
     let axes = id.ground_truth_axes();
-    let scatter = Scatter::ground_truth(title, &axes, &archive.ground_truth, colours.clone());
-    let mut written = save(&scatter, out, &format!("ground-truth-{suffix}"))?;
-    if latent {
-        let shown = if archive.descriptor_dim > 2 {
-            format!(" (dimensions 1-2 of {})", archive.descriptor_dim)
-        } else {
-            String::new()
-        };
-        let title = format!("Latent space{shown}: {name}, {when}");
-        let scatter = Scatter::latent(title, &archive.descriptor, colours);
-        written.extend(save(&scatter, out, &format!("latent-{suffix}"))?);
+    let shown = if archive.descriptor_dim > 2 {
+        format!(" (dimensions 1-2 of {})", archive.descriptor_dim)
+    } else {
+        String::new()
+    };
+    // Coloured by ground-truth rank, and by fitness where the archive has one (with its key).
+    let mut colourings = vec![("", rank_colours(&archive.ground_truth), Vec::new())];
+    if let Some(fitness) = &archive.fitness {
+        let (colours, key) = value_colours(fitness, "fitness");
+        colourings.push(("-fitness", colours, key));
+    }
+    let mut written = Vec::new();
+    for (by, colours, key) in colourings {
+        let title = format!("Ground truth: {name}, {when}");
+        let mut scatter =
+            Scatter::ground_truth(title, &axes, &archive.ground_truth, colours.clone());
+        scatter.legend = key.clone();
+        written.extend(save(&scatter, out, &format!("ground-truth{by}-{suffix}"))?);
+        if latent {
+            let title = format!("Latent space{shown}: {name}, {when}");
+            let mut scatter = Scatter::latent(title, &archive.descriptor, colours);
+            scatter.legend = key;
+            written.extend(save(&scatter, out, &format!("latent{by}-{suffix}"))?);
+        }
     }
     Ok(written)
 }
@@ -156,6 +167,48 @@ fn generation_curves(id: &RunIdentity, metrics: &Metrics, out: &Path) -> Result<
         ];
         let figure = curves("reconstruction error", Metric::Rmse.label(), lines);
         written.extend(save(&figure, out, "rmse")?);
+    }
+    // The quality-diversity metrics (spec section 16), where recorded.
+    let recorded = |metrics_shown: &[(Metric, &str)]| -> Vec<Line> {
+        metrics_shown
+            .iter()
+            .enumerate()
+            .map(|(i, &(m, label))| line(i, label, &metrics.series(m)))
+            .filter(|l| !l.points.is_empty())
+            .collect()
+    };
+    let figures = [
+        (
+            "fitness",
+            "Fitness",
+            vec![
+                (Metric::MaxFitness, "maximum"),
+                (Metric::MeanFitness, "mean"),
+                (Metric::GridMeanFitness, "grid mean (best per cell)"),
+            ],
+        ),
+        ("qd-score", "QD-score", vec![(Metric::QdScore, "")]),
+        (
+            "grid-qd-score",
+            "QD-score on the ground-truth grid",
+            vec![(Metric::GridQdScore, "")],
+        ),
+        (
+            "diversity",
+            "Share",
+            vec![
+                (Metric::GridCoverage, "grid coverage"),
+                (Metric::Entropy, "normalised entropy"),
+                (Metric::Uniformity, "uniformity"),
+            ],
+        ),
+    ];
+    for (stem, y_label, shown) in figures {
+        let lines = recorded(&shown);
+        if !lines.is_empty() {
+            let what = stem.replace('-', " ");
+            written.extend(save(&curves(&what, y_label, lines), out, stem)?);
+        }
     }
     Ok(written)
 }

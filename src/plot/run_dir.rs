@@ -80,16 +80,46 @@ pub(crate) enum Metric {
     Coverage,
     /// Only for variants with an encoder; an empty cell or a missing column otherwise.
     Rmse,
+    /// The quality-diversity metrics of spec section 16, recorded by later versions (the
+    /// fitness ones only for a task with a fitness).
+    GridCoverage,
+    Entropy,
+    Uniformity,
+    MaxFitness,
+    MeanFitness,
+    QdScore,
+    GridMeanFitness,
+    GridQdScore,
 }
 
 impl Metric {
-    pub(crate) const ALL: [Metric; 6] = [
+    pub(crate) const ALL: [Metric; 14] = [
         Metric::Size,
         Metric::KlcX,
         Metric::KlcY,
         Metric::KlcMean,
         Metric::Coverage,
         Metric::Rmse,
+        Metric::GridCoverage,
+        Metric::Entropy,
+        Metric::Uniformity,
+        Metric::MaxFitness,
+        Metric::MeanFitness,
+        Metric::QdScore,
+        Metric::GridMeanFitness,
+        Metric::GridQdScore,
+    ];
+
+    /// The metrics a summary gives after the settings column (appended later).
+    pub(crate) const QUALITY_DIVERSITY: [Metric; 8] = [
+        Metric::GridCoverage,
+        Metric::Entropy,
+        Metric::Uniformity,
+        Metric::MaxFitness,
+        Metric::MeanFitness,
+        Metric::QdScore,
+        Metric::GridMeanFitness,
+        Metric::GridQdScore,
     ];
 
     /// The `metrics.csv` column; also the stem of the metric's figure files.
@@ -101,6 +131,14 @@ impl Metric {
             Metric::KlcMean => "klc_mean",
             Metric::Coverage => "coverage",
             Metric::Rmse => "rmse",
+            Metric::GridCoverage => "grid_coverage",
+            Metric::Entropy => "entropy",
+            Metric::Uniformity => "uniformity",
+            Metric::MaxFitness => "max_fitness",
+            Metric::MeanFitness => "mean_fitness",
+            Metric::QdScore => "qd_score",
+            Metric::GridMeanFitness => "grid_mean_fitness",
+            Metric::GridQdScore => "grid_qd_score",
         }
     }
 
@@ -113,11 +151,23 @@ impl Metric {
             Metric::KlcMean => "KLC, mean of x and y",
             Metric::Coverage => "Coverage of the reference cells",
             Metric::Rmse => "Reconstruction RMSE",
+            Metric::GridCoverage => "Share of the ground-truth grid's cells occupied",
+            Metric::Entropy => "Normalised entropy (10 x 10 grid)",
+            Metric::Uniformity => "Uniformity, 1 - JSD (10 x 10 grid)",
+            Metric::MaxFitness => "Maximum fitness",
+            Metric::MeanFitness => "Mean fitness",
+            Metric::QdScore => "QD-score, sum of (f - f_min)",
+            Metric::GridMeanFitness => "Grid mean fitness",
+            Metric::GridQdScore => "Grid QD-score",
         }
     }
 
+    /// Whether every `metrics.csv` has it (the others may be missing or empty).
     fn required(self) -> bool {
-        self != Metric::Rmse
+        matches!(
+            self,
+            Metric::Size | Metric::KlcX | Metric::KlcY | Metric::KlcMean | Metric::Coverage
+        )
     }
 }
 
@@ -200,6 +250,8 @@ pub(crate) struct Archive {
     pub descriptor: Vec<[f64; 2]>,
     /// Number of `bd` columns (the latent scatter shows the first two).
     pub descriptor_dim: usize,
+    /// Each member's fitness, when the file has a `fitness` column.
+    pub fitness: Option<Vec<f64>>,
 }
 
 impl Archive {
@@ -228,6 +280,11 @@ impl Archive {
                 Vec::new()
             },
             descriptor_dim,
+            fitness: if table.has("fitness") {
+                Some(table.numbers("fitness")?)
+            } else {
+                None
+            },
         })
     }
 }

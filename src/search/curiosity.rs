@@ -43,10 +43,16 @@ pub struct Wheel {
 }
 
 impl Wheel {
+    /// The curiosity wheel of these scores.
     pub fn new(curiosity: &[f64], weights: Weights) -> Self {
+        Self::from_weights(weights.of(curiosity))
+    }
+
+    /// A wheel of these (non-negative) weights; all zero means uniform.
+    pub fn from_weights(weights: Vec<f64>) -> Self {
+        let len = weights.len();
         let mut total = 0.0;
         let cumulative: Vec<f64> = weights
-            .of(curiosity)
             .into_iter()
             .map(|w| {
                 total += w;
@@ -55,7 +61,15 @@ impl Wheel {
             .collect();
         Self {
             cumulative: if total > 0.0 { cumulative } else { Vec::new() },
-            len: curiosity.len(),
+            len,
+        }
+    }
+
+    /// Every one of `len` slots equally likely.
+    pub fn uniform(len: usize) -> Self {
+        Self {
+            cumulative: Vec::new(),
+            len,
         }
     }
 

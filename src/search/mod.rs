@@ -11,6 +11,7 @@
 
 pub mod curiosity;
 pub mod mutation;
+pub mod selector;
 pub mod settings;
 
 use std::borrow::Cow;
@@ -29,9 +30,11 @@ use crate::descriptor::{Context, Describer, Genotype, Handcoded, Variant};
 use crate::encoder::model::Model;
 use crate::encoder::train::TrainingReport;
 use crate::encoder::Shape;
+use crate::metrics::quality::{self, Diversity, Grid, Occupancy, Quality};
 use crate::metrics::{Coverage, Tracker};
-use crate::task::{Evaluation, Task};
-use curiosity::{Wheel, PENALTY, REWARD};
+use crate::task::{Evaluation, FitnessBounds, Task};
+use curiosity::{PENALTY, REWARD};
+pub use selector::Selector;
 pub use settings::{CuriosityCredit, Initialisation, Settings};
 
 /// What one generation did.
@@ -54,6 +57,10 @@ pub struct GenerationStats {
     /// The lowest curiosity of a member after the generation's credits (its first negative
     /// value ends the `thesis` wheel's stall, spec section 15).
     pub min_curiosity: f64,
+    /// Grid coverage, entropy and uniformity (a task with a ground truth; spec section 16).
+    pub diversity: Option<Diversity>,
+    /// The fitness metrics (a task with a fitness; spec section 16).
+    pub quality: Option<Quality>,
 }
 
 /// A training of the encoder, for the run directory to record.
@@ -89,6 +96,19 @@ pub enum Error {
     NotFinite { index: usize },
     #[error("evaluation {index}: its ground truth is not finite (NaN or infinite)")]
     GroundTruthNotFinite { index: usize },
+    #[error("evaluation {index}: it has no fitness, but the task declares fitness bounds, so every live evaluation needs one")]
+    NoFitness { index: usize },
+    #[error("evaluation {index}: it has a fitness, but the task declares no fitness bounds; declare them (Task::fitness_bounds) or leave the fitness out")]
+    UndeclaredFitness { index: usize },
+    #[error("evaluation {index}: its fitness is not finite (NaN or infinite)")]
+    FitnessNotFinite { index: usize },
+    #[error("evaluation {index}: its fitness {fitness} lies outside the task's declared bounds [{min}, {max}]")]
+    FitnessOutOfBounds {
+        index: usize,
+        fitness: f64,
+        min: f64,
+        max: f64,
+    },
     #[error(
         "no genotype of the pretraining dataset was told alive, so the encoder has nothing to learn from"
     )]
@@ -103,6 +123,9 @@ pub enum Error {
     Encoder(String),
     #[error("worker threads: {0}")]
     Threads(String),
+    /// Settings the task cannot serve ([`Settings::check`]).
+    #[error("{0}")]
+    Settings(String),
     #[error(
         "the reference distribution needs a task with a ground truth, and this one declares none"
     )]
@@ -208,8 +231,13 @@ pub struct Search {
     describer: Box<dyn Describer>,
     schedule: Schedule,
     pool: Arc<rayon::ThreadPool>,
+    /// The task's fitness bounds and ground-truth box, read once.
+    fitness: Option<FitnessBounds>,
+    truth_bounds: Option<[(f64, f64); 2]>,
     /// The metrics observer, when a reference distribution was given.
     tracker: Option<Tracker>,
+    /// The members' cells of the quality-diversity grids, when the task has a ground truth.
+    occupancy: Option<Occupancy>,
     /// Trainings not yet handed to the caller.
     trainings: Vec<TrainingEvent>,
     pub archive: Archive,
@@ -280,6 +308,7 @@ impl Search {
         task: Arc<dyn Task>,
         pool: Arc<rayon::ThreadPool>,
     ) -> Result<Self, Error> {
+        settings.check(task.as_ref())?;
         let describer = describer(&settings, &task)?;
         let archive = Archive::new(
             describer.dimension(),
@@ -289,11 +318,14 @@ impl Search {
         Ok(Self {
             schedule: settings.threshold_schedule(),
             rng: ChaCha8Rng::seed_from_u64(settings.seed),
+            fitness: task.fitness_bounds(),
+            truth_bounds: task.ground_truth().map(|g| g.bounds),
             settings,
             task,
             describer,
             pool,
             tracker: None,
+            occupancy: None,
             trainings: Vec::new(),
             archive,
             next_id: 0,
@@ -313,7 +345,7 @@ impl Search {
             .ok_or(Error::NoReferenceSpace)?
             .bounds;
         self.tracker = Some(Tracker::new(bounds, reference));
-        self.reset_tracker();
+        self.reset_observers();
         Ok(self)
     }
 
@@ -336,6 +368,7 @@ impl Search {
         for member in state.members.into_owned() {
             search.archive.push_unchecked(member);
         }
+        search.reset_observers();
         Ok(search)
     }
 
@@ -381,6 +414,29 @@ impl Search {
     /// The archive's metrics against the reference, if one was given.
     pub fn coverage(&self) -> Option<Coverage> {
         self.tracker.as_ref().map(Tracker::coverage)
+    }
+
+    /// The grid of the quality-diversity metrics, when the task has a ground truth.
+    fn metrics_grid(&self) -> Option<Grid> {
+        self.truth_bounds.map(|bounds| Grid {
+            bounds,
+            cells: self.settings.metrics.grid,
+        })
+    }
+
+    /// The archive's grid coverage, entropy and uniformity, when the task has a ground truth.
+    pub fn diversity(&self) -> Option<Diversity> {
+        self.occupancy.as_ref()?.diversity()
+    }
+
+    /// The archive's fitness metrics, when the task has a fitness.
+    pub fn quality(&self) -> Option<Quality> {
+        let bounds = self.fitness?;
+        let members = self.archive.members().iter().filter_map(|m| {
+            let e = &m.evaluation;
+            e.fitness.map(|f| (&e.ground_truth, f))
+        });
+        quality::quality(members, bounds, self.metrics_grid().as_ref())
     }
 
     /// The metrics observer, if a reference was given.
@@ -458,6 +514,23 @@ impl Search {
             }
             if !e.ground_truth.iter().all(|v| v.is_finite()) {
                 return Err(Error::GroundTruthNotFinite { index });
+            }
+            match (e.fitness, self.fitness) {
+                (None, None) => {}
+                (None, Some(_)) => return Err(Error::NoFitness { index }),
+                (Some(_), None) => return Err(Error::UndeclaredFitness { index }),
+                (Some(f), Some(_)) if !f.is_finite() => {
+                    return Err(Error::FitnessNotFinite { index })
+                }
+                (Some(fitness), Some(b)) if !b.contains(fitness) => {
+                    return Err(Error::FitnessOutOfBounds {
+                        index,
+                        fitness,
+                        min: b.min,
+                        max: b.max,
+                    })
+                }
+                (Some(_), Some(_)) => {}
             }
         }
         if matches!(asked, Asked::Dataset(_)) && evaluations.iter().all(Option::is_none) {
@@ -592,21 +665,21 @@ impl Search {
                 }
             }
         }
-        self.reset_tracker();
+        self.reset_observers();
         self.phases.insert += start.elapsed();
         self.stage = Stage::Generations;
     }
 
-    /// The tracker starts again from the archive as it stands.
-    fn reset_tracker(&mut self) {
+    /// The tracker and the occupancy start again from the archive as it stands.
+    fn reset_observers(&mut self) {
+        let members = self.archive.members();
+        let truths = || members.iter().map(|m| &m.evaluation.ground_truth);
         if let Some(tracker) = &mut self.tracker {
-            tracker.reset(
-                self.archive
-                    .members()
-                    .iter()
-                    .map(|m| &m.evaluation.ground_truth),
-            );
+            tracker.reset(truths());
         }
+        self.occupancy = self
+            .metrics_grid()
+            .map(|grid| Occupancy::of(grid, truths()));
     }
 
     /// Queues a training (just finished, its model in place) for the caller.
@@ -638,15 +711,20 @@ impl Search {
             evaluation,
             descriptor: Vec::new(),
             curiosity: 0.0,
+            reconstruction_error: None,
         }
     }
 
-    /// A generation's children: parents drawn by the curiosity wheel and mutated; clones
-    /// are dropped before evaluation where the settings say so.
+    /// A generation's children: parents drawn by the selector and mutated; clones are
+    /// dropped before evaluation where the settings say so.
     fn offspring(&mut self) -> Vec<Child> {
         let settings = &self.settings;
-        let curiosity: Vec<f64> = self.archive.members().iter().map(|m| m.curiosity).collect();
-        let wheel = Wheel::new(&curiosity, settings.curiosity);
+        let wheel = settings.selector.wheel(
+            &self.archive,
+            settings.curiosity,
+            settings.novelty_neighbours,
+            &mut self.rng,
+        );
         let mutation = settings.mutation();
         let bounds = self.task.gene_bounds();
         let mut children = Vec::with_capacity(settings.offspring);
@@ -700,8 +778,12 @@ impl Search {
                 Outcome::Added => added += 1,
                 Outcome::Replaced(evicted) => {
                     replaced += 1;
+                    let gone = &evicted.evaluation.ground_truth;
                     if let Some(t) = &mut self.tracker {
-                        t.left(&evicted.evaluation.ground_truth);
+                        t.left(gone);
+                    }
+                    if let Some(o) = &mut self.occupancy {
+                        o.remove(gone);
                     }
                 }
                 Outcome::Rejected => {}
@@ -709,6 +791,9 @@ impl Search {
             if outcome.accepted() {
                 if let Some(t) = &mut self.tracker {
                     t.entered(ground);
+                }
+                if let Some(o) = &mut self.occupancy {
+                    o.add(ground);
                 }
             }
             credits.push((slot, id, if outcome.accepted() { REWARD } else { PENALTY }));
@@ -751,6 +836,8 @@ impl Search {
             rmse,
             dropped,
             min_curiosity,
+            diversity: self.diversity(),
+            quality: self.quality(),
         };
         self.generation += 1;
         stats
@@ -782,7 +869,7 @@ impl Search {
                 .schedule
                 .next(self.archive.threshold, Moment::Redescribed(&descriptors));
             self.archive.insert_batch(members, Batch::Sequential);
-            self.reset_tracker();
+            self.reset_observers();
         }
         self.phases.reencode += start.elapsed();
         let dropped = before - self.archive.len();
@@ -919,6 +1006,82 @@ mod tests {
                     .map(|m| &m.evaluation.ground_truth),
             );
             assert_eq!(search.tracker().unwrap().archive(), &fresh);
+            // So does the occupancy of the quality-diversity grids.
+            let grid = search.metrics_grid().unwrap();
+            let members = search.archive.members();
+            let fresh = Occupancy::of(grid, members.iter().map(|m| &m.evaluation.ground_truth));
+            assert_eq!(search.occupancy.as_ref(), Some(&fresh));
+        }
+    }
+
+    /// The ballistic task with a constant fitness in `[c − 1, c + 1]`.
+    struct ConstantFitness(Ballistic, f64);
+
+    impl Task for ConstantFitness {
+        fn genotype_len(&self) -> usize {
+            self.0.genotype_len()
+        }
+        fn gene_bounds(&self) -> (f64, f64) {
+            self.0.gene_bounds()
+        }
+        fn evaluate(&self, genes: &[f64]) -> Option<Evaluation> {
+            Some(self.0.evaluate(genes)?.with_fitness(self.1))
+        }
+        fn sensory_shape(&self) -> crate::task::SensoryShape {
+            self.0.sensory_shape()
+        }
+        fn ground_truth(&self) -> Option<crate::task::GroundTruth> {
+            self.0.ground_truth()
+        }
+        fn fitness_bounds(&self) -> Option<FitnessBounds> {
+            Some(FitnessBounds::new(self.1 - 1.0, self.1 + 1.0).unwrap())
+        }
+        fn genotype_descriptor(&self, genes: &[f64]) -> Vec<f64> {
+            self.0.genotype_descriptor(genes)
+        }
+        fn key(&self) -> String {
+            self.0.key()
+        }
+    }
+
+    #[test]
+    fn a_constant_fitness_read_by_the_archive_gives_the_same_search() {
+        // Every insertion, the initial archive rule and the re-insertion after retraining
+        // see Q tie: the archive is the one of a search without fitness. (For cully2019 the
+        // constant must not be 0, under which it never replaces: spec section 16.)
+        for (preset, variant) in [
+            (Preset::Thesis, Variant::Genotype),
+            (Preset::Cully2019, Variant::Genotype),
+            (Preset::Thesis, Variant::Incremental),
+            (Preset::Cully2019, Variant::Incremental),
+        ] {
+            let mut config = Config::preset(preset, variant);
+            config.search.training.epochs = 2;
+            config.search.training.max_epochs = 4;
+            config.search.retrain_after = vec![2, 4];
+            let run = |task: Arc<dyn Task>, use_fitness: bool| {
+                let mut settings = config.search.clone();
+                settings.use_fitness = use_fitness;
+                let mut s = Search::new(settings, task, pool()).unwrap();
+                s.initialise();
+                let stats: Vec<_> = (0..6).map(|_| s.step().unwrap()).collect();
+                let members: Vec<_> = s
+                    .archive
+                    .members()
+                    .iter()
+                    .map(|m| (m.id, m.descriptor.clone(), m.curiosity))
+                    .collect();
+                (members, stats.iter().map(|s| s.size).collect::<Vec<_>>())
+            };
+            let ballistic = match preset {
+                Preset::Cully2019 => Ballistic::cully2019(),
+                _ => Ballistic::thesis(),
+            };
+            let plain = run(config.task(), false);
+            for constant in [-1.0, 2.5] {
+                let task = Arc::new(ConstantFitness(ballistic.clone(), constant));
+                assert_eq!(plain, run(task, true), "{preset:?} {variant:?} {constant}");
+            }
         }
     }
 

@@ -10,9 +10,12 @@ use crate::archive::{Batch, Rule, RuleParams};
 use crate::descriptor::Variant;
 use crate::encoder::train::{Procedure, TrainingConfig};
 use crate::encoder::{EncoderKind, Shape};
+use crate::metrics::quality::MetricSettings;
 use crate::search::curiosity::Weights;
 use crate::search::mutation::{Bounding, Mutation};
-use crate::task::Budget;
+use crate::search::selector::Selector;
+use crate::search::Error;
+use crate::task::{Budget, FitnessBounds, Task};
 
 /// A named bundle of defaults (spec: `thesis` reproduces the thesis's system, `cully2019`
 /// Cully's original ballistic code).
@@ -98,6 +101,14 @@ pub struct Settings {
     /// parent).
     #[serde(default)]
     pub curiosity_credit: CuriosityCredit,
+    /// How parents are drawn (spec sections 5 and 16; absent in earlier files: the
+    /// curiosity wheel).
+    #[serde(default)]
+    pub selector: Selector,
+    /// Whether the archive's rules read the task's fitness (spec section 16; absent in
+    /// earlier files: no). The fitness is recorded either way.
+    #[serde(default)]
+    pub use_fitness: bool,
     /// The encoder of a learned variant (absent for the others).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub encoder: Option<EncoderKind>,
@@ -116,6 +127,9 @@ pub struct Settings {
     pub network: Shape,
     /// How the encoder is trained (spec section 9).
     pub training: TrainingConfig,
+    /// The grid of the quality-diversity metrics (absent in earlier files: 30 × 30).
+    #[serde(default)]
+    pub metrics: MetricSettings,
 }
 
 impl Settings {
@@ -191,6 +205,8 @@ impl Settings {
             } else {
                 CuriosityCredit::Parent
             },
+            selector: Selector::Curiosity,
+            use_fitness: false,
             encoder,
             train_initial: thesis,
             retrain_after: if thesis {
@@ -201,7 +217,28 @@ impl Settings {
             pretrain_grid: budget.pretrain_design,
             network: Shape::default(),
             training,
+            metrics: MetricSettings::default(),
         }
+    }
+
+    /// Refuses settings that `task` cannot serve: fitness used where the task has none, a
+    /// surprise selector without an encoder, a metrics grid out of range.
+    pub fn check(&self, task: &dyn Task) -> Result<(), Error> {
+        if let Some(b) = task.fitness_bounds() {
+            FitnessBounds::new(b.min, b.max).map_err(Error::Settings)?;
+        }
+        if self.use_fitness && task.fitness_bounds().is_none() {
+            return Err(Error::Settings(
+                "use_fitness needs a task with a fitness (air-hockey, or a task that declares fitness bounds); this one has none".into(),
+            ));
+        }
+        if self.selector.needs_encoder() && !self.variant.is_learned() {
+            return Err(Error::Settings(format!(
+                "selector `{}` reads the encoder's reconstruction errors, so it needs a learned variant (incremental or pretrained)",
+                crate::files::enum_name(&self.selector)
+            )));
+        }
+        self.metrics.validate().map_err(Error::Settings)
     }
 
     pub fn rule_params(&self) -> RuleParams {
@@ -209,6 +246,7 @@ impl Settings {
             rule: self.rule,
             epsilon: self.epsilon,
             novelty_neighbours: self.novelty_neighbours,
+            use_fitness: self.use_fitness,
         }
     }
 

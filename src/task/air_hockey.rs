@@ -30,13 +30,32 @@
 //! | walls | fixed, 0.1 thick, inner faces at ±1, restitution 0.8, friction 0 | the room of the spec; the puck's restitution is used for its wall bounces too |
 //! | joint angles | relative to the previous link, unlimited | the genes are the motors' targets in [−π, π] |
 //!
+//! # Fitness
+//! Minus the arm's energy (spec section 16): Σ over the physics steps of both phases and the
+//! four joints of ω²·Δt, with ω a joint's angular velocity (its link's relative to the link
+//! before) after the step, in rad²/s. The original AURORA sums the squared *commanded* servo
+//! speeds 0.3·(θ* − θ) of its Box2D arm at 100 Hz; our joints follow rapier's motors, so the
+//! motion itself is summed.
+//!
+//! Its bounds: f_max = 0, an arm that never moves (every target 0). f_min is derived from the
+//! motor model. A joint driven from rest by the acceleration-based PD motor θ'' = k(θ* − θ) −
+//! cθ' dissipates exactly its potential energy, d/dt(½θ'² + ½k(θ − θ*)²) = −cθ'², so a move
+//! of Δ spends ∫θ'² dt = kΔ²/(2c) (at most kΔ²·T without damping, over a phase of T s).
+//! rapier wraps a motor's angle error to (−π, π], so no joint moves more than π in a phase.
+//! Four independent joints over two phases thus spend at most 8·k·min(1/(2c), 5 s)·π², 87.7
+//! at the default gains, and f_min is twice that, −175.5, for the chain's coupling and the
+//! puck's knocks ([`AirHockey::fitness_min`]). Measured: a single joint's π/2 move spends 2.56
+//! against the identity's 2.74 (the integrator damps a little); 300 random genotypes and the
+//! 16 largest moves (every joint by π in both phases) stay above f_min, the worst at 76.0. A
+//! fitness below f_min would be clamped to it; none has been seen.
+//!
 //! rapier runs single-threaded inside an episode (its `parallel` feature is off), so an
 //! episode is a pure function of the genes; episodes run in parallel across offspring.
 
 use rapier2d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{Budget, Evaluation, GroundTruth, Layout, SensoryShape, Task};
+use super::{Budget, Evaluation, FitnessBounds, GroundTruth, Layout, SensoryShape, Task};
 
 /// Number of arm links (and joints).
 pub const LINKS: usize = 4;
@@ -63,6 +82,9 @@ pub const RECORD_INTERVAL: f64 = 0.1;
 const ARM_GROUP: Group = Group::GROUP_1;
 const PUCK_GROUP: Group = Group::GROUP_2;
 const WALL_GROUP: Group = Group::GROUP_3;
+
+/// How far below the single-joint energy bound [`AirHockey::fitness_min`] lies.
+const FITNESS_MARGIN: f64 = 2.0;
 
 /// The finest physics step accepted (s): 100 steps per 0.1 s record, 20 times the default
 /// cost of an episode.
@@ -93,11 +115,22 @@ impl Default for AirHockey {
     }
 }
 
-/// One episode's world: the arm's joints and the puck.
+/// One episode's world: the arm's joints and links, and the puck.
 struct Episode {
     world: PhysicsWorld,
     joints: [ImpulseJointHandle; LINKS],
+    links: [RigidBodyHandle; LINKS],
     puck: RigidBodyHandle,
+}
+
+/// What an episode records: the puck's 50 centres and the arm's energy.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rollout {
+    pub records: [[f64; 2]; RECORDS],
+    /// Σ over physics steps and joints of ω²·Δt (rad²/s), ω each joint's angular velocity
+    /// (its link's relative to the one before) after the step: the task's fitness is its
+    /// negative (spec section 16).
+    pub energy: f64,
 }
 
 impl AirHockey {
@@ -115,6 +148,16 @@ impl AirHockey {
         let rounded = n.round();
         (self.phase1_time_step > 0.0 && rounded >= 1.0 && (n - rounded).abs() < 1e-9)
             .then_some(rounded as usize)
+    }
+
+    /// The lowest fitness, −2·4·2·k·min(1/(2c), 5 s)·π² (−175.5 at the default gains):
+    /// twice the energy four independent joints would spend on the largest move of each
+    /// phase (module docs).
+    pub fn fitness_min(&self) -> f64 {
+        use std::f64::consts::PI;
+        let (k, c) = (self.motor_stiffness, self.motor_damping);
+        let per_squared_move = k * (1.0 / (2.0 * c)).min(PHASE_SECONDS);
+        -FITNESS_MARGIN * LINKS as f64 * 2.0 * per_squared_move * PI.powi(2)
     }
 
     /// Checks the settings, naming the one to fix.
@@ -179,6 +222,7 @@ impl AirHockey {
         let length = LINK_LENGTH as f32;
         let mut previous = world.insert_body(RigidBodyBuilder::fixed());
         let mut anchor = Vector::ZERO;
+        let mut links = [RigidBodyHandle::invalid(); LINKS];
         let joints = std::array::from_fn(|i| {
             let (link, _) = world.insert(
                 RigidBodyBuilder::dynamic()
@@ -200,6 +244,7 @@ impl AirHockey {
                 .motor_model(MotorModel::AccelerationBased)
                 .motor_position(0.0, self.motor_stiffness as f32, self.motor_damping as f32);
             let handle = world.insert_impulse_joint(previous, link, joint);
+            links[i] = link;
             previous = link;
             anchor = Vector::new(length, 0.0);
             handle
@@ -221,40 +266,55 @@ impl AirHockey {
         Episode {
             world,
             joints,
+            links,
             puck,
         }
     }
 
-    /// Runs an episode and returns the puck's 50 recorded centres.
-    pub fn simulate(&self, genes: &[f64]) -> [[f64; 2]; RECORDS] {
+    /// Runs an episode: the puck's 50 recorded centres and the arm's energy.
+    pub fn simulate(&self, genes: &[f64]) -> Rollout {
         let per_record = self
             .steps_per_record()
             .expect("a validated air-hockey config");
         let phase1 = self.phase1_steps().expect("a validated air-hockey config");
         let mut ep = self.build();
+        let mut energy = 0.0;
         ep.world.integration_parameters.dt = self.phase1_time_step as f32;
         ep.set_targets(&genes[..LINKS], self);
         for _ in 0..phase1 {
-            ep.world.step();
+            energy += ep.step(self.phase1_time_step);
         }
         ep.world.integration_parameters.dt = self.time_step as f32;
         ep.set_targets(&genes[LINKS..], self);
         if let Some(puck) = ep.world.bodies.get_mut(ep.puck) {
             puck.set_enabled(true);
         }
-        let mut out = [[0.0; 2]; RECORDS];
-        for point in &mut out {
+        let mut records = [[0.0; 2]; RECORDS];
+        for point in &mut records {
             for _ in 0..per_record {
-                ep.world.step();
+                energy += ep.step(self.time_step);
             }
             let p = ep.world.bodies[ep.puck].translation();
             *point = [f64::from(p.x), f64::from(p.y)];
         }
-        out
+        Rollout { records, energy }
     }
 }
 
 impl Episode {
+    /// One physics step of `dt` seconds; returns its energy, Σ over joints of ω²·dt.
+    fn step(&mut self, dt: f64) -> f64 {
+        self.world.step();
+        let mut before = 0.0;
+        let mut energy = 0.0;
+        for link in self.links {
+            let spin = f64::from(self.world.bodies[link].angvel());
+            energy += (spin - before).powi(2) * dt;
+            before = spin;
+        }
+        energy
+    }
+
     fn set_targets(&mut self, targets: &[f64], task: &AirHockey) {
         for (handle, &target) in self.joints.iter().zip(targets) {
             let joint = self
@@ -282,12 +342,22 @@ impl Task for AirHockey {
         (-std::f64::consts::PI, std::f64::consts::PI)
     }
 
+    /// The fitness is minus the arm's energy, clamped to [`AirHockey::fitness_min`] (which
+    /// no episode has been seen to reach; see the module docs).
     fn evaluate(&self, genes: &[f64]) -> Option<Evaluation> {
-        let records = self.simulate(genes);
+        let Rollout { records, energy } = self.simulate(genes);
         let last = records[RECORDS - 1];
-        Some(Evaluation {
-            sensory: records.iter().flatten().copied().collect(),
-            ground_truth: last.map(|v| v.clamp(-ROOM, ROOM)),
+        let sensory = records.iter().flatten().copied().collect();
+        let ground_truth = last.map(|v| v.clamp(-ROOM, ROOM));
+        let fitness = (-energy).max(self.fitness_min());
+        Some(Evaluation::new(sensory, ground_truth).with_fitness(fitness))
+    }
+
+    /// [`AirHockey::fitness_min`] to 0 (an arm that never moves).
+    fn fitness_bounds(&self) -> Option<FitnessBounds> {
+        Some(FitnessBounds {
+            min: self.fitness_min(),
+            max: 0.0,
         })
     }
 
@@ -328,7 +398,7 @@ impl Task for AirHockey {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::f64::consts::FRAC_PI_2;
+    use std::f64::consts::{FRAC_PI_2, PI};
 
     fn task() -> AirHockey {
         AirHockey::default()
@@ -348,7 +418,7 @@ mod tests {
         let genes = [0.3, -0.2, 1.0, 0.5, -1.0, 0.4, 0.2, -0.6];
         let e = task().evaluate(&genes).unwrap();
         assert_eq!(e.sensory.len(), 100);
-        let records = task().simulate(&genes);
+        let records = task().simulate(&genes).records;
         assert_eq!(e.sensory[0..2], records[0]);
         assert_eq!(e.sensory[98..100], records[49]);
         assert_eq!(e.ground_truth, records[49]);
@@ -357,7 +427,7 @@ mod tests {
     #[test]
     fn an_arm_held_at_its_start_angles_never_touches_the_puck() {
         // All targets 0: the arm lies along +x, 0.5 below the puck's centre.
-        let records = task().simulate(&[0.0; 8]);
+        let records = task().simulate(&[0.0; 8]).records;
         assert!(!moved(&records), "{records:?}");
     }
 
@@ -368,7 +438,7 @@ mod tests {
         // pose. The puck is not there yet during the sweep, and the final pose (the arm
         // along +y, x ≤ 0.02) is clear of it, so it never moves.
         let genes = [FRAC_PI_2, 0.0, 0.0, 0.0, FRAC_PI_2, 0.0, 0.0, 0.0];
-        let records = task().simulate(&genes);
+        let records = task().simulate(&genes).records;
         assert!(!moved(&records), "{records:?}");
     }
 
@@ -376,7 +446,7 @@ mod tests {
     fn sweeping_the_arm_through_the_puck_moves_it() {
         // Phase 1 leaves the arm along +x; phase 2 swings it to +y through the puck.
         let genes = [0.0, 0.0, 0.0, 0.0, FRAC_PI_2, 0.0, 0.0, 0.0];
-        let records = task().simulate(&genes);
+        let records = task().simulate(&genes).records;
         let [x, y] = records[RECORDS - 1];
         let distance = (x - start()[0]).hypot(y - start()[1]);
         assert!(
@@ -395,7 +465,7 @@ mod tests {
         let mut moved_any = 0;
         for _ in 0..200 {
             let genes: Vec<f64> = (0..8).map(|_| rng.random_range(lo..=hi)).collect();
-            let records = t.simulate(&genes);
+            let records = t.simulate(&genes).records;
             moved_any += usize::from(moved(&records));
             for p in records {
                 assert!(
@@ -412,9 +482,68 @@ mod tests {
     }
 
     #[test]
+    fn an_arm_that_never_moves_spends_no_energy() {
+        // All targets 0: every joint is at its target from the start and stays there.
+        let e = task().evaluate(&[0.0; 8]).unwrap();
+        assert_eq!(e.fitness, Some(0.0));
+    }
+
+    #[test]
+    fn the_energy_of_a_single_joint_move_is_close_to_the_damped_joint_s() {
+        // Only the last joint moves, by π/2 in phase 2: the energy identity of a damped
+        // joint, ∫ω² dt = kΔ²/(2c) = 20·(π/2)²/18 = 2.74, holds up to the integrator.
+        let genes = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, FRAC_PI_2];
+        let energy = task().simulate(&genes).energy;
+        let ideal = 20.0 * FRAC_PI_2.powi(2) / 18.0;
+        assert!((energy / ideal - 1.0).abs() < 0.2, "{energy} vs {ideal}");
+    }
+
+    #[test]
+    fn every_episode_lies_inside_the_declared_fitness_bounds() {
+        use rand::{Rng, SeedableRng};
+        let t = task();
+        let bounds = t.fitness_bounds().unwrap();
+        assert_eq!(bounds.max, 0.0);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (lo, hi) = t.gene_bounds();
+        // Random genotypes, and the largest moves: every joint by π in both phases, in
+        // each combination of directions.
+        let mut genotypes: Vec<Vec<f64>> = (0..300)
+            .map(|_| (0..8).map(|_| rng.random_range(lo..=hi)).collect())
+            .collect();
+        for signs in 0..16u32 {
+            let first = (0..4).map(|j| if signs >> j & 1 == 1 { hi } else { lo });
+            genotypes.push(first.chain([0.0; 4]).collect());
+        }
+        let mut worst: f64 = 0.0;
+        for g in &genotypes {
+            let energy = t.simulate(g).energy;
+            worst = worst.max(energy);
+            let f = t.evaluate(g).unwrap().fitness.unwrap();
+            assert!(bounds.contains(f) && f < 0.0, "{f} for {g:?}");
+            assert_eq!(f, -energy, "clamped for {g:?}");
+        }
+        // The largest moves come close to the bound of independent joints (half f_min).
+        assert!(worst > 0.8 * -bounds.min / 2.0, "{worst} vs {}", bounds.min);
+    }
+
+    #[test]
+    fn a_joint_never_moves_more_than_half_a_turn() {
+        // The motor's angle error is wrapped to (−π, π]: a target of −π after π is the same
+        // pose, so phase 2 costs nothing and the energy is phase 1's π move alone.
+        let t = task();
+        let wrapped = t.simulate(&[0.0, 0.0, 0.0, PI, 0.0, 0.0, 0.0, -PI]).energy;
+        let once = t.simulate(&[0.0, 0.0, 0.0, PI, 0.0, 0.0, 0.0, PI]).energy;
+        assert!((wrapped / once - 1.0).abs() < 0.05, "{wrapped} vs {once}");
+    }
+
+    #[test]
     fn episodes_are_pure_functions_of_the_genes() {
         let genes = [0.0, 0.0, 0.0, 0.0, FRAC_PI_2, 0.3, -0.2, 0.1];
-        assert_eq!(task().simulate(&genes), task().simulate(&genes));
+        assert_eq!(
+            task().simulate(&genes).records,
+            task().simulate(&genes).records
+        );
     }
 
     #[test]

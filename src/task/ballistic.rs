@@ -156,20 +156,15 @@ impl Task for Ballistic {
     fn evaluate(&self, genes: &[f64]) -> Option<Evaluation> {
         let throw = self.throw(genes);
         if throw.is_dead() {
-            return (self.dead_throws == DeadThrows::Kept).then(|| Evaluation {
-                sensory: vec![0.0; 2 * STEPS],
-                ground_truth: throw.ground_truth(),
-            });
+            return (self.dead_throws == DeadThrows::Kept)
+                .then(|| Evaluation::new(vec![0.0; 2 * STEPS], throw.ground_truth()));
         }
         let trajectory = throw.trajectory();
         // Block-wise: all x's, then all y's.
         let sensory = (0..2)
             .flat_map(|axis| trajectory.iter().map(move |p| p[axis]))
             .collect();
-        Some(Evaluation {
-            sensory,
-            ground_truth: throw.ground_truth(),
-        })
+        Some(Evaluation::new(sensory, throw.ground_truth()))
     }
 
     fn genotype_descriptor(&self, genes: &[f64]) -> Vec<f64> {

@@ -7,8 +7,9 @@
 //!
 //! A task declares the shape of its sensory data ([`SensoryShape`]: steps × channels) and,
 //! optionally, its ground truth ([`GroundTruth`]); encoders, metrics and figures read those
-//! declarations, so a caller's own task plugs in without touching this crate. [`TaskName`]
-//! names the built-in ones.
+//! declarations, so a caller's own task plugs in without touching this crate. A task may
+//! also score each behaviour with a fitness ([`Evaluation::fitness`], higher is better)
+//! in declared [`FitnessBounds`] (spec section 16). [`TaskName`] names the built-in ones.
 
 pub mod air_hockey;
 pub mod ballistic;
@@ -136,6 +137,53 @@ pub struct Evaluation {
     /// The hand-coded behaviour descriptor (zeros for a task that declares no
     /// [`GroundTruth`]).
     pub ground_truth: [f64; 2],
+    /// The quality of the behaviour, higher is better (spec section 16): `Some` for every
+    /// live evaluation of a task that declares [`Task::fitness_bounds`], `None` otherwise.
+    pub fitness: Option<f64>,
+}
+
+impl Evaluation {
+    /// An evaluation without fitness.
+    pub fn new(sensory: Vec<f64>, ground_truth: [f64; 2]) -> Self {
+        Self {
+            sensory,
+            ground_truth,
+            fitness: None,
+        }
+    }
+
+    /// The same evaluation with a fitness.
+    pub fn with_fitness(self, fitness: f64) -> Self {
+        Self {
+            fitness: Some(fitness),
+            ..self
+        }
+    }
+}
+
+/// The interval a task's fitness lives in (spec section 16): `min` is the offset of the
+/// QD-scores (every member counts `f − min ≥ 0`), `max − min` normalises the grid's.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FitnessBounds {
+    pub min: f64,
+    pub max: f64,
+}
+
+impl FitnessBounds {
+    /// Bounds `[min, max]`, refused unless both are finite and `min < max`.
+    pub fn new(min: f64, max: f64) -> Result<Self, String> {
+        if !(min.is_finite() && max.is_finite() && min < max) {
+            return Err(format!(
+                "fitness bounds must be finite numbers (min, max) with min < max (got ({min}, {max}))"
+            ));
+        }
+        Ok(Self { min, max })
+    }
+
+    /// Whether `f` lies in the bounds.
+    pub fn contains(&self, f: f64) -> bool {
+        (self.min..=self.max).contains(&f)
+    }
 }
 
 /// A task: a simulator plus the facts about its genotype and its sensory data that search,
@@ -156,6 +204,12 @@ pub trait Task: Send + Sync {
     /// The ground truth's declaration; `None` when the task has none (then the `handcoded`
     /// variant and the KLC and coverage metrics are unavailable).
     fn ground_truth(&self) -> Option<GroundTruth> {
+        None
+    }
+    /// The bounds of the task's fitness, when it has one (spec section 16): then every live
+    /// evaluation carries a fitness in them, which the metrics always record and the
+    /// archive reads when `use_fitness` is set. `None` (the default): no fitness.
+    fn fitness_bounds(&self) -> Option<FitnessBounds> {
         None
     }
     /// The descriptor of the `genotype` variant (spec section 3): the genes themselves
