@@ -422,10 +422,31 @@ fn a_missing_or_damaged_input_exits_2_like_every_other_mistake() {
 #[test]
 fn settings_that_cannot_fit_in_memory_are_refused_with_the_estimate() {
     let t = tmp();
-    let cases: [&[&str]; 3] = [
+    let cases: [&[&str]; 5] = [
         &["--offspring", "100000000000"],
         &["--variant", "pretrained", "--set", "pretrain_grid=100000"],
         &["--set", "reference_grid=100000"],
+        // The encoder's sizes: an LSTM of 10⁶ units has 4·10¹² weights.
+        &[
+            "--variant",
+            "incremental",
+            "--encoder",
+            "lstm",
+            "--generations",
+            "2",
+            "--epochs",
+            "2",
+            "--set",
+            "network.hidden=1000000",
+        ],
+        &[
+            "--variant",
+            "incremental",
+            "--encoder",
+            "seq2seq",
+            "--set",
+            "network.hidden=300000",
+        ],
     ];
     for flags in cases {
         let dir = path(t.path(), "big");

@@ -128,11 +128,23 @@ impl Default for Shape {
     }
 }
 
+/// The most units [`Shape::validate`] accepts in a latent code or a recurrent layer: far
+/// beyond what trains in memory, and small enough that no parameter count overflows (the
+/// memory estimate, `search::memory`, refuses what does not fit).
+pub const MAX_UNITS: usize = 1 << 20;
+
 impl Shape {
     /// Checks the shape for `kind`, naming what to change.
     pub fn validate(&self, kind: EncoderKind) -> Result<(), String> {
         if self.latent < 1 {
             return Err("network.latent must be at least 1".into());
+        }
+        for (key, v) in [("latent", self.latent), ("hidden", self.hidden)] {
+            if v > MAX_UNITS {
+                return Err(format!(
+                    "network.{key} must be at most {MAX_UNITS} (got {v})"
+                ));
+            }
         }
         self.check_precision(kind)?;
         let on_ae = matches!(

@@ -20,7 +20,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::files::{atomic_write, enum_name};
 use crate::metrics::reference;
-use crate::search::{GenerationStats, Search, SearchState, TrainingEvent};
+use crate::search::{memory, GenerationStats, Search, SearchState, TrainingEvent};
 use crate::UsageError;
 use checkpoint::Checkpoint;
 use config::Config;
@@ -293,62 +293,24 @@ fn write_reference(dir: &Path, points: &[[f64; 2]]) -> Result<()> {
     )
 }
 
-/// Bytes a run of `config` holds at once before its archive grows, and the setting that
-/// sets it: the largest of a generation's offspring (each child and its evaluated
-/// individual), the initial population, the pretraining dataset and the reference design,
-/// each genotype with its evaluation.
-pub fn memory_estimate(config: &Config) -> (u128, &'static str, usize) {
+/// The allocations a run of `config` makes at once before its archive grows: the search's
+/// ([`crate::search::memory::parts`]) and the reference design's genotypes.
+pub fn memory_parts(config: &Config) -> Vec<memory::Part> {
     let task = config.task();
-    let s = &config.search;
-    let values = task.genotype_len() + task.sensory_shape().len() + s.network.latent.max(2);
-    // The values, and the headers and bookkeeping of an individual's vectors.
-    let per_genotype = 8 * values as u128 + 160;
-    let pretrain = if s.variant == crate::descriptor::Variant::Pretrained {
-        task.design_len(s.pretrain_grid)
-    } else {
-        0
-    };
-    let parts = [
-        ("offspring", s.offspring.saturating_mul(2)),
-        (
-            "initial_population",
-            s.initial_population.saturating_mul(s.initial_batches),
-        ),
-        ("pretrain_grid", pretrain),
-        ("reference_grid", task.design_len(config.reference_grid)),
-    ];
-    let (key, count) = parts
-        .into_iter()
-        .max_by_key(|&(_, n)| n)
-        .expect("four parts");
-    (per_genotype * count as u128, key, count)
-}
-
-/// This machine's memory in bytes (Linux's `MemTotal`), when it can be read.
-fn total_memory() -> Option<u128> {
-    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = info.lines().find(|l| l.starts_with("MemTotal:"))?;
-    let kib: u128 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
+    let mut parts = memory::parts(&config.search, task.as_ref());
+    parts.push(memory::genotypes(
+        "reference_grid",
+        task.design_len(config.reference_grid) as u128,
+        &config.search,
+        task.as_ref(),
+    ));
+    parts
 }
 
 /// Refuses settings whose data cannot fit in this machine's memory, before anything is
 /// computed or written.
 fn check_memory(config: &Config) -> Result<()> {
-    let (need, key, count) = memory_estimate(config);
-    let Some(total) = total_memory() else {
-        return Ok(());
-    };
-    if need > total {
-        let gib = |b: u128| b as f64 / (1u128 << 30) as f64;
-        return Err(UsageError(format!(
-            "these settings need at least {:.1} GiB of memory at once ({count} genotypes and their evaluations, set by {key}), more than this machine's {:.1} GiB; lower {key}",
-            gib(need),
-            gib(total)
-        ))
-        .into());
-    }
-    Ok(())
+    memory::check(memory_parts(config)).map_err(|e| UsageError(e).into())
 }
 
 /// The reference distribution of a configuration, refusing one under which no controller of
@@ -689,20 +651,35 @@ mod tests {
 
     #[test]
     fn the_memory_estimate_counts_the_largest_batch_of_genotypes() {
+        let largest = |c: &Config| {
+            let p = memory_parts(c).into_iter().max_by_key(|p| p.bytes).unwrap();
+            (p.bytes, p.key)
+        };
         // Thesis defaults: the 300 × 300 reference grid is the largest, each genotype 2 genes,
         // 100 sensory values and a 2-D descriptor: 8·104 + 160 = 992 bytes.
         let c = Config::preset(Preset::Thesis, Variant::Handcoded);
-        assert_eq!(
-            memory_estimate(&c),
-            (90_000 * 992, "reference_grid", 90_000)
-        );
+        assert_eq!(largest(&c), (90_000 * 992, "reference_grid"));
         let mut c = Config::preset(Preset::Thesis, Variant::Pretrained);
         c.search.pretrain_grid = 1000;
-        assert_eq!(
-            memory_estimate(&c),
-            (1_000_000 * 992, "pretrain_grid", 1_000_000)
-        );
+        assert_eq!(largest(&c), (1_000_000 * 992, "pretrain_grid"));
         c.search.offspring = 10_000_000;
-        assert_eq!(memory_estimate(&c).1, "offspring");
+        assert_eq!(largest(&c).1, "offspring");
+        // The encoder's parameters, four copies of 8 bytes: an LSTM of H = 10⁶ over 2 × 267
+        // one-hot tokens has 4·H·(534 + H + 1) weights; its Dense(H → 2) and the section-9
+        // network add about 2·H.
+        let mut c = Config::preset(Preset::Thesis, Variant::Incremental);
+        c.search.encoder = Some(crate::encoder::EncoderKind::Lstm);
+        c.search.network.hidden = 1_000_000;
+        let lstm = 4 * 1_000_000 * (534 + 1_000_000 + 1);
+        let p = memory_parts(&c)
+            .into_iter()
+            .max_by_key(|p| p.bytes)
+            .unwrap();
+        assert_eq!(p.key, "network.hidden");
+        assert!(
+            p.bytes >= 32 * lstm && p.bytes < 32 * (lstm + 3_000_000),
+            "{}",
+            p.bytes
+        );
     }
 }

@@ -150,6 +150,26 @@ fn label(v: &toml::Value) -> String {
         .collect()
 }
 
+/// The most runs a sweep may have. Every command on a sweep (and every array task) expands
+/// it, about 40 µs a run (4 s for the largest), its status is one line a run and each run a
+/// folder of `runs/`; Slurm's job arrays hold 1001 tasks by default.
+pub const MAX_RUNS: u128 = 100_000;
+
+/// Refuses a sweep of more than [`MAX_RUNS`] runs, before any is made.
+fn check_size(runs: u128) -> Result<(), UsageError> {
+    if runs > MAX_RUNS {
+        let shown = if runs == u128::MAX {
+            "more than 2^128".to_string()
+        } else {
+            runs.to_string()
+        };
+        return Err(UsageError(format!(
+            "sweep: {shown} runs (seeds × grid values × cases) is more than the {MAX_RUNS} a sweep may have; split it into several sweeps"
+        )));
+    }
+    Ok(())
+}
+
 impl Sweep {
     /// Expands a sweep table into its runs: `base` and `grid` as documented above, crossed
     /// with `seeds`.
@@ -177,10 +197,14 @@ impl Sweep {
                     "sweep: give the seeds either as `seeds` or as grid.seed, not both".into(),
                 ))
             }
-            Some(toml::Value::Integer(n)) if n >= 1 => dims.push(key_dimension(
-                vec!["seed".into()],
-                (1..=n).map(toml::Value::Integer).collect(),
-            )),
+            Some(toml::Value::Integer(n)) if n >= 1 => {
+                // Refused before its seeds are made.
+                check_size(n as u128)?;
+                dims.push(key_dimension(
+                    vec!["seed".into()],
+                    (1..=n).map(toml::Value::Integer).collect(),
+                ))
+            }
             Some(toml::Value::Array(seeds)) if !seeds.is_empty() => {
                 dims.push(key_dimension(vec!["seed".into()], seeds))
             }
@@ -216,23 +240,24 @@ impl Sweep {
                 "sweep: unknown key `{key}`; a sweep file has `seeds`, `cases`, [base] and [grid]"
             )));
         }
-        let mut combos: Vec<Vec<usize>> = vec![Vec::new()];
-        for alternatives in &dims {
-            combos = combos
-                .into_iter()
-                .flat_map(|c| {
-                    (0..alternatives.len()).map(move |i| {
-                        let mut c = c.clone();
-                        c.push(i);
-                        c
-                    })
-                })
-                .collect();
-        }
-        let mut runs = Vec::with_capacity(combos.len());
-        for combo in combos {
+        let count = dims
+            .iter()
+            .try_fold(1u128, |n, d| n.checked_mul(d.len() as u128))
+            .unwrap_or(u128::MAX);
+        check_size(count)?;
+        let count = count as usize;
+        let mut runs = Vec::with_capacity(count);
+        let mut names = std::collections::HashSet::with_capacity(count);
+        for r in 0..count {
             let mut flags = toml::Table::new();
             let mut name = Vec::new();
+            // Run r's alternative in each dimension, the last dimension varying fastest.
+            let mut rest = r;
+            let mut combo = vec![0; dims.len()];
+            for (k, alternatives) in dims.iter().enumerate().rev() {
+                combo[k] = rest % alternatives.len();
+                rest /= alternatives.len();
+            }
             for (alternatives, &i) in dims.iter().zip(&combo) {
                 for (path, value) in &alternatives[i] {
                     insert_path(&mut flags, path, value.clone());
@@ -244,7 +269,7 @@ impl Sweep {
             } else {
                 name.join("_")
             };
-            if runs.iter().any(|r: &SweepRun| r.name == name) {
+            if !names.insert(name.clone()) {
                 return Err(UsageError(format!(
                     "sweep: run {name} appears twice (a seed or a grid value is repeated); list each once"
                 )));
@@ -657,5 +682,27 @@ mod tests {
             .unwrap_err()
             .0
             .contains("generations"));
+    }
+
+    #[test]
+    fn sweeps_too_large_are_refused_before_their_runs_are_made() {
+        let msg = sweep("seeds = 10000000000\n").unwrap_err().0;
+        assert_eq!(
+            msg,
+            "sweep: 10000000000 runs (seeds × grid values × cases) is more than the 100000 a sweep may have; split it into several sweeps"
+        );
+        // 400 seeds × 300 values.
+        let values: Vec<String> = (0..300).map(|v| v.to_string()).collect();
+        let text = format!(
+            "seeds = 400\n[grid]\nreference_seed = [{}]\n",
+            values.join(", ")
+        );
+        assert!(sweep(&text).unwrap_err().0.contains("120000 runs"));
+        // 40 keys of 10 values: 10⁴⁰ runs, more than a u128 counts.
+        let grid: String = (0..40)
+            .map(|k| format!("k{k} = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]\n"))
+            .collect();
+        let msg = sweep(&format!("[grid]\n{grid}")).unwrap_err().0;
+        assert!(msg.contains("more than 2^128 runs"), "{msg}");
     }
 }

@@ -10,6 +10,7 @@
 //! Training, re-encoding and the threshold rule all happen inside `tell`.
 
 pub mod curiosity;
+pub mod memory;
 pub mod mutation;
 pub mod settings;
 
@@ -107,6 +108,9 @@ pub enum Error {
         "the reference distribution needs a task with a ground truth, and this one declares none"
     )]
     NoReferenceSpace,
+    /// The settings' data cannot fit in this machine's memory ([`memory::check`]).
+    #[error("{0}")]
+    TooBig(String),
 }
 
 /// Refuses a thread count above 64 or 4 per core, whichever is more. More threads than that
@@ -280,6 +284,7 @@ impl Search {
         task: Arc<dyn Task>,
         pool: Arc<rayon::ThreadPool>,
     ) -> Result<Self, Error> {
+        memory::check(memory::parts(&settings, task.as_ref())).map_err(Error::TooBig)?;
         let describer = describer(&settings, &task)?;
         let archive = Archive::new(
             describer.dimension(),
