@@ -249,6 +249,35 @@ fn bad_input_gets_one_line_and_exit_code_2() {
             vec!["run", "--set", "ballistic.gene_mn=0.05"],
             "unknown setting `ballistic.gene_mn`",
         ),
+        // Gene ranges whose width or throws overflow.
+        (
+            vec![
+                "run",
+                "--set",
+                "ballistic.gene_min=-1e308",
+                "--set",
+                "ballistic.gene_max=1e308",
+            ],
+            "ballistic.gene_max − ballistic.gene_min is not a finite number (got [-1e308, 1e308])",
+        ),
+        (
+            vec!["run", "--set", "ballistic.gene_scale=1e308"],
+            "N beyond the 1e100 N any throw can be computed with",
+        ),
+        (
+            vec!["run", "--threshold-rule", "csc", "--set", "csc_alpha=1e308"],
+            "csc_alpha × csc_target must be below 1",
+        ),
+        (
+            vec![
+                "run",
+                "--variant",
+                "incremental",
+                "--set",
+                "network.hidden=2000000",
+            ],
+            "network.hidden must be at most 1048576 (got 2000000)",
+        ),
     ];
     for (args, expect) in cases {
         let out = command(&args).output().unwrap();

@@ -30,9 +30,16 @@ pub fn volume_adaptive(descriptors: &[&[f64]], k: f64) -> f64 {
     maxdist / k.sqrt()
 }
 
-/// 8b: one step of container-size control, `l·(1 − α·(target − size))`.
+/// 8b: one step of container-size control, `l·(1 − α·(target − size))`, kept within the
+/// positive finite numbers (ours: the spec's formula leaves them when α·target ≥ 1 or
+/// after enough growth; inside them it is the formula exactly).
 pub fn container_size_control(l: f64, size: usize, alpha: f64, target: usize) -> f64 {
-    l * (1.0 - alpha * (target as f64 - size as f64))
+    let next = l * (1.0 - alpha * (target as f64 - size as f64));
+    if next.is_nan() {
+        f64::MIN_POSITIVE
+    } else {
+        next.clamp(f64::MIN_POSITIVE, f64::MAX)
+    }
 }
 
 /// When the threshold rule moves l: the one place a search changes it.
@@ -91,6 +98,16 @@ mod tests {
         // 12000 members for a target of 10000: l · (1 + 5e-6·2000) = 1.01 l.
         assert!((container_size_control(0.5, 12000, 5e-6, 10000) - 0.505).abs() < 1e-15);
         assert!((container_size_control(0.5, 8000, 5e-6, 10000) - 0.495).abs() < 1e-15);
+        // Steps that would leave the positive finite numbers stop at their edge.
+        assert_eq!(
+            container_size_control(0.5, 200, 1e308, 10000),
+            f64::MIN_POSITIVE
+        );
+        assert_eq!(container_size_control(0.5, 20000, 1e308, 10000), f64::MAX);
+        assert_eq!(
+            container_size_control(f64::MAX, 20000, 1.0, 10000),
+            f64::MAX
+        );
     }
 
     #[test]

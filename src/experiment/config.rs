@@ -205,6 +205,13 @@ impl Config {
                 self.search.csc_alpha
             ));
         }
+        let csc = self.search.threshold_rule == crate::archive::threshold::ThresholdRule::Csc;
+        if csc && self.search.csc_alpha * self.search.csc_target as f64 >= 1.0 {
+            return fail(format!(
+                "csc_alpha × csc_target must be below 1 (got {} × {}), or a container-size step from a small archive makes the threshold 0 or negative; lower csc_alpha",
+                self.search.csc_alpha, self.search.csc_target
+            ));
+        }
         if !(self.search.mutation_eta >= 0.0 && self.search.mutation_eta.is_finite()) {
             return fail(format!(
                 "mutation_eta must be a number ≥ 0 (got {})",
@@ -290,6 +297,7 @@ impl Config {
                 b.gene_min, b.gene_max
             ));
         }
+        b.validate().map_err(UsageError)?;
         Ok(())
     }
 

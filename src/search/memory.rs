@@ -253,4 +253,31 @@ mod tests {
         // Variants without an encoder have no network part.
         assert_eq!(network(&settings(Variant::Genotype), &ballistic), None);
     }
+
+    #[test]
+    fn gene_bounds_and_references_the_search_cannot_use_are_refused() {
+        let s = || settings(Variant::Handcoded);
+        for bounds in [
+            (-1e308, 1e308),
+            (0.0, f64::INFINITY),
+            (1.0, 1.0),
+            (f64::NAN, 1.0),
+        ] {
+            let err = new(s(), declared(2, bounds, 50, 2)).err().unwrap();
+            assert!(matches!(err, Error::GeneBounds(..)), "{bounds:?}: {err}");
+        }
+        let ballistic: Arc<dyn Task> = Arc::new(Ballistic::thesis());
+        for (reference, says) in [
+            (vec![], "empty"),
+            (vec![[0.0, 0.0], [f64::NAN, 0.5]], "reference point 1"),
+        ] {
+            let err = new(s(), ballistic.clone())
+                .unwrap()
+                .with_reference(&reference)
+                .err()
+                .unwrap()
+                .to_string();
+            assert!(err.contains(says), "{err}");
+        }
+    }
 }

@@ -111,6 +111,51 @@ pub enum Error {
     /// The settings' data cannot fit in this machine's memory ([`memory::check`]).
     #[error("{0}")]
     TooBig(String),
+    #[error("{0}")]
+    Reference(String),
+    #[error(
+        "the gene bounds [{0}, {1}] must be finite numbers with lo < hi and a finite width hi − lo"
+    )]
+    GeneBounds(String, String),
+}
+
+/// Refuses a reference the metrics cannot be computed against: empty, holding a value
+/// that is not finite, or binned over bounds that are not a finite interval.
+fn check_reference(bounds: &[(f64, f64); 2], reference: &[[f64; 2]]) -> Result<(), Error> {
+    if let Some(Err(Error::GeneBounds(lo, hi))) = bounds
+        .iter()
+        .map(|&b| check_gene_bounds(b))
+        .find(Result::is_err)
+    {
+        return Err(Error::Reference(format!(
+            "the ground truth's bounds [{lo}, {hi}] must be finite numbers with lo < hi and a finite width"
+        )));
+    }
+    if reference.is_empty() {
+        return Err(Error::Reference(
+            "the reference distribution is empty; give at least one ground truth".into(),
+        ));
+    }
+    if let Some(i) = reference
+        .iter()
+        .position(|p| !p.iter().all(|v| v.is_finite()))
+    {
+        return Err(Error::Reference(format!(
+            "reference point {i} is not finite (NaN or infinite); the reference holds finite ground truths only"
+        )));
+    }
+    Ok(())
+}
+
+/// Refuses gene bounds that cannot be sampled or mutated: not finite, empty, or wider than
+/// the largest `f64`.
+pub fn check_gene_bounds((lo, hi): (f64, f64)) -> Result<(), Error> {
+    if lo.is_finite() && hi.is_finite() && lo < hi && (hi - lo).is_finite() {
+        Ok(())
+    } else {
+        let show = crate::files::format_f64;
+        Err(Error::GeneBounds(show(lo), show(hi)))
+    }
 }
 
 /// Refuses a thread count above 64 or 4 per core, whichever is more. More threads than that
@@ -284,6 +329,7 @@ impl Search {
         task: Arc<dyn Task>,
         pool: Arc<rayon::ThreadPool>,
     ) -> Result<Self, Error> {
+        check_gene_bounds(task.gene_bounds())?;
         memory::check(memory::parts(&settings, task.as_ref())).map_err(Error::TooBig)?;
         let describer = describer(&settings, &task)?;
         let archive = Archive::new(
@@ -317,6 +363,7 @@ impl Search {
             .ground_truth()
             .ok_or(Error::NoReferenceSpace)?
             .bounds;
+        check_reference(&bounds, reference)?;
         self.tracker = Some(Tracker::new(bounds, reference));
         self.reset_tracker();
         Ok(self)

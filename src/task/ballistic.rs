@@ -132,7 +132,41 @@ impl Throw {
     }
 }
 
+/// The largest launch force [`Ballistic::validate`] accepts (N): every value a throw
+/// computes is bounded by a few thousand times its square, so nothing overflows below it.
+pub const MAX_VALID_FORCE: f64 = 1e100;
+
 impl Ballistic {
+    /// Refuses a gene range whose width is not finite, or whose throws at its ends leave
+    /// the floating-point numbers: a phenotype `p = offset + scale·g` that is not finite, or
+    /// a launch force beyond [`MAX_VALID_FORCE`] (the angle's sine and cosine are bounded,
+    /// and the force is largest at an end of the range).
+    pub fn validate(&self) -> Result<(), String> {
+        let (lo, hi) = (self.gene_min, self.gene_max);
+        let show = crate::files::format_f64;
+        if !(hi - lo).is_finite() {
+            return Err(format!(
+                "ballistic.gene_max − ballistic.gene_min is not a finite number (got [{}, {}]); narrow the range",
+                show(lo),
+                show(hi)
+            ));
+        }
+        for g in [lo, hi] {
+            let p = self.gene_offset + self.gene_scale * g;
+            let force = (p * MAX_FORCE).abs();
+            if force.is_nan() || force > MAX_VALID_FORCE {
+                return Err(format!(
+                    "ballistic: the gene {} maps to p = gene_offset + gene_scale·g = {}, a launch force of {} N beyond the {} N any throw can be computed with; narrow [gene_min, gene_max] or lower gene_scale and gene_offset",
+                    show(g),
+                    show(p),
+                    show(force),
+                    show(MAX_VALID_FORCE)
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The throw a genotype encodes.
     pub fn throw(&self, genes: &[f64]) -> Throw {
         let p0 = self.gene_offset + self.gene_scale * genes[0];
