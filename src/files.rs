@@ -3,7 +3,7 @@
 //! config spells them, and one-line messages.
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
@@ -43,6 +43,70 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
         let _ = std::fs::remove_file(&tmp);
     }
     result.with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Whether `name` is the temporary file of an [`atomic_write`] (`.<name>.tmp-<pid>`).
+pub fn is_temporary(name: &str) -> bool {
+    name.starts_with('.') && name.contains(".tmp-")
+}
+
+/// Whether `name` is `<prefix><digits><suffix>`, e.g. `g00000100.ckpt`.
+pub fn is_numbered(name: &str, prefix: &str, suffix: &str) -> bool {
+    name.strip_prefix(prefix)
+        .and_then(|n| n.strip_suffix(suffix))
+        .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Removes the files of the folder `dir` whose names `ours` recognises (and the temporary
+/// files of atomic writes), then `dir` itself if nothing else is left in it: a folder of
+/// ours may hold a user's own files, and those stay. A link is removed, never followed;
+/// a missing `dir` is nothing to do.
+pub fn remove_ours(dir: &Path, ours: &dyn Fn(&str) -> bool) -> Result<()> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e).with_context(|| format!("cannot list {}", dir.display())),
+    };
+    let mut left = false;
+    for entry in entries {
+        let entry = entry.with_context(|| format!("cannot list {}", dir.display()))?;
+        let is_file = entry.file_type().is_ok_and(|t| !t.is_dir());
+        let name = entry.file_name();
+        match name.to_str() {
+            Some(n) if is_file && (ours(n) || is_temporary(n)) => {
+                let path = entry.path();
+                std::fs::remove_file(&path)
+                    .with_context(|| format!("cannot remove {}", path.display()))?;
+            }
+            _ => left = true,
+        }
+    }
+    if !left {
+        std::fs::remove_dir(dir).with_context(|| format!("cannot remove {}", dir.display()))?;
+    }
+    Ok(())
+}
+
+/// The path made absolute and resolved as far as it exists (so that a folder not yet created
+/// still compares with others, and `a/../b` with `b`).
+pub fn resolved(path: &Path) -> PathBuf {
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut existing = absolute.as_path();
+    let mut rest = Vec::new();
+    while !existing.exists() {
+        match (existing.parent(), existing.file_name()) {
+            (Some(parent), Some(name)) => {
+                rest.push(name.to_os_string());
+                existing = parent;
+            }
+            _ => break,
+        }
+    }
+    let mut out = existing
+        .canonicalize()
+        .unwrap_or_else(|_| existing.to_path_buf());
+    out.extend(rest.iter().rev());
+    out
 }
 
 /// Whether two paths name one existing file (either missing: no).

@@ -493,7 +493,10 @@ fn is_usage(e: &anyhow::Error, reads_inputs: bool) -> bool {
     match io {
         Some(io) => matches!(
             io.kind(),
-            ErrorKind::NotFound | ErrorKind::NotADirectory | ErrorKind::IsADirectory
+            ErrorKind::NotFound
+                | ErrorKind::NotADirectory
+                | ErrorKind::IsADirectory
+                | ErrorKind::InvalidFilename
         ),
         None => reads_inputs,
     }

@@ -579,15 +579,32 @@ fn compare_refuses_duplicates_mixed_tasks_incomplete_runs_and_foreign_outputs() 
     assert!(!a.join("cmp").exists());
     // An earlier comparison is replaced only when asked.
     compare(&[a.clone(), b.clone()], &out, false).unwrap();
-    std::fs::write(out.join("summary.csv"), "mine").unwrap();
     let e = refused(&[a.clone(), b.clone()], &out);
     assert!(e.contains("already holds a comparison"), "{e}");
-    assert_eq!(
-        std::fs::read_to_string(out.join("summary.csv")).unwrap(),
-        "mine"
-    );
-    compare(&[a, b], &out, true).unwrap();
+    compare(&[a.clone(), b.clone()], &out, true).unwrap();
     assert!(std::fs::read_to_string(out.join("summary.csv"))
         .unwrap()
         .starts_with("variant,"));
+    // Files no comparison wrote are never replaced, even when asked: a summary.csv of the
+    // user's, or a figure's name in a folder without a comparison's summary.
+    std::fs::write(out.join("summary.csv"), "mine").unwrap();
+    let mine = tmp.path().join("mine");
+    std::fs::create_dir(&mine).unwrap();
+    std::fs::write(mine.join("size.png"), "my figure").unwrap();
+    for (folder, file, text) in [
+        (&out, "summary.csv", "mine"),
+        (&mine, "size.png", "my figure"),
+    ] {
+        for replace in [false, true] {
+            let e = compare(&[a.clone(), b.clone()], folder, replace).unwrap_err();
+            assert!(
+                format!("{e:#}").contains("which no comparison wrote"),
+                "{e:#}"
+            );
+            assert_eq!(std::fs::read_to_string(folder.join(file)).unwrap(), text);
+        }
+    }
+    // Nor is a file taken for a folder.
+    let e = refused(&[a, b], &mine.join("size.png"));
+    assert!(e.contains("is a file, not a folder"), "{e}");
 }

@@ -212,14 +212,15 @@ pub fn latest_good(run_dir: &Path) -> Result<Option<Checkpoint<'static>>> {
     Ok(None)
 }
 
-/// Removes a run's checkpoints (once it is complete).
+/// Whether `name` is the name of a checkpoint file (`g<generation>.ckpt`).
+pub fn is_checkpoint_name(name: &str) -> bool {
+    crate::files::is_numbered(name, "g", ".ckpt")
+}
+
+/// Removes a run's checkpoints (once it is complete): the checkpoint files only, and their
+/// folder once nothing else is in it.
 pub fn remove_all(run_dir: &Path) -> Result<()> {
-    let dir = checkpoint_dir(run_dir);
-    if dir.exists() {
-        std::fs::remove_dir_all(&dir)
-            .with_context(|| format!("cannot remove {}", dir.display()))?;
-    }
-    Ok(())
+    crate::files::remove_ours(&checkpoint_dir(run_dir), &is_checkpoint_name)
 }
 
 #[cfg(test)]
@@ -301,5 +302,23 @@ mod tests {
         remove_all(dir.path()).unwrap();
         assert!(latest_good(dir.path()).unwrap().is_none());
         assert_eq!(newest_generation(dir.path()).unwrap(), None);
+        assert!(!checkpoint_dir(dir.path()).exists());
+    }
+
+    #[test]
+    fn removing_the_checkpoints_keeps_every_other_file() {
+        let dir = tempfile::tempdir().unwrap();
+        save(dir.path(), &sample(100)).unwrap();
+        let folder = checkpoint_dir(dir.path());
+        std::fs::write(folder.join("notes.txt"), "mine").unwrap();
+        std::fs::write(folder.join("g12.ckpt.bak"), "mine too").unwrap();
+        std::fs::write(folder.join(".g00000200.ckpt.tmp-7"), "a killed write").unwrap();
+        remove_all(dir.path()).unwrap();
+        let mut left: Vec<String> = std::fs::read_dir(&folder)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        left.sort();
+        assert_eq!(left, ["g12.ckpt.bak", "notes.txt"]);
     }
 }

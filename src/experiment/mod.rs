@@ -163,6 +163,41 @@ fn holds_a_run(dir: &Path) -> bool {
     std::fs::read_to_string(dir.join("config.toml")).is_ok_and(|t| Config::parse(&t).is_ok())
 }
 
+/// The run directory `path` lies in, itself or a folder above it (resolved, so that a
+/// relative path or `..` cannot hide one), if any: outputs go outside runs, which only
+/// their own run writes into.
+pub fn enclosing_run(path: &Path) -> Option<PathBuf> {
+    let path = if path.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        path
+    };
+    let target = crate::files::resolved(path);
+    target
+        .ancestors()
+        .find(|a| holds_a_run(a))
+        .map(Path::to_path_buf)
+}
+
+/// Refuses an output folder that is a file or lies inside a run directory (the rule of
+/// every command's `--out`; a run's own directory is checked by its parent).
+pub fn check_output_folder(out: &Path) -> Result<(), UsageError> {
+    if out.exists() && !out.is_dir() {
+        return Err(UsageError(format!(
+            "--out {} is a file, not a folder; choose another --out",
+            out.display()
+        )));
+    }
+    if let Some(run) = enclosing_run(out) {
+        return Err(UsageError(format!(
+            "--out {} is inside the run directory {}; choose a folder outside any run directory",
+            out.display(),
+            run.display()
+        )));
+    }
+    Ok(())
+}
+
 /// Whether an entry of a run directory is one a run writes (so `--force` may remove it):
 /// the files and folders of the README's run-directory layout, and the temporary files of
 /// their atomic writes.
@@ -177,21 +212,45 @@ fn written_by_a_run(name: &str) -> bool {
         "archives",
         "checkpoints",
     ];
-    let numbered = |prefix: &str, suffix: &str| {
-        name.strip_prefix(prefix)
-            .and_then(|n| n.strip_suffix(suffix))
-            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
-    };
+    let numbered = |prefix: &str, suffix: &str| crate::files::is_numbered(name, prefix, suffix);
     NAMES.contains(&name)
         || numbered("training-", ".csv")
         || numbered("model-", ".json")
-        || (name.starts_with('.') && name.contains(".tmp-"))
+        || crate::files::is_temporary(name)
+}
+
+/// Removes a run's folder `name` with what a run wrote into it (checkpoints, archive
+/// snapshots, the figures its index lists) and keeps anything else a user put there.
+fn remove_run_folder(dir: &Path, name: &str) -> Result<()> {
+    let folder = dir.join(name);
+    match name {
+        "checkpoints" => crate::files::remove_ours(&folder, &checkpoint::is_checkpoint_name),
+        "archives" => {
+            crate::files::remove_ours(&folder, &|n| crate::files::is_numbered(n, "g", ".csv"))
+        }
+        _ => {
+            let index = folder.join(crate::plot::FIGURE_INDEX);
+            let listed = std::fs::read_to_string(&index).unwrap_or_default();
+            let listed: Vec<&str> = listed.lines().collect();
+            crate::files::remove_ours(&folder, &|n| {
+                n == crate::plot::FIGURE_INDEX || listed.contains(&n)
+            })
+        }
+    }
 }
 
 /// Makes `dir` ready to hold a new run and locks it, refusing to touch existing results
 /// unless `force` is given, and even then only a directory that holds a run and that no live
 /// process is writing; `force` removes only what a run writes, never a user's own files.
 fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
+    if let Some(run) = dir.parent().and_then(enclosing_run) {
+        return Err(UsageError(format!(
+            "{} is inside the run directory {}; choose a folder outside any run directory",
+            dir.display(),
+            run.display()
+        ))
+        .into());
+    }
     let mut holds_files = false;
     if dir.exists() {
         anyhow::ensure!(dir.is_dir(), RunError::NotADirectory(dir.into()));
@@ -217,11 +276,12 @@ fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
             let path = entry.path();
             // A link is removed, never followed.
             if entry.file_type().is_ok_and(|t| t.is_dir()) {
-                std::fs::remove_dir_all(&path)
+                let name = entry.file_name();
+                remove_run_folder(dir, &name.to_string_lossy())?;
             } else {
                 std::fs::remove_file(&path)
+                    .with_context(|| format!("cannot clear {}", path.display()))?;
             }
-            .with_context(|| format!("cannot clear {}", path.display()))?;
         }
     }
     Ok(lock)

@@ -76,6 +76,10 @@ pub fn requeue_self() -> Result<()> {
     Ok(())
 }
 
+/// The line by which a job script is known to be aurora's (and so may be replaced).
+const SCRIPT_MARK: &str =
+    "# Written by `aurora sweep --backend slurm`; each task starts, resumes or skips its run,";
+
 /// The job script of the sweep in `out`.
 fn script_path(out: &Path) -> PathBuf {
     out.join("slurm").join("sweep.sbatch")
@@ -158,8 +162,9 @@ impl JobArray {
                 "# aurora sweep {}: one array task per run of its sweep.toml.",
                 self.out.display()
             ),
-            "# Written by `aurora sweep --backend slurm`; each task starts, resumes or skips its run,".into(),
-            "# so submitting this again (or requeueing a task) finishes only what is missing.".into(),
+            SCRIPT_MARK.into(),
+            "# so submitting this again (or requeueing a task) finishes only what is missing."
+                .into(),
             format!("#SBATCH --job-name=aurora-{name}"),
             format!(
                 "#SBATCH --array={}",
@@ -168,7 +173,10 @@ impl JobArray {
             "#SBATCH --ntasks=1".into(),
             format!("#SBATCH --cpus-per-task={}", self.settings.threads),
             format!("#SBATCH --chdir={}", self.out.display()),
-            format!("#SBATCH --output={}", slurm_dir.join("logs").join("%a.out").display()),
+            format!(
+                "#SBATCH --output={}",
+                slurm_dir.join("logs").join("%a.out").display()
+            ),
             "#SBATCH --open-mode=append".into(),
             "#SBATCH --requeue".into(),
             format!("#SBATCH --signal=B:USR1@{WARNING_SECONDS}"),
@@ -198,6 +206,14 @@ impl JobArray {
         std::fs::create_dir_all(&logs)
             .with_context(|| format!("cannot create {}", logs.display()))?;
         let path = script_path(&self.out);
+        let ours = |text: String| text.lines().any(|l| l == SCRIPT_MARK);
+        if path.exists() && !std::fs::read_to_string(&path).is_ok_and(ours) {
+            return Err(UsageError(format!(
+                "{} was not written by aurora; move it away or choose another --out",
+                path.display()
+            ))
+            .into());
+        }
         atomic_write(&path, self.script().as_bytes())?;
         Ok(path)
     }

@@ -150,6 +150,20 @@ fn label(v: &toml::Value) -> String {
         .collect()
 }
 
+/// Refuses a sweep folder that is a file, lies inside a run directory, or holds files but
+/// no `sweep.toml` (it is not a sweep folder, so nothing of a sweep goes there).
+pub fn check_sweep_folder(out: &Path) -> Result<(), UsageError> {
+    super::check_output_folder(out)?;
+    let holds_files = std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
+    if holds_files && !out.join("sweep.toml").is_file() {
+        return Err(UsageError(format!(
+            "{} is not empty and holds no sweep.toml, so it is not a sweep folder; choose a new or empty folder",
+            out.display()
+        )));
+    }
+    Ok(())
+}
+
 /// The most runs a sweep may have. Every command on a sweep (and every array task) expands
 /// it, about 40 µs a run (4 s for the largest), its status is one line a run and each run a
 /// folder of `runs/`; Slurm's job arrays hold 1001 tasks by default.
@@ -290,6 +304,7 @@ impl Sweep {
     /// array tasks and a later call read it. A `sweep.toml` already there is kept when it
     /// stands for the same runs and refused otherwise: it is another sweep's, or the user's.
     pub fn record(&self, sweep_file: &Path, out: &Path) -> Result<()> {
+        check_sweep_folder(out)?;
         let target = out.join("sweep.toml");
         if target.exists() {
             let same_file = crate::files::same_file(&target, sweep_file);
@@ -332,6 +347,7 @@ impl Sweep {
             ))
             .into());
         };
+        check_sweep_folder(out)?;
         let runs_dir = out.join("runs");
         r.check(&runs_dir)?;
         if !options.quiet {
@@ -351,6 +367,7 @@ impl Sweep {
         options: &RunOptions,
         finished: &(dyn Fn(&Path) -> Result<()> + Sync),
     ) -> Result<Vec<PathBuf>> {
+        super::check_output_folder(out)?;
         let runs_dir = out.join("runs");
         std::fs::create_dir_all(&runs_dir)
             .with_context(|| format!("cannot create {}", runs_dir.display()))?;

@@ -10,7 +10,7 @@ use super::figure::{decimal, line_colour, save, Curves, Line};
 use super::run::xy;
 use super::run_dir::{Metric, Metrics, RunIdentity};
 use super::stats::{trailing_mean, Quartiles, MOVING_AVERAGE_GENERATIONS};
-use crate::files::{atomic_write, format_f64};
+use crate::files::{atomic_write, format_f64, resolved};
 
 /// Header of `summary.csv`.
 pub(crate) const SUMMARY_HEADER: &str = "variant,encoder,seeds,final_size_median,final_size_q1,final_size_q3,klc_mean_median,klc_mean_q1,klc_mean_q3,coverage_median,coverage_q1,coverage_q3,rmse_median,rmse_q1,rmse_q3,wall_seconds_median,settings";
@@ -99,28 +99,10 @@ pub enum CompareError {
     InsideRun { out: PathBuf, run: PathBuf },
     #[error("{} already holds a comparison (summary.csv)", .0.display())]
     Exists(PathBuf),
-}
-
-/// The folder a path names once made absolute and resolved as far as it exists (so that a
-/// folder not yet created still compares with the runs').
-fn resolved(path: &Path) -> PathBuf {
-    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
-    let mut existing = absolute.as_path();
-    let mut rest = Vec::new();
-    while !existing.exists() {
-        match (existing.parent(), existing.file_name()) {
-            (Some(parent), Some(name)) => {
-                rest.push(name.to_os_string());
-                existing = parent;
-            }
-            _ => break,
-        }
-    }
-    let mut out = existing
-        .canonicalize()
-        .unwrap_or_else(|_| existing.to_path_buf());
-    out.extend(rest.iter().rev());
-    out
+    #[error("--out {} is a file, not a folder; choose another --out", .0.display())]
+    NotAFolder(PathBuf),
+    #[error("{} holds {files}, which no comparison wrote (it has no summary.csv of aurora's); choose another --out", out.display())]
+    NotAComparison { out: PathBuf, files: String },
 }
 
 /// Refuses what cannot be compared (a run given twice, runs of different tasks, an
@@ -156,13 +138,8 @@ fn check(dirs: &[PathBuf], ids: &[RunIdentity], out: &Path, replace: bool) -> Re
         .zip(dirs)
         .find(|(run, _)| target.starts_with(run))
         .map(|(_, dir)| dir.clone())
-        .or_else(|| {
-            // Nor into a run directory that is not among the compared ones.
-            target
-                .ancestors()
-                .find(|a| a.join("config.toml").is_file() && a.join("metrics.csv").is_file())
-                .map(Path::to_path_buf)
-        });
+        // Nor into a run directory that is not among the compared ones.
+        .or_else(|| crate::experiment::enclosing_run(&target));
     if let Some(run) = inside {
         return Err(CompareError::InsideRun {
             out: out.to_path_buf(),
@@ -170,10 +147,66 @@ fn check(dirs: &[PathBuf], ids: &[RunIdentity], out: &Path, replace: bool) -> Re
         }
         .into());
     }
-    if !replace && out.join("summary.csv").exists() {
+    if out.exists() && !out.is_dir() {
+        return Err(CompareError::NotAFolder(out.to_path_buf()).into());
+    }
+    // An earlier comparison is known by its summary.csv, not by the names of its files:
+    // no file a comparison did not write is replaced, even with `replace`.
+    let present: Vec<String> = written_files()
+        .into_iter()
+        .filter(|name| out.join(name).exists())
+        .collect();
+    if !present.is_empty() && !is_comparison(out) {
+        return Err(CompareError::NotAComparison {
+            out: out.to_path_buf(),
+            files: present.join(", "),
+        }
+        .into());
+    }
+    if !replace && !present.is_empty() {
         return Err(CompareError::Exists(out.to_path_buf()).into());
     }
     Ok(())
+}
+
+/// The start of `summary.csv`'s header that every version writes.
+const SUMMARY_MARK: &str = "variant,encoder,seeds,final_size_median,";
+
+/// Whether `out` holds a comparison's `summary.csv` (its header is the mark of the folder
+/// a comparison wrote).
+fn is_comparison(out: &Path) -> bool {
+    std::fs::read_to_string(out.join("summary.csv")).is_ok_and(|t| t.starts_with(SUMMARY_MARK))
+}
+
+/// The figures a comparison draws, as (metric, averaged): every metric, then the moving
+/// averages the thesis reads its noisy curves with (Figures 4.16, 4.19).
+fn figures() -> Vec<(Metric, bool)> {
+    let averaged = [Metric::KlcMean, Metric::Rmse].map(|m| (m, true));
+    Metric::ALL
+        .map(|m| (m, false))
+        .into_iter()
+        .chain(averaged)
+        .collect()
+}
+
+/// A figure's file stem: `<metric>`, or `<metric>-ma50` for its moving average.
+fn stem(metric: Metric, averaged: bool) -> String {
+    if averaged {
+        format!("{}-ma{MOVING_AVERAGE_GENERATIONS}", metric.column())
+    } else {
+        metric.column().to_string()
+    }
+}
+
+/// Every file a comparison may write into its folder.
+fn written_files() -> Vec<String> {
+    let figures = figures().into_iter().flat_map(|(m, averaged)| {
+        let stem = stem(m, averaged);
+        [format!("{stem}.png"), format!("{stem}.svg")]
+    });
+    std::iter::once("summary.csv".to_string())
+        .chain(figures)
+        .collect()
 }
 
 /// A run's resolved settings but its seed, as dotted keys and their values. Read through
@@ -244,16 +277,6 @@ pub(crate) fn compare(dirs: &[PathBuf], out: &Path, replace: bool) -> Result<Str
     check(dirs, &ids, out, replace)?;
     let groups = groups(dirs, ids)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let identity = |series: &[(u64, f64)]| series.to_vec();
-    let average = |series: &[(u64, f64)]| trailing_mean(series, MOVING_AVERAGE_GENERATIONS);
-    for metric in Metric::ALL {
-        comparison_figure(&groups, metric, identity, "", out)?;
-    }
-    // The moving averages the thesis reads the noisy curves with (Figures 4.16, 4.19).
-    for metric in [Metric::KlcMean, Metric::Rmse] {
-        let what = format!(", mean of the last {MOVING_AVERAGE_GENERATIONS} generations");
-        comparison_figure(&groups, metric, average, &what, out)?;
-    }
     let rows: Vec<SummaryRow> = groups.iter().map(SummaryRow::of).collect();
     let mut csv = String::from(SUMMARY_HEADER);
     csv.push('\n');
@@ -261,7 +284,18 @@ pub(crate) fn compare(dirs: &[PathBuf], out: &Path, replace: bool) -> Result<Str
         csv.push_str(&row.csv());
         csv.push('\n');
     }
+    // Written first: it marks the folder as a comparison's before any figure is in it.
     atomic_write(&out.join("summary.csv"), csv.as_bytes())?;
+    let identity = |series: &[(u64, f64)]| series.to_vec();
+    let average = |series: &[(u64, f64)]| trailing_mean(series, MOVING_AVERAGE_GENERATIONS);
+    for (metric, averaged) in figures() {
+        if averaged {
+            let what = format!(", mean of the last {MOVING_AVERAGE_GENERATIONS} generations");
+            comparison_figure(&groups, metric, average, &what, out)?;
+        } else {
+            comparison_figure(&groups, metric, identity, "", out)?;
+        }
+    }
     Ok(table_text(&rows))
 }
 
@@ -282,11 +316,7 @@ fn comparison_figure(
     if lines.is_empty() {
         return Ok(Vec::new());
     }
-    let stem = if what.is_empty() {
-        metric.column().to_string()
-    } else {
-        format!("{}-ma{MOVING_AVERAGE_GENERATIONS}", metric.column())
-    };
+    let stem = stem(metric, !what.is_empty());
     let figure = Curves {
         title: format!("{}{what}", metric.label()),
         x_label: "Generation".into(),

@@ -49,7 +49,7 @@ pub fn draw_run(dir: &Path) -> Result<Vec<PathBuf>> {
 }
 
 /// The file `draw_run` writes into `figures/` after every figure.
-const FIGURE_INDEX: &str = "index.txt";
+pub(crate) const FIGURE_INDEX: &str = "index.txt";
 
 /// Whether the run in `dir` has all its figures: `draw_run` ran to its end.
 pub fn figures_complete(dir: &Path) -> bool {
