@@ -381,11 +381,13 @@ class Search:
         codes = np.frombuffer(self._core.encode(raw, a.shape[0]), dtype=np.float64)
         return codes.reshape(a.shape[0], -1).copy()
 
-    def save(self, path: "str | os.PathLike") -> None:
-        """Save the search (aurora's checkpoint format), between generations."""
-        self._core.save(os.fspath(path))
+    def save(self, path: "str | os.PathLike", *, overwrite: bool = False) -> None:
+        """Save the search (aurora's checkpoint format), between generations. An existing
+        file is replaced only when it is an aurora checkpoint (an earlier save), or when
+        ``overwrite`` is true; otherwise ``FileExistsError``."""
+        self._core.save(os.fspath(path), bool(overwrite))
 
     @classmethod
     def load(cls, path: "str | os.PathLike", *, threads: int = 0) -> "Search":
         """A search saved by :meth:`save`; it continues bit for bit."""
-        return cls._wrap(_core.Search.load(os.fspath(path), threads))
+        return cls._wrap(_core.Search.load(os.fspath(path), _count("threads", threads, 0)))

@@ -15,12 +15,13 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use pyo3::exceptions::{
-    PyFileNotFoundError, PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueError,
+    PyFileExistsError, PyFileNotFoundError, PyIsADirectoryError, PyKeyboardInterrupt, PyOSError,
+    PyRuntimeError, PyValueError,
 };
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
-use aurora::encoder::model::Model;
+use aurora::encoder::model::{Model, TOO_FAR};
 use aurora::experiment::checkpoint::{self, Checkpoint};
 use aurora::experiment::config::Config;
 use aurora::experiment::{Interrupted, RunError, RunOptions, STOP};
@@ -603,12 +604,26 @@ impl Search {
     }
 
     /// Writes the search's state (the checkpoint format) to `path`; between generations.
-    fn save(&self, path: PathBuf) -> PyResult<()> {
+    /// An existing file is replaced only when it is an aurora checkpoint, or `overwrite`.
+    #[pyo3(signature = (path, overwrite=false))]
+    fn save(&self, path: PathBuf, overwrite: bool) -> PyResult<()> {
         guarded(|| {
             if self.asked.is_some() || !self.inner.is_initialised() {
                 return Err(value_error(
                     "save works between generations: tell the genotypes asked, and save after the initial population",
                 ));
+            }
+            if path.is_dir() {
+                return Err(PyIsADirectoryError::new_err(format!(
+                    "{} is a directory; give a file name",
+                    path.display()
+                )));
+            }
+            if path.exists() && !overwrite && !checkpoint::is_checkpoint_file(&path) {
+                return Err(PyFileExistsError::new_err(format!(
+                    "{} exists and is not an aurora checkpoint; pass overwrite=True to replace it, or choose another path",
+                    path.display()
+                )));
             }
             let saved = Saved {
                 settings_json: self.settings_json.clone(),

@@ -101,6 +101,14 @@ pub fn decode(bytes: &[u8], name: &str) -> Result<Checkpoint<'static>, Checkpoin
     postcard::from_bytes::<Checkpoint<'static>>(payload).map_err(|_| corrupt())
 }
 
+/// Whether the file at `path` starts as an aurora checkpoint does (whatever its version or
+/// damage): one that may be replaced by another checkpoint.
+pub fn is_checkpoint_file(path: &Path) -> bool {
+    use std::io::Read;
+    let mut magic = [0; 8];
+    std::fs::File::open(path).is_ok_and(|mut f| f.read_exact(&mut magic).is_ok()) && &magic == MAGIC
+}
+
 /// Saved checkpoints of a run, newest first.
 fn list(run_dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
     let dir = checkpoint_dir(run_dir);
