@@ -121,6 +121,9 @@ struct SweepArgs {
     /// Write the job script and print the sbatch command without submitting (slurm).
     #[arg(long)]
     dry_run: bool,
+    /// Seconds to wait for sbatch to answer before giving up (slurm).
+    #[arg(long, value_name = "SECONDS", default_value_t = slurm::SBATCH_TIMEOUT.as_secs())]
+    sbatch_timeout: u64,
     #[command(flatten)]
     exec: ExecArgs,
 }
@@ -146,6 +149,10 @@ enum SweepAction {
         /// The run's index in the sweep (0-based; the array task id).
         #[arg(long, value_name = "I")]
         index: usize,
+        /// The digest of the sweep.toml the job array was submitted with (the job script
+        /// passes it): the task refuses to run once the file has changed.
+        #[arg(long, value_name = "HEX")]
+        sweep_digest: Option<String>,
         #[command(flatten)]
         exec: ExecArgs,
     },
@@ -633,10 +640,19 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             }
         }
         Command::Sweep(SweepArgs {
-            action: Some(SweepAction::Task { dir, index, exec }),
+            action:
+                Some(SweepAction::Task {
+                    dir,
+                    index,
+                    sweep_digest,
+                    exec,
+                }),
             ..
         }) => {
             let sweep = read_sweep_dir(&dir)?;
+            if let Some(digest) = &sweep_digest {
+                sweep::check_digest(&dir, digest)?;
+            }
             install_interrupt_handler()?;
             slurm::watch_time_limit()?;
             match sweep.execute_one(&dir, index, &exec.options()) {
@@ -663,6 +679,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                     keep_checkpoints: args.exec.keep_checkpoints,
                     figures: !args.exec.no_figures,
                     sbatch_args: args.sbatch_args,
+                    sbatch_timeout: std::time::Duration::from_secs(args.sbatch_timeout),
                 };
                 print!(
                     "{}",

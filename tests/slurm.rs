@@ -390,6 +390,53 @@ fn bad_slurm_submissions_are_refused_in_one_line_and_submit_nothing() {
     );
     let script = common::read(&out.join("slurm"), "sweep.sbatch");
     assert!(script.contains("\n#SBATCH --partition=nope\n"), "{script}");
+    // An sbatch that never answers (a controller that is down) is waited on for
+    // --sbatch-timeout only, and one that prints no job id is no success: either may have
+    // submitted, so a rerun submits nothing until the user has looked.
+    let hung = t.path().join("hung");
+    std::fs::create_dir(&hung).unwrap();
+    let hung_bin = sbatch_script(&hung, "", 0);
+    let hung_script = hung_bin.join("sbatch");
+    let text = std::fs::read_to_string(&hung_script).unwrap();
+    std::fs::write(&hung_script, text.replace("exit 0", "exec /bin/sleep 60")).unwrap();
+    let silent = t.path().join("silent");
+    let silent_bin = sbatch_script(&silent, "", 0);
+    for (folder, bin, says) in [
+        (&hung, &hung_bin, "sbatch did not answer within 1 s"),
+        (&silent, &silent_bin, "sbatch printed no job id"),
+    ] {
+        let out = folder.join("sweep");
+        let args = [
+            "sweep",
+            "--config",
+            s,
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            "slurm",
+            "--sbatch-timeout",
+            "1",
+        ];
+        let start = Instant::now();
+        let err = refused(&args, bin);
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "{:?}",
+            start.elapsed()
+        );
+        assert!(
+            err.contains(says) && err.contains("may have submitted"),
+            "{err}"
+        );
+        let calls = || common::read(folder, "calls").lines().count();
+        assert_eq!(calls(), 1);
+        let err = refused(&args, bin);
+        assert!(
+            err.contains("may have gone through") && err.contains("squeue"),
+            "{err}"
+        );
+        assert_eq!(calls(), 1, "submitted again");
+    }
     // A sweep folder whose run has other settings: refused before sbatch is called.
     run_ok(&["sweep", "--config", s, "--out", o, "-q"]);
     write_sweep(t.path(), "[base]\ngenerations = 6\n");
@@ -441,4 +488,32 @@ fn bad_slurm_submissions_are_refused_in_one_line_and_submit_nothing() {
         &empty,
     );
     assert!(err.contains("run index 1 is out of range"), "{err}");
+    // Once its sweep.toml is edited, a task of the submitted array runs nothing in place of
+    // the run it was submitted for.
+    std::fs::write(
+        dry.join("sweep.toml"),
+        "seeds = 2\n[base]\ngenerations = 5\n",
+    )
+    .unwrap();
+    let edited = Command::new("bash")
+        .arg(&script)
+        .env_remove("SLURM_ARRAY_TASK_ID")
+        .env("PBS_ARRAY_INDEX", "1")
+        .env(
+            "AURORA_CACHE_DIR",
+            Path::new(env!("CARGO_TARGET_TMPDIR")).join("aurora-cache"),
+        )
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&edited.stderr);
+    assert_eq!(edited.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("has changed since this job array was submitted"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_dir(dry.join("runs")).unwrap().count(),
+        1,
+        "a run was started"
+    );
 }

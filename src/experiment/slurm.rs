@@ -102,6 +102,8 @@ pub struct TaskSettings {
     pub figures: bool,
     /// sbatch options passed through (partition, account, time, memory …).
     pub sbatch_args: Vec<String>,
+    /// How long sbatch may take to answer ([`SBATCH_TIMEOUT`] by default).
+    pub sbatch_timeout: std::time::Duration,
 }
 
 /// A job array over some runs of a sweep.
@@ -114,6 +116,9 @@ struct JobArray {
     /// The runs to submit (their indices in the sweep), ascending.
     indices: Vec<usize>,
     settings: TaskSettings,
+    /// [`super::sweep::file_digest`] of the sweep folder's `sweep.toml`, which each task
+    /// checks before it runs.
+    digest: String,
 }
 
 /// Slurm's array syntax for ascending indices, runs of consecutive ones as ranges, with
@@ -184,9 +189,10 @@ impl JobArray {
         let settings = &self.settings;
         lines.extend(settings.sbatch_args.iter().map(|a| format!("#SBATCH {a}")));
         let mut command = format!(
-            "exec {} sweep task {} --index \"${{SLURM_ARRAY_TASK_ID:-${{PBS_ARRAY_INDEX:-$PBS_ARRAYID}}}}\" --threads {} --checkpoint-every {}",
+            "exec {} sweep task {} --index \"${{SLURM_ARRAY_TASK_ID:-${{PBS_ARRAY_INDEX:-$PBS_ARRAYID}}}}\" --sweep-digest {} --threads {} --checkpoint-every {}",
             quoted(&self.exe),
             quoted(&self.out),
+            self.digest,
             settings.threads,
             settings.checkpoint_every
         );
@@ -257,36 +263,116 @@ fn find_sbatch() -> Result<PathBuf, UsageError> {
         })
 }
 
-/// Submits the script with `sbatch --parsable` and returns the job id; a failing sbatch is
-/// reported with its own message.
-fn submit(sbatch: &Path, script: &Path) -> Result<String> {
-    let output = Command::new(sbatch)
+/// How long `sbatch` may take to answer: it normally takes well under a second, and a
+/// busy controller a few (Slurm's `MessageTimeout` is 10 s by default).
+pub const SBATCH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(120);
+
+/// The file a submission whose outcome is unknown leaves in the sweep folder: it may have
+/// submitted the job array, so no later call submits again until the user has looked.
+fn unconfirmed_path(out: &Path) -> PathBuf {
+    out.join("slurm").join("unconfirmed-submission.txt")
+}
+
+/// Refuses to submit while an earlier submission's outcome is unknown.
+fn check_unconfirmed(out: &Path) -> Result<(), UsageError> {
+    let path = unconfirmed_path(out);
+    match std::fs::read_to_string(&path) {
+        Ok(what) => Err(UsageError(format!(
+            "an earlier submission of this sweep may have gone through ({}): check `squeue --me`; if its job array is queued or running, wait for it (`aurora sweep status {}`), and if not, remove {} and submit again",
+            one_line(what.trim()),
+            out.display(),
+            path.display()
+        ))),
+        Err(_) => Ok(()),
+    }
+}
+
+/// Submits the script with `sbatch --parsable` and returns the job id, waiting at most
+/// `timeout` for it. A failing sbatch is reported with its own message; one that gives no
+/// job id (it hung, or printed something else) may have submitted the array, which is
+/// recorded so that no rerun submits it twice.
+fn submit(
+    sbatch: &Path,
+    script: &Path,
+    out: &Path,
+    timeout: std::time::Duration,
+) -> Result<String> {
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = Command::new(sbatch)
         .arg("--parsable")
         .arg(script)
-        .output()
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .with_context(|| format!("cannot start {}", sbatch.display()))?;
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    if !output.status.success() {
-        let stderr = String::from_utf8_lossy(&output.stderr);
+    // Read on threads, so that a chatty sbatch never blocks on a full pipe.
+    let drain = |pipe: Option<Box<dyn Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut text = String::new();
+            if let Some(mut p) = pipe {
+                let _ = p.read_to_string(&mut text);
+            }
+            text
+        })
+    };
+    let stdout = drain(child.stdout.take().map(|p| Box::new(p) as _));
+    let stderr = drain(child.stderr.take().map(|p| Box::new(p) as _));
+    let started = std::time::Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().context("cannot wait for sbatch")? {
+            break Some(status);
+        }
+        if started.elapsed() >= timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    let unconfirmed = |what: String| -> anyhow::Error {
+        let note = format!(
+            "{what}, at {}",
+            chrono::Local::now().format("%Y-%m-%d %H:%M:%S")
+        );
+        let _ = atomic_write(&unconfirmed_path(out), format!("{note}\n").as_bytes());
+        UsageError(format!(
+            "{what}; it may have submitted the job array: check `squeue --me` before submitting again (a rerun refuses until {} is removed)",
+            unconfirmed_path(out).display()
+        ))
+        .into()
+    };
+    let Some(status) = status else {
+        return Err(unconfirmed(format!(
+            "sbatch did not answer within {} s (is slurmctld up? `scontrol ping` says)",
+            timeout.as_secs()
+        )));
+    };
+    let (stdout, stderr) = (
+        stdout.join().unwrap_or_default(),
+        stderr.join().unwrap_or_default(),
+    );
+    if !status.success() {
         let message = if stderr.trim().is_empty() {
             stdout
         } else {
             stderr
         };
         return Err(UsageError(format!(
-            "sbatch failed ({}), nothing submitted: {}",
-            output.status,
+            "sbatch failed ({status}), nothing submitted: {}",
             one_line(message.trim())
         ))
         .into());
     }
     // `--parsable` prints `jobid` or `jobid;cluster`.
     let id = stdout.trim().split(';').next().unwrap_or_default();
-    anyhow::ensure!(
-        !id.is_empty() && id.chars().all(|c| c.is_ascii_digit()),
-        "sbatch printed no job id: {}",
-        one_line(stdout.trim())
-    );
+    if id.is_empty() || !id.chars().all(|c| c.is_ascii_digit()) {
+        return Err(unconfirmed(format!(
+            "sbatch printed no job id: {:?}",
+            one_line(stdout.trim())
+        )));
+    }
     Ok(id.to_string())
 }
 
@@ -305,8 +391,13 @@ pub fn submit_sweep(
         .map_err(|e| UsageError(format!("--out {}: {e}", out.display())))?;
     check_inputs(&out, &settings.sbatch_args)?;
     let sbatch = if dry_run { None } else { Some(find_sbatch()?) };
+    if !dry_run {
+        check_unconfirmed(&out)?;
+    }
     sweep.check_folder(&out)?;
     sweep.record(sweep_file, &out)?;
+    let digest = super::sweep::file_digest(&out.join("sweep.toml"))?;
+    let sbatch_timeout = settings.sbatch_timeout;
     let runs = states(sweep, &out)?;
     let indices: Vec<usize> = (0..runs.len())
         .filter(|&i| !matches!(runs[i], RunState::Complete | RunState::Running(_)))
@@ -323,6 +414,7 @@ pub fn submit_sweep(
         exe: std::env::current_exe().context("cannot locate the aurora binary")?,
         indices,
         settings,
+        digest,
     };
     let script = array.write()?;
     let tasks = format!(
@@ -338,7 +430,7 @@ pub fn submit_sweep(
             script.display()
         ));
     };
-    let job = submit(&sbatch, &script)?;
+    let job = submit(&sbatch, &script, &out, sbatch_timeout)?;
     Ok(format!(
         "submitted job {job}: {tasks}\nwatch it with `squeue -j {job}` and `aurora sweep status {}`; \
          logs in {}; the same command again submits only what is missing\n",
@@ -363,7 +455,9 @@ mod tests {
                 keep_checkpoints: false,
                 figures: true,
                 sbatch_args: vec!["--partition=short".into(), "--time=2:00:00".into()],
+                sbatch_timeout: SBATCH_TIMEOUT,
             },
+            digest: "0123abcd".into(),
         }
     }
 
@@ -403,7 +497,7 @@ mod tests {
         );
         assert_eq!(
             *lines.last().unwrap(),
-            "exec '/home/me/bin/aurora' sweep task '/shared/sweeps/s1' --index \"${SLURM_ARRAY_TASK_ID:-${PBS_ARRAY_INDEX:-$PBS_ARRAYID}}\" --threads 4 --checkpoint-every 50"
+            "exec '/home/me/bin/aurora' sweep task '/shared/sweeps/s1' --index \"${SLURM_ARRAY_TASK_ID:-${PBS_ARRAY_INDEX:-$PBS_ARRAYID}}\" --sweep-digest 0123abcd --threads 4 --checkpoint-every 50"
         );
         let mut other = array(vec![2, 5], 0);
         other.settings.keep_checkpoints = true;

@@ -164,6 +164,28 @@ pub fn check_sweep_folder(out: &Path) -> Result<(), UsageError> {
     Ok(())
 }
 
+/// A digest of the settings a sweep file holds (its TOML table in canonical form, so that
+/// comments and layout do not count): a job array records the one it was submitted with,
+/// and its tasks refuse to run once the file says otherwise ([`check_digest`]).
+pub fn file_digest(path: &Path) -> Result<String, UsageError> {
+    let table = read_toml_file(path, "sweep file")?;
+    let text = toml::to_string(&table).expect("a TOML table serialises");
+    Ok(format!("{:08x}", crc32fast::hash(text.as_bytes())))
+}
+
+/// Refuses to run a task of the sweep in `out` when its `sweep.toml` no longer has the
+/// `expected` digest: the run at an index may then be another run than was submitted.
+pub fn check_digest(out: &Path, expected: &str) -> Result<(), UsageError> {
+    let file = out.join("sweep.toml");
+    if file_digest(&file)? != expected {
+        return Err(UsageError(format!(
+            "{} has changed since this job array was submitted, so its run indices may name other runs; restore the file, or submit the edited sweep into a new folder",
+            file.display()
+        )));
+    }
+    Ok(())
+}
+
 /// The most runs a sweep may have. Every command on a sweep (and every array task) expands
 /// it, about 40 µs a run (4 s for the largest), its status is one line a run and each run a
 /// folder of `runs/`; Slurm's job arrays hold 1001 tasks by default.
