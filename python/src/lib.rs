@@ -675,7 +675,9 @@ fn encode_rows<'py>(
 ) -> PyResult<Bound<'py, PyBytes>> {
     let network = model.network();
     let refs: Vec<&[f64]> = rows.iter().map(Vec::as_slice).collect();
-    let codes = Model::encode_with(network.as_ref(), &model.parameters, &model.scaler, &refs);
+    let codes = model
+        .encode_finite(network.as_ref(), &refs)
+        .map_err(|row| value_error(format!("sensory data row {row}: its latent code is not finite: {TOO_FAR}")))?;
     Ok(bytes(py, codes.into_iter().flat_map(|c| c.latent)))
 }
 
@@ -739,6 +741,11 @@ impl Encoder {
             let refs: Vec<&[f64]> = rows.iter().map(Vec::as_slice).collect();
             let shape = self.model.scaler.shape();
             let out = self.model.reconstruct(&refs);
+            if let Some(row) = out.iter().position(|r| !r.iter().all(|v| v.is_finite())) {
+                return Err(value_error(format!(
+                    "sensory data row {row}: its reconstruction is not finite: {TOO_FAR}"
+                )));
+            }
             Ok(bytes(
                 py,
                 out.iter().flat_map(|r| {

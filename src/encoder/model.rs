@@ -102,6 +102,9 @@ impl Scaler {
     }
 }
 
+/// Why a row's code or reconstruction is not finite ([`Model::encode_finite`]).
+pub const TOO_FAR: &str = "the values lie too far outside the range the model was trained on for its arithmetic; scale them into that range";
+
 /// An encoder's parameters and its scaler: what a model file holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Model {
@@ -291,8 +294,15 @@ impl Model {
                 ))
                 .into());
             }
-            let code =
-                Self::encode_with(network.as_ref(), &self.parameters, &self.scaler, &[&values]);
+            let code = self
+                .encode_finite(network.as_ref(), &[&values])
+                .map_err(|_| {
+                    UsageError(format!(
+                        "{} line {}: its latent code is not finite: {TOO_FAR}",
+                        input.display(),
+                        i + 1
+                    ))
+                })?;
             let row: Vec<String> = code[0].latent.iter().copied().map(format_f64).collect();
             out.push_str(&row.join(","));
             out.push('\n');
@@ -306,6 +316,65 @@ impl Model {
         atomic_write(path, &json)
     }
 
+    /// Refuses a model whose parts do not go together: a network shape its kind does not
+    /// take, a scaler that is not one finite range per channel over at least one step, or
+    /// another number of parameters than its network has.
+    pub fn validate(&self) -> Result<(), String> {
+        self.shape.validate(self.network)?;
+        let s = &self.scaler;
+        if s.min.len() != s.max.len() {
+            return Err(format!(
+                "its scaler has {} minima and {} maxima",
+                s.min.len(),
+                s.max.len()
+            ));
+        }
+        let ranges = s.min.iter().zip(&s.max);
+        if ranges
+            .clone()
+            .any(|(lo, hi)| !(lo.is_finite() && hi.is_finite() && lo <= hi))
+        {
+            return Err("its scaler holds a range that is not finite or is reversed".into());
+        }
+        let values = s.steps as u128 * s.min.len() as u128;
+        if values == 0 || values > u32::MAX as u128 {
+            return Err(format!(
+                "its scaler reads trajectories of {} steps × {} channels",
+                s.steps,
+                s.min.len()
+            ));
+        }
+        Shape::fits(self.network, s.shape())?;
+        // Built only now that its shape is known to be sound.
+        let expected = self.network().parameter_count();
+        if self.parameters.len() != expected {
+            return Err(format!(
+                "it holds {} parameters, but a `{}` network of this shape has {expected}",
+                self.parameters.len(),
+                enum_name(&self.network),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Latent codes of raw trajectories (each of the scaler's shape), refusing a row whose
+    /// code is not finite: its values lie too far outside the range the model was trained
+    /// on for its arithmetic (e.g. 1e308). The error gives the row's index.
+    pub fn encode_finite(
+        &self,
+        network: &dyn Network,
+        rows: &[&[f64]],
+    ) -> Result<Vec<Encoding>, usize> {
+        let codes = Self::encode_with(network, &self.parameters, &self.scaler, rows);
+        match codes
+            .iter()
+            .position(|c| !c.latent.iter().all(|v| v.is_finite()))
+        {
+            Some(row) => Err(row),
+            None => Ok(codes),
+        }
+    }
+
     /// Reads a model file written by [`Model::save`].
     pub fn load(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path)
@@ -316,16 +385,12 @@ impl Model {
                 path.display()
             ))
         })?;
-        let expected = model.network().parameter_count();
-        if model.parameters.len() != expected {
-            return Err(UsageError(format!(
-                "{} holds {} parameters, but a `{}` network of this shape has {expected}; the file is damaged",
-                path.display(),
-                model.parameters.len(),
-                enum_name(&model.network),
+        model.validate().map_err(|e| {
+            UsageError(format!(
+                "{}: {e}; the file is damaged or was edited",
+                path.display()
             ))
-            .into());
-        }
+        })?;
         Ok(model)
     }
 }
@@ -419,5 +484,166 @@ mod tests {
         assert!(
             format!("{:#}", Model::load(&path).unwrap_err()).contains("not an aurora model file")
         );
+        // Edits that break the model are refused on loading, naming what is wrong.
+        let refused = |edit: &dyn Fn(&mut Model), says: &str| {
+            let mut edited = model.clone();
+            edit(&mut edited);
+            edited.save(&path).unwrap();
+            let msg = format!("{:#}", Model::load(&path).unwrap_err());
+            assert!(
+                msg.contains(says) && msg.contains("damaged or was edited"),
+                "{msg}"
+            );
+        };
+        refused(&|m| m.shape.latent = 3, "has a 2-D latent");
+        refused(
+            &|m| {
+                m.scaler.max.pop();
+            },
+            "2 minima and 1 maxima",
+        );
+        refused(&|m| m.scaler.min[0] = m.scaler.max[0] + 1.0, "reversed");
+        refused(&|m| m.scaler.steps = 0, "0 steps");
+        refused(&|m| m.parameters.push(0.0), "parameters, but");
+    }
+
+    #[test]
+    fn rows_too_far_outside_the_scalers_range_have_no_code() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let data: Vec<Vec<f64>> = (0..20)
+            .map(|_| (0..100).map(|_| rng.random_range(0.0..300.0)).collect())
+            .collect();
+        let model = Model::initial(
+            EncoderKind::Ae,
+            &Shape::default(),
+            SensoryShape::points(Layout::Blocks),
+            &mut rng,
+            data.iter().map(|d| d.as_slice()),
+        );
+        let network = model.network();
+        let far = vec![1e308; 100];
+        let near = data[0].clone();
+        assert_eq!(
+            model
+                .encode_finite(network.as_ref(), &[&near, &far])
+                .unwrap_err(),
+            1
+        );
+        assert!(model.encode_finite(network.as_ref(), &[&near]).is_ok());
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("rows.csv");
+        let row = |v: &[f64]| {
+            v.iter()
+                .map(|x| x.to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        std::fs::write(&input, format!("{}\n{}\n", row(&near), row(&far))).unwrap();
+        let msg = format!("{:#}", model.encode_csv(&input).unwrap_err());
+        assert!(
+            msg.contains("line 2: its latent code is not finite"),
+            "{msg}"
+        );
+    }
+}
+
+/// Model files under edits and damage: each loads and encodes with finite codes, or is
+/// refused in one line; never a panic.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+    use rand::SeedableRng;
+
+    /// A small trained-shape model of `kind` as its file's JSON.
+    fn model_json(kind: EncoderKind) -> serde_json::Value {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let data: Vec<Vec<f64>> = (0..4)
+            .map(|i| (0..100).map(|j| (i * j) as f64).collect())
+            .collect();
+        let shape = Shape {
+            hidden: 3,
+            ..Shape::default()
+        };
+        let model = Model::initial(
+            kind,
+            &shape,
+            SensoryShape::points(Layout::Blocks),
+            &mut rng,
+            data.iter().map(Vec::as_slice),
+        );
+        serde_json::to_value(&model).unwrap()
+    }
+
+    /// One edit of a model file: a value put at a path.
+    fn edit() -> impl Strategy<Value = (Vec<&'static str>, serde_json::Value)> {
+        let paths = prop::sample::select(vec![
+            vec!["network"],
+            vec!["shape", "latent"],
+            vec!["shape", "hidden"],
+            vec!["shape", "quantisation"],
+            vec!["shape", "token_grid"],
+            vec!["shape", "precision"],
+            vec!["scaler", "min"],
+            vec!["scaler", "max"],
+            vec!["scaler", "steps"],
+            vec!["scaler", "layout"],
+            vec!["parameters"],
+            vec!["frozen_seed"],
+        ]);
+        let value = prop_oneof![
+            (0u64..5).prop_map(serde_json::Value::from),
+            any::<u64>().prop_map(serde_json::Value::from),
+            (-1e308f64..1e308).prop_map(serde_json::Value::from),
+            (0.0f64..0.1).prop_map(serde_json::Value::from),
+            prop::sample::select(vec![
+                "ae", "mlp", "lstm", "gru", "seq2seq", "f32", "blocks", "x"
+            ])
+            .prop_map(serde_json::Value::from),
+            prop::collection::vec(-1e3f64..1e3, 0..4).prop_map(serde_json::Value::from),
+        ];
+        (paths, value)
+    }
+
+    fn put(json: &mut serde_json::Value, path: &[&str], value: serde_json::Value) {
+        let mut at = json;
+        for key in &path[..path.len() - 1] {
+            at = &mut at[*key];
+        }
+        at[path[path.len() - 1]] = value;
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn an_edited_model_file_loads_and_encodes_or_is_refused_in_one_line(
+            kind in prop::sample::select(vec![EncoderKind::Mlp, EncoderKind::Ae, EncoderKind::Lstm, EncoderKind::Seq2seq]),
+            edits in prop::collection::vec(edit(), 1..3),
+            row in prop::collection::vec(prop_oneof![-1e3f64..1e3, Just(1e308), Just(-1e308)], 100),
+        ) {
+            let mut json = model_json(kind);
+            for (path, value) in edits {
+                put(&mut json, &path, value);
+            }
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("model.json");
+            std::fs::write(&path, serde_json::to_vec(&json).unwrap()).unwrap();
+            match Model::load(&path) {
+                Ok(model) => {
+                    let network = model.network();
+                    let n = model.scaler.shape().len();
+                    let row: Vec<f64> = row.iter().copied().cycle().take(n).collect();
+                    if let Ok(codes) = model.encode_finite(network.as_ref(), &[&row]) {
+                        prop_assert_eq!(codes[0].latent.len(), network.latent_dim());
+                        prop_assert!(codes[0].latent.iter().all(|v| v.is_finite()));
+                    }
+                }
+                Err(e) => {
+                    let msg = format!("{e:#}");
+                    prop_assert!(!msg.contains('\n'), "{}", msg);
+                }
+            }
+        }
     }
 }

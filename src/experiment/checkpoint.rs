@@ -330,3 +330,103 @@ mod tests {
         assert_eq!(left, ["g12.ckpt.bak", "notes.txt"]);
     }
 }
+
+/// Checkpoint bytes under damage: random bytes, and a real run's checkpoint with bytes of
+/// its payload changed under a valid checksum (what a checksum cannot catch). Each decodes
+/// and continues for a generation, or is refused in one line; never a panic.
+#[cfg(test)]
+mod properties {
+    use std::sync::OnceLock;
+
+    use super::*;
+    use crate::descriptor::Variant;
+    use crate::experiment::config::{Config, Preset};
+    use crate::search::{worker_pool, Search};
+    use proptest::prelude::*;
+
+    /// Payloads of checkpoints of two short runs: a handcoded one and an incremental MLP.
+    fn payloads() -> &'static [Vec<u8>] {
+        static PAYLOADS: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
+        PAYLOADS.get_or_init(|| {
+            [Variant::Handcoded, Variant::Incremental]
+                .into_iter()
+                .map(|variant| {
+                    let mut config = Config::preset(Preset::Thesis, variant);
+                    config.search.encoder = variant
+                        .is_learned()
+                        .then_some(crate::encoder::EncoderKind::Mlp);
+                    config.search.offspring = 20;
+                    config.search.initial_population = 30;
+                    config.search.training.epochs = 2;
+                    config.search.retrain_after = vec![1];
+                    let pool = worker_pool(1).unwrap();
+                    let mut search =
+                        Search::new(config.search.clone(), config.task(), pool).unwrap();
+                    search.initialise();
+                    for _ in 0..3 {
+                        search.step();
+                    }
+                    let bytes = encode(&Checkpoint {
+                        config_toml: Cow::Owned(config.to_toml()),
+                        records: Cow::Owned(Vec::new()),
+                        log: Cow::Owned(Vec::new()),
+                        search: search.state(),
+                    });
+                    bytes[HEADER..].to_vec()
+                })
+                .collect()
+        })
+    }
+
+    /// A payload with a header of the right length and checksum.
+    fn framed(payload: &[u8]) -> Vec<u8> {
+        let mut bytes = Vec::from(&MAGIC[..]);
+        bytes.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
+        bytes.extend_from_slice(payload);
+        bytes
+    }
+
+    /// Decodes `bytes` and continues the search they hold for a generation.
+    fn continue_from(bytes: &[u8]) -> Result<(), String> {
+        let c = decode(bytes, "c").map_err(|e| e.to_string())?;
+        let config = Config::parse(&c.config_toml).map_err(|e| e.0)?;
+        let pool = worker_pool(1).unwrap();
+        let mut search = Search::restore(config.search.clone(), config.task(), pool, c.search)
+            .map_err(|e| e.to_string())?;
+        search.step();
+        Ok(())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn random_bytes_are_refused(bytes in prop::collection::vec(any::<u8>(), 0..200), magic in any::<bool>()) {
+            let bytes = if magic { [&MAGIC[..], &bytes].concat() } else { bytes };
+            if let Err(msg) = continue_from(&bytes) {
+                prop_assert!(!msg.contains('\n'), "{}", msg);
+            }
+        }
+
+        #[test]
+        fn a_checkpoint_damaged_under_a_valid_checksum_continues_or_is_refused(
+            which in 0usize..2,
+            edits in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>(), 0u8..3), 1..4),
+        ) {
+            let mut payload = payloads()[which].clone();
+            for (at, byte, how) in edits {
+                let i = at.index(payload.len());
+                match how {
+                    0 => payload[i] = byte,
+                    1 => payload[i] ^= 1 << (byte % 8),
+                    _ => payload.truncate(i),
+                }
+            }
+            if let Err(msg) = continue_from(&framed(&payload)) {
+                prop_assert!(!msg.is_empty() && !msg.contains('\n'), "{}", msg);
+            }
+        }
+    }
+}

@@ -113,6 +113,9 @@ pub enum Error {
     TooBig(String),
     #[error("{0}")]
     Reference(String),
+    /// A saved state that does not fit its settings and task ([`Search::restore`]).
+    #[error("the saved search does not fit its settings: {0}")]
+    State(String),
     #[error(
         "the gene bounds [{0}, {1}] must be finite numbers with lo < hi and a finite width hi − lo"
     )]
@@ -377,6 +380,7 @@ impl Search {
         state: SearchState<'_>,
     ) -> Result<Self, Error> {
         let mut search = Self::new(settings, task, pool)?;
+        search.check_state(&state).map_err(Error::State)?;
         search.stage = Stage::Generations;
         search.generation = state.generation;
         search.next_id = state.next_id;
@@ -389,6 +393,64 @@ impl Search {
             search.archive.push_unchecked(member);
         }
         Ok(search)
+    }
+
+    /// Refuses a saved state this search cannot continue from (a damaged or edited file
+    /// whose checksum still holds): no member, a threshold that is not positive and finite,
+    /// a member whose genes, sensory data, ground truth or descriptor do not have the
+    /// task's and describer's sizes or are not finite, or a model missing, unneeded or of
+    /// another encoder, shape or sensory shape than the settings.
+    fn check_state(&self, state: &SearchState<'_>) -> Result<(), String> {
+        if state.members.is_empty() {
+            return Err("it holds no member".into());
+        }
+        if !(state.threshold > 0.0 && state.threshold.is_finite()) {
+            return Err(format!("its threshold is {}", state.threshold));
+        }
+        let genes = self.task.genotype_len();
+        let sensory = self.task.sensory_shape().len();
+        let dim = self.archive.descriptor_dim();
+        let (lo, hi) = self.task.gene_bounds();
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        for (slot, m) in state.members.iter().enumerate() {
+            let e = &m.evaluation;
+            let fits = m.genes.len() == genes
+                && m.genes.iter().all(|g| (lo..=hi).contains(g))
+                && e.sensory.len() == sensory
+                && m.descriptor.len() == dim
+                && finite(&m.genes)
+                && finite(&e.sensory)
+                && finite(&e.ground_truth)
+                && finite(&m.descriptor)
+                && m.curiosity.is_finite();
+            if !fits {
+                return Err(format!(
+                    "member {slot} does not have {genes} genes within the gene bounds, {sensory} sensory values and a {dim}-D descriptor, all finite"
+                ));
+            }
+        }
+        let wanted = self
+            .settings
+            .encoder
+            .filter(|_| self.settings.variant.is_learned());
+        match (wanted, state.model.as_deref()) {
+            (None, None) => Ok(()),
+            (None, Some(_)) => Err("it holds a model, and these settings have no encoder".into()),
+            (Some(_), None) => Err("it holds no model, and these settings train one".into()),
+            (Some(kind), Some(model)) => {
+                model.validate()?;
+                let sensory = self.task.sensory_shape();
+                if model.network != kind
+                    || model.shape != self.settings.network
+                    || model.scaler.shape() != sensory
+                {
+                    return Err(
+                        "its model is of another encoder, network shape or sensory shape than these settings".into(),
+                    );
+                }
+                Ok(())
+            }
+        }
     }
 
     /// The state to save, borrowing the archive. Only meaningful between generations
