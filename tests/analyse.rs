@@ -254,6 +254,10 @@ fn runs_without_an_encoder_are_refused() {
         )
     );
     assert!(!dir.join("figures").join("latent-fill.png").exists());
+    // A grid that cannot fit in memory is refused before it is made.
+    let e = latent_fill(learned_run(), 10_000_000).unwrap_err();
+    assert!(e.downcast_ref::<UsageError>().is_some(), "{e:#}");
+    assert!(e.to_string().contains("set by --per-gene"), "{e:#}");
 }
 
 /// The property the thesis looked for in its LSTM (Figures 4.12, 4.15): after a short

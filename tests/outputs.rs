@@ -115,6 +115,15 @@ fn sweeps_go_only_into_new_empty_or_sweep_folders_outside_runs() {
     std::fs::write(cwd.join("afile.txt"), "x").unwrap();
     let err = refused(&["compare", "run", "--out", "afile.txt"], cwd);
     assert!(err.contains("is a file, not a folder"), "{err}");
+    // As many sweep jobs as threads, at most.
+    let err = refused(
+        &[
+            "sweep", "--config", "s.toml", "--out", "many", "-q", "--jobs", "100000",
+        ],
+        cwd,
+    );
+    assert!(err.contains("--jobs: 100000 threads is more than"), "{err}");
+    assert!(!cwd.join("many").join("runs").exists());
     // An output name too long for the file system is the user's to fix.
     let long = "x".repeat(300);
     refused(&["run", "-q", "--generations", "2", "--out", &long], cwd);

@@ -390,6 +390,8 @@ impl Sweep {
         finished: &(dyn Fn(&Path) -> Result<()> + Sync),
     ) -> Result<Vec<PathBuf>> {
         super::check_output_folder(out)?;
+        // Each job is a thread of this process: as many as `--threads` may be.
+        crate::search::check_threads(jobs).map_err(|e| UsageError(format!("--jobs: {e}")))?;
         let runs_dir = out.join("runs");
         std::fs::create_dir_all(&runs_dir)
             .with_context(|| format!("cannot create {}", runs_dir.display()))?;

@@ -185,8 +185,11 @@ pub fn latent_fill(dir: &Path, per_gene: usize) -> Result<LatentFill> {
     let size = if task.genotype_len() == 2 {
         per_gene
     } else {
-        per_gene * per_gene
+        per_gene.saturating_mul(per_gene)
     };
+    let count = task.design_len(size) as u128;
+    let need = crate::search::memory::genotypes("--per-gene", count, &run.config.search, &*task);
+    crate::search::memory::check([need]).map_err(UsageError)?;
     let grid = task.design(size, run.config.search.seed);
     let encode = run.model.encoder();
     let codes: Vec<[f64; 2]> = grid
