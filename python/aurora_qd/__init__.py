@@ -20,6 +20,8 @@ raises ``ValueError`` (or ``FileNotFoundError``) with the message ``aurora`` pri
 from __future__ import annotations
 
 import json
+import math
+import operator
 import os
 import sys
 from pathlib import Path
@@ -58,6 +60,11 @@ def _settings(settings: Optional[Mapping[str, Any]], keywords: Mapping[str, Any]
     return out
 
 
+# JSON has no NaN or infinity: such a float crosses as {_NON_FINITE: "nan" | "inf" | "-inf"},
+# so that the core refuses it with the message `aurora` gives (the native half reads it back).
+_NON_FINITE = "$non-finite-float"
+
+
 def _json(table: Mapping[str, Any]) -> str:
     def plain(v: Any) -> Any:
         if isinstance(v, Mapping):
@@ -65,12 +72,27 @@ def _json(table: Mapping[str, Any]) -> str:
         if isinstance(v, (list, tuple, np.ndarray)):
             return [plain(x) for x in v]
         if isinstance(v, np.generic):
-            return v.item()
+            return plain(v.item())
         if isinstance(v, os.PathLike):
             return os.fspath(v)
+        if isinstance(v, float) and not math.isfinite(v):
+            return {_NON_FINITE: repr(v)}
         return v
 
-    return json.dumps(plain(table))
+    return json.dumps(plain(table), allow_nan=False)
+
+
+def _count(name: str, value: Any, least: int) -> int:
+    """A non-negative integer argument for the core: ``ValueError`` below ``least`` (rather
+    than an ``OverflowError`` on its way in); sizes beyond any machine's reach the core as
+    the largest it takes, which it refuses with its own message."""
+    try:
+        n = operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name} must be an integer, not {type(value).__name__}") from None
+    if n < least:
+        raise ValueError(f"{name} must be at least {least} (got {n})")
+    return min(n, sys.maxsize)
 
 
 def _floats(array: Any, shape: tuple, what: str) -> bytes:
@@ -113,8 +135,8 @@ def run(
     table.update({"variant": variant, "task": task, "preset": preset, "seed": seed})
     if encoder is not None:
         table["encoder"] = encoder
-    _core.run_dir(os.fspath(out), _json(table), quiet=quiet, threads=threads, force=force,
-                  figures=figures)
+    _core.run_dir(os.fspath(out), _json(table), quiet=quiet,
+                  threads=_count("threads", threads, 0), force=force, figures=figures)
     return Run.open(out)
 
 
@@ -122,7 +144,8 @@ def resume(out: "str | os.PathLike", *, quiet: bool = True, threads: int = 0,
            figures: bool = True) -> "Run":
     """Continue the run in ``out`` from its newest checkpoint (``aurora resume``); a complete
     run is left as it is. Returns the opened :class:`Run`."""
-    _core.run_dir(os.fspath(out), None, quiet=quiet, threads=threads, figures=figures)
+    _core.run_dir(os.fspath(out), None, quiet=quiet, threads=_count("threads", threads, 0),
+                  figures=figures)
     return Run.open(out)
 
 
@@ -283,15 +306,18 @@ class Search:
                     "(or name a built-in task: task='ballistic' or 'air-hockey')")
             steps, channels = sensory_shape
             (g0, g1), (h0, h1) = ground_truth_bounds
-            declared = (int(genotype_len), (float(gene_bounds[0]), float(gene_bounds[1])),
-                        int(steps), int(channels), ((float(g0), float(g1)), (float(h0), float(h1))))
+            declared = (_count("genotype_len", genotype_len, 1),
+                        (float(gene_bounds[0]), float(gene_bounds[1])),
+                        _count("the steps of sensory_shape", steps, 1),
+                        _count("the channels of sensory_shape", channels, 1),
+                        ((float(g0), float(g1)), (float(h0), float(h1))))
         else:
             table["task"] = task
         ref = None
         if reference is not None:
             r = np.ascontiguousarray(reference, dtype=np.float64)
             ref = _floats(r, (r.shape[0], 2), "reference")
-        self._core = _core.Search(_json(table), declared, ref, threads)
+        self._core = _core.Search(_json(table), declared, ref, _count("threads", threads, 0))
 
     @classmethod
     def _wrap(cls, core: "_core.Search") -> "Search":

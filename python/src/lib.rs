@@ -90,7 +90,8 @@ fn bytes<'py>(py: Python<'py>, values: impl IntoIterator<Item = f64>) -> Bound<'
 /// A configuration from settings given as JSON (the Python keywords, dotted keys nested),
 /// resolved and checked as `aurora run` resolves a config file.
 fn resolve(settings_json: &str) -> anyhow::Result<(Config, toml::Table)> {
-    let json: serde_json::Value = serde_json::from_str(settings_json)?;
+    let json: serde_json::Value = serde_json::from_str(settings_json)
+        .map_err(|e| UsageError(format!("settings: {e} (a number out of range?)")))?;
     let table = match to_toml(json) {
         Some(toml::Value::Table(t)) => t,
         _ => return Err(UsageError("settings must be a table of keys".into()).into()),
@@ -101,10 +102,16 @@ fn resolve(settings_json: &str) -> anyhow::Result<(Config, toml::Table)> {
     ))
 }
 
+/// The key under which the Python half sends a float JSON cannot hold (NaN, ±infinity).
+const NON_FINITE: &str = "$non-finite-float";
+
 /// JSON to TOML; `null`s are dropped (a keyword left at `None`).
 fn to_toml(v: serde_json::Value) -> Option<toml::Value> {
     use serde_json::Value as J;
     Some(match v {
+        J::Object(o) if o.len() == 1 && o.contains_key(NON_FINITE) => {
+            toml::Value::Float(o[NON_FINITE].as_str()?.parse().ok()?)
+        }
         J::Null => return None,
         J::Bool(b) => toml::Value::Boolean(b),
         J::Number(n) => match n.as_i64() {

@@ -412,6 +412,8 @@ fn search(
 pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
     let start = Instant::now();
     let reference = live_reference(config)?;
+    // Built before the directory is made: whatever it refuses leaves nothing behind.
+    let search = search(config, &reference, options.threads, None)?;
     let dir = options
         .out
         .clone()
@@ -419,7 +421,6 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
     let _lock = prepare_run_dir(&dir, options.force)?;
     atomic_write(&dir.join("config.toml"), config.to_toml().as_bytes())?;
     write_reference(&dir, &reference)?;
-    let search = search(config, &reference, options.threads, None)?;
     drive(&dir, config, search, Progress::default(), start, options)
 }
 
