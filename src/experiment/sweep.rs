@@ -747,3 +747,133 @@ mod tests {
         assert!(msg.contains("more than 2^128 runs"), "{msg}");
     }
 }
+
+/// Sweep files under random input: each expands into at most [`MAX_RUNS`] runs of unique
+/// names and valid settings, or is refused in one line; never a panic.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    const KEYS: &[&str] = &[
+        "seed",
+        "variant",
+        "preset",
+        "generations",
+        "offspring",
+        "threshold",
+        "rule",
+        "encoder",
+        "ballistic.gene_min",
+        "ballistic.gene_max",
+        "network.hidden",
+        "nope",
+    ];
+
+    fn value() -> impl Strategy<Value = toml::Value> {
+        prop_oneof![
+            (-3i64..50).prop_map(toml::Value::Integer),
+            any::<i64>().prop_map(toml::Value::Integer),
+            prop::num::f64::ANY.prop_map(toml::Value::Float),
+            prop::sample::select(vec![
+                "thesis",
+                "cully2019",
+                "genotype",
+                "incremental",
+                "mlp",
+                "x",
+                ""
+            ])
+            .prop_map(|s| toml::Value::String(s.into())),
+            Just(toml::Value::Table(toml::Table::new())),
+        ]
+    }
+
+    fn table() -> impl Strategy<Value = toml::Table> {
+        prop::collection::vec((prop::sample::select(KEYS), value()), 0..4).prop_map(|pairs| {
+            let mut t = toml::Table::new();
+            for (key, v) in pairs {
+                let path: Vec<String> = key.split('.').map(str::to_string).collect();
+                let mut at = &mut t;
+                for part in &path[..path.len() - 1] {
+                    let entry = at
+                        .entry(part.clone())
+                        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+                    if !entry.is_table() {
+                        *entry = toml::Value::Table(toml::Table::new());
+                    }
+                    at = entry.as_table_mut().expect("a table");
+                }
+                at.insert(path[path.len() - 1].clone(), v);
+            }
+            t
+        })
+    }
+
+    fn list() -> impl Strategy<Value = toml::Value> {
+        prop_oneof![
+            prop::collection::vec(value(), 0..4).prop_map(toml::Value::Array),
+            value(),
+        ]
+    }
+
+    fn sweep_table() -> impl Strategy<Value = toml::Table> {
+        let seeds = prop_oneof![
+            (-2i64..6).prop_map(toml::Value::Integer),
+            Just(toml::Value::Integer(10_000_000_000)),
+            list(),
+        ];
+        let grid = prop::collection::vec((prop::sample::select(KEYS), list()), 0..3);
+        let cases = prop::collection::vec(table().prop_map(toml::Value::Table), 0..3);
+        (
+            prop::option::of(seeds),
+            prop::option::of(table()),
+            grid,
+            prop::option::of(cases),
+            any::<bool>(),
+        )
+            .prop_map(|(seeds, base, grid, cases, stray)| {
+                let mut t = toml::Table::new();
+                if let Some(s) = seeds {
+                    t.insert("seeds".into(), s);
+                }
+                if let Some(b) = base {
+                    t.insert("base".into(), toml::Value::Table(b));
+                }
+                if !grid.is_empty() {
+                    let g: toml::Table =
+                        grid.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+                    t.insert("grid".into(), toml::Value::Table(g));
+                }
+                if let Some(c) = cases {
+                    t.insert("cases".into(), toml::Value::Array(c));
+                }
+                if stray {
+                    t.insert("stray".into(), toml::Value::Integer(1));
+                }
+                t
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+
+        #[test]
+        fn a_sweep_file_expands_or_is_refused_in_one_line(table in sweep_table()) {
+            match Sweep::from_table(table) {
+                Ok(sweep) => {
+                    prop_assert!(!sweep.runs.is_empty() && sweep.runs.len() as u128 <= MAX_RUNS);
+                    let mut names: Vec<&str> = sweep.runs.iter().map(|r| r.name.as_str()).collect();
+                    names.sort_unstable();
+                    names.dedup();
+                    prop_assert_eq!(names.len(), sweep.runs.len());
+                    for run in &sweep.runs {
+                        let again = Config::parse(&run.config.to_toml()).ok();
+                        prop_assert_eq!(again.as_ref(), Some(&run.config));
+                    }
+                }
+                Err(UsageError(msg)) => prop_assert!(!msg.is_empty() && !msg.contains('\n'), "{}", msg),
+            }
+        }
+    }
+}
