@@ -684,7 +684,11 @@ fn encode_rows<'py>(
     let refs: Vec<&[f64]> = rows.iter().map(Vec::as_slice).collect();
     let codes = model
         .encode_finite(network.as_ref(), &refs)
-        .map_err(|row| value_error(format!("sensory data row {row}: its latent code is not finite: {TOO_FAR}")))?;
+        .map_err(|row| {
+            value_error(format!(
+                "sensory data row {row}: its latent code is not finite: {TOO_FAR}"
+            ))
+        })?;
     Ok(bytes(py, codes.into_iter().flat_map(|c| c.latent)))
 }
 
