@@ -457,8 +457,8 @@ mod tests {
         assert_eq!(v[51], 2.0 * 2.0 / 98.0 - 1.0);
     }
 
-    #[test]
-    fn save_and_load_give_bit_identical_descriptors() {
+    /// An untrained `ae` model and the 20 random trajectories its scaler was fitted on.
+    fn sample_model() -> (Model, Vec<Vec<f64>>) {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let data: Vec<Vec<f64>> = (0..20)
             .map(|_| (0..100).map(|_| rng.random_range(0.0..300.0)).collect())
@@ -470,6 +470,12 @@ mod tests {
             &mut rng,
             data.iter().map(|d| d.as_slice()),
         );
+        (model, data)
+    }
+
+    #[test]
+    fn save_and_load_give_bit_identical_descriptors() {
+        let (model, data) = sample_model();
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("model.json");
         model.save(&path).unwrap();
@@ -509,17 +515,7 @@ mod tests {
 
     #[test]
     fn rows_too_far_outside_the_scalers_range_have_no_code() {
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let data: Vec<Vec<f64>> = (0..20)
-            .map(|_| (0..100).map(|_| rng.random_range(0.0..300.0)).collect())
-            .collect();
-        let model = Model::initial(
-            EncoderKind::Ae,
-            &Shape::default(),
-            SensoryShape::points(Layout::Blocks),
-            &mut rng,
-            data.iter().map(|d| d.as_slice()),
-        );
+        let (model, data) = sample_model();
         let network = model.network();
         let far = vec![1e308; 100];
         let near = data[0].clone();

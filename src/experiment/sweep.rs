@@ -794,17 +794,7 @@ mod properties {
             let mut t = toml::Table::new();
             for (key, v) in pairs {
                 let path: Vec<String> = key.split('.').map(str::to_string).collect();
-                let mut at = &mut t;
-                for part in &path[..path.len() - 1] {
-                    let entry = at
-                        .entry(part.clone())
-                        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-                    if !entry.is_table() {
-                        *entry = toml::Value::Table(toml::Table::new());
-                    }
-                    at = entry.as_table_mut().expect("a table");
-                }
-                at.insert(path[path.len() - 1].clone(), v);
+                insert_path(&mut t, &path, v);
             }
             t
         })
