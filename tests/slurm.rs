@@ -401,9 +401,21 @@ fn bad_slurm_submissions_are_refused_in_one_line_and_submit_nothing() {
     std::fs::write(&hung_script, text.replace("exit 0", "exec /bin/sleep 60")).unwrap();
     let silent = t.path().join("silent");
     let silent_bin = sbatch_script(&silent, "", 0);
+    // What Debian's sbatch 22.05 says when slurmctld is stopped (SIGSTOP) mid-submission.
+    let timed_out = t.path().join("timed-out");
+    let timed_out_bin = sbatch_script(
+        &timed_out,
+        "sbatch: error: Batch job submission failed: Socket timed out on send/recv operation",
+        1,
+    );
     for (folder, bin, says) in [
         (&hung, &hung_bin, "sbatch did not answer within 1 s"),
         (&silent, &silent_bin, "sbatch printed no job id"),
+        (
+            &timed_out,
+            &timed_out_bin,
+            "without an answer from the controller",
+        ),
     ] {
         let out = folder.join("sweep");
         let args = [

@@ -359,6 +359,13 @@ fn submit(
         } else {
             stderr
         };
+        // Slurm's own word that the controller may have taken the job without answering.
+        if message.contains("timed out") {
+            return Err(unconfirmed(format!(
+                "sbatch failed ({status}) without an answer from the controller: {}",
+                one_line(message.trim())
+            )));
+        }
         return Err(UsageError(format!(
             "sbatch failed ({status}), nothing submitted: {}",
             one_line(message.trim())
