@@ -188,14 +188,19 @@ pub fn check_output_folder(out: &Path) -> Result<(), UsageError> {
             out.display()
         )));
     }
-    if let Some(run) = enclosing_run(out) {
-        return Err(UsageError(format!(
-            "--out {} is inside the run directory {}; choose a folder outside any run directory",
-            out.display(),
+    refuse_inside_run(out, out)
+}
+
+/// Refuses `path` when `from` (itself or a folder above it) lies inside a run directory.
+fn refuse_inside_run(path: &Path, from: &Path) -> Result<(), UsageError> {
+    match enclosing_run(from) {
+        Some(run) => Err(UsageError(format!(
+            "{} is inside the run directory {}; choose a folder outside any run directory",
+            path.display(),
             run.display()
-        )));
+        ))),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// Whether an entry of a run directory is one a run writes (so `--force` may remove it):
@@ -243,13 +248,8 @@ fn remove_run_folder(dir: &Path, name: &str) -> Result<()> {
 /// unless `force` is given, and even then only a directory that holds a run and that no live
 /// process is writing; `force` removes only what a run writes, never a user's own files.
 fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
-    if let Some(run) = dir.parent().and_then(enclosing_run) {
-        return Err(UsageError(format!(
-            "{} is inside the run directory {}; choose a folder outside any run directory",
-            dir.display(),
-            run.display()
-        ))
-        .into());
+    if let Some(parent) = dir.parent() {
+        refuse_inside_run(dir, parent)?;
     }
     let mut holds_files = false;
     if dir.exists() {
