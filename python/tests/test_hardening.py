@@ -139,12 +139,13 @@ values = st.one_of(
 setting_tables = st.dictionaries(st.sampled_from(SETTING_KEYS), values, max_size=3)
 counts = st.one_of(st.integers(min_value=1, max_value=20), st.integers(min_value=-3, max_value=40),
                    st.integers())
-bounds = st.one_of(st.just((-1.0, 1.0)),
+bounds = st.one_of(st.just((-1.0, 1.0)), st.just((-1e308, 1e308)),
                    st.tuples(st.floats(allow_nan=True, allow_infinity=True),
                              st.floats(allow_nan=True, allow_infinity=True)))
+threads = st.sampled_from([0, 1, 2, -1, 10**6, 10**30])
 
 #: Exceptions the contract allows: what the user must fix.
-REFUSALS = (ValueError, TypeError, OverflowError)
+REFUSALS = (ValueError, TypeError)
 
 
 def refused_in_one_line(e):
@@ -175,9 +176,9 @@ def small(keywords, declared):
 @given(keywords=setting_tables,
        variant=st.sampled_from(["handcoded", "genotype", "incremental", "pretrained", "nope"]),
        own=st.booleans(), genes=counts, steps=counts, channels=counts, gene_bounds=bounds,
-       data=st.data())
+       threads=threads, data=st.data())
 def test_a_search_of_any_settings_starts_or_is_refused(keywords, variant, own, genes, steps,
-                                                        channels, gene_bounds, data):
+                                                        channels, gene_bounds, threads, data):
     keywords = dict(keywords, training__epochs=2)
     declared = None
     if own:
@@ -185,11 +186,11 @@ def test_a_search_of_any_settings_starts_or_is_refused(keywords, variant, own, g
                         sensory_shape=(steps, channels))
     try:
         if declared:
-            s = aurora_qd.Search(**declared, variant=variant, encoder="mlp", threads=1,
+            s = aurora_qd.Search(**declared, variant=variant, encoder="mlp", threads=threads,
                                  **keywords)
         else:
-            s = aurora_qd.Search(task="ballistic", variant=variant, encoder="mlp", threads=1,
-                                 **keywords)
+            s = aurora_qd.Search(task="ballistic", variant=variant, encoder="mlp",
+                                 threads=threads, **keywords)
     except REFUSALS as e:
         refused_in_one_line(e)
         event("refused")
@@ -220,7 +221,8 @@ def test_a_search_of_any_settings_starts_or_is_refused(keywords, variant, own, g
 @settings(max_examples=60, deadline=None)
 @given(rows=st.integers(min_value=0, max_value=3),
        fill=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
-                      st.floats(min_value=-1e3, max_value=1e3)),
+                      st.floats(min_value=-1e3, max_value=1e3),
+                      st.sampled_from([1e308, -1e308, 1e300])),
        shape=st.sampled_from([(50, 2), (50, 3), (49, 2)]))
 def test_an_encoder_encodes_any_array_or_refuses_it(trained, rows, fill, shape):
     encoder = trained.model()
@@ -234,16 +236,18 @@ def test_an_encoder_encodes_any_array_or_refuses_it(trained, rows, fill, shape):
             assert len(out) == rows and np.isfinite(out).all()
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(keywords=setting_tables, variant=st.sampled_from(["handcoded", "genotype", "x"]))
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(keywords=setting_tables, variant=st.sampled_from(["handcoded", "genotype", "x"]),
+       threads=threads)
 def test_a_run_of_any_settings_completes_or_is_refused_and_leaves_nothing(tmp_path_factory,
-                                                                          keywords, variant):
+                                                                          keywords, variant,
+                                                                          threads):
     out = tmp_path_factory.mktemp("run") / "r"
     keywords = {k: v for k, v in keywords.items()
                 if k not in ("offspring", "initial_population", "pretrain_grid")}
     try:
-        run = aurora_qd.run(out, variant=variant, generations=2, threads=1, figures=False,
-                            **keywords)
+        run = aurora_qd.run(out, variant=variant, generations=2, threads=threads,
+                            figures=False, **keywords)
     except REFUSALS as e:
         refused_in_one_line(e)
         assert not out.exists(), "a refused run left its directory"
