@@ -252,6 +252,35 @@ fn bad_input_gets_one_line_and_exit_code_2() {
             vec!["run", "--set", "ballistic.gene_mn=0.05"],
             "unknown setting `ballistic.gene_mn`",
         ),
+        // Gene ranges whose width or throws overflow.
+        (
+            vec![
+                "run",
+                "--set",
+                "ballistic.gene_min=-1e308",
+                "--set",
+                "ballistic.gene_max=1e308",
+            ],
+            "ballistic.gene_max − ballistic.gene_min is not a finite number (got [-1e308, 1e308])",
+        ),
+        (
+            vec!["run", "--set", "ballistic.gene_scale=1e308"],
+            "N beyond the 1e100 N any throw can be computed with",
+        ),
+        (
+            vec!["run", "--threshold-rule", "csc", "--set", "csc_alpha=1e308"],
+            "csc_alpha × csc_target must be below 1",
+        ),
+        (
+            vec![
+                "run",
+                "--variant",
+                "incremental",
+                "--set",
+                "network.hidden=2000000",
+            ],
+            "network.hidden must be at most 1048576 (got 2000000)",
+        ),
     ];
     for (args, expect) in cases {
         let out = command(&args).output().unwrap();
@@ -425,10 +454,31 @@ fn a_missing_or_damaged_input_exits_2_like_every_other_mistake() {
 #[test]
 fn settings_that_cannot_fit_in_memory_are_refused_with_the_estimate() {
     let t = tmp();
-    let cases: [&[&str]; 3] = [
+    let cases: [&[&str]; 5] = [
         &["--offspring", "100000000000"],
         &["--variant", "pretrained", "--set", "pretrain_grid=100000"],
         &["--set", "reference_grid=100000"],
+        // The encoder's sizes: an LSTM of 10⁶ units has 4·10¹² weights.
+        &[
+            "--variant",
+            "incremental",
+            "--encoder",
+            "lstm",
+            "--generations",
+            "2",
+            "--epochs",
+            "2",
+            "--set",
+            "network.hidden=1000000",
+        ],
+        &[
+            "--variant",
+            "incremental",
+            "--encoder",
+            "seq2seq",
+            "--set",
+            "network.hidden=300000",
+        ],
     ];
     for flags in cases {
         let dir = path(t.path(), "big");

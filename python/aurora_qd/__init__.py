@@ -20,6 +20,8 @@ raises ``ValueError`` (or ``FileNotFoundError``) with the message ``aurora`` pri
 from __future__ import annotations
 
 import json
+import math
+import operator
 import os
 import sys
 from pathlib import Path
@@ -58,6 +60,11 @@ def _settings(settings: Optional[Mapping[str, Any]], keywords: Mapping[str, Any]
     return out
 
 
+# JSON has no NaN or infinity: such a float crosses as {_NON_FINITE: "nan" | "inf" | "-inf"},
+# so that the core refuses it with the message `aurora` gives (the native half reads it back).
+_NON_FINITE = "$non-finite-float"
+
+
 def _json(table: Mapping[str, Any]) -> str:
     def plain(v: Any) -> Any:
         if isinstance(v, Mapping):
@@ -65,12 +72,27 @@ def _json(table: Mapping[str, Any]) -> str:
         if isinstance(v, (list, tuple, np.ndarray)):
             return [plain(x) for x in v]
         if isinstance(v, np.generic):
-            return v.item()
+            return plain(v.item())
         if isinstance(v, os.PathLike):
             return os.fspath(v)
+        if isinstance(v, float) and not math.isfinite(v):
+            return {_NON_FINITE: repr(v)}
         return v
 
-    return json.dumps(plain(table))
+    return json.dumps(plain(table), allow_nan=False)
+
+
+def _count(name: str, value: Any, least: int) -> int:
+    """A non-negative integer argument for the core: ``ValueError`` below ``least`` (rather
+    than an ``OverflowError`` on its way in); sizes beyond any machine's reach the core as
+    the largest it takes, which it refuses with its own message."""
+    try:
+        n = operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name} must be an integer, not {type(value).__name__}") from None
+    if n < least:
+        raise ValueError(f"{name} must be at least {least} (got {n})")
+    return min(n, sys.maxsize)
 
 
 def _floats(array: Any, shape: tuple, what: str) -> bytes:
@@ -113,8 +135,8 @@ def run(
     table.update({"variant": variant, "task": task, "preset": preset, "seed": seed})
     if encoder is not None:
         table["encoder"] = encoder
-    _core.run_dir(os.fspath(out), _json(table), quiet=quiet, threads=threads, force=force,
-                  figures=figures)
+    _core.run_dir(os.fspath(out), _json(table), quiet=quiet,
+                  threads=_count("threads", threads, 0), force=force, figures=figures)
     return Run.open(out)
 
 
@@ -122,7 +144,8 @@ def resume(out: "str | os.PathLike", *, quiet: bool = True, threads: int = 0,
            figures: bool = True) -> "Run":
     """Continue the run in ``out`` from its newest checkpoint (``aurora resume``); a complete
     run is left as it is. Returns the opened :class:`Run`."""
-    _core.run_dir(os.fspath(out), None, quiet=quiet, threads=threads, figures=figures)
+    _core.run_dir(os.fspath(out), None, quiet=quiet, threads=_count("threads", threads, 0),
+                  figures=figures)
     return Run.open(out)
 
 
@@ -290,8 +313,11 @@ class Search:
             fit = None
             if fitness_bounds is not None:
                 fit = (float(fitness_bounds[0]), float(fitness_bounds[1]))
-            declared = (int(genotype_len), (float(gene_bounds[0]), float(gene_bounds[1])),
-                        int(steps), int(channels), ((float(g0), float(g1)), (float(h0), float(h1))),
+            declared = (_count("genotype_len", genotype_len, 1),
+                        (float(gene_bounds[0]), float(gene_bounds[1])),
+                        _count("the steps of sensory_shape", steps, 1),
+                        _count("the channels of sensory_shape", channels, 1),
+                        ((float(g0), float(g1)), (float(h0), float(h1))),
                         fit)
         else:
             if fitness_bounds is not None:
@@ -303,7 +329,7 @@ class Search:
         if reference is not None:
             r = np.ascontiguousarray(reference, dtype=np.float64)
             ref = _floats(r, (r.shape[0], 2), "reference")
-        self._core = _core.Search(_json(table), declared, ref, threads)
+        self._core = _core.Search(_json(table), declared, ref, _count("threads", threads, 0))
 
     @classmethod
     def _wrap(cls, core: "_core.Search") -> "Search":
@@ -402,11 +428,13 @@ class Search:
         codes = np.frombuffer(self._core.encode(raw, a.shape[0]), dtype=np.float64)
         return codes.reshape(a.shape[0], -1).copy()
 
-    def save(self, path: "str | os.PathLike") -> None:
-        """Save the search (aurora's checkpoint format), between generations."""
-        self._core.save(os.fspath(path))
+    def save(self, path: "str | os.PathLike", *, overwrite: bool = False) -> None:
+        """Save the search (aurora's checkpoint format), between generations. An existing
+        file is replaced only when it is an aurora checkpoint (an earlier save), or when
+        ``overwrite`` is true; otherwise ``FileExistsError``."""
+        self._core.save(os.fspath(path), bool(overwrite))
 
     @classmethod
     def load(cls, path: "str | os.PathLike", *, threads: int = 0) -> "Search":
         """A search saved by :meth:`save`; it continues bit for bit."""
-        return cls._wrap(_core.Search.load(os.fspath(path), threads))
+        return cls._wrap(_core.Search.load(os.fspath(path), _count("threads", threads, 0)))

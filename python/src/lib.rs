@@ -15,12 +15,13 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use pyo3::exceptions::{
-    PyFileNotFoundError, PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueError,
+    PyFileExistsError, PyFileNotFoundError, PyIsADirectoryError, PyKeyboardInterrupt, PyOSError,
+    PyRuntimeError, PyValueError,
 };
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
-use aurora::encoder::model::Model;
+use aurora::encoder::model::{Model, TOO_FAR};
 use aurora::experiment::checkpoint::{self, Checkpoint};
 use aurora::experiment::config::Config;
 use aurora::experiment::{Interrupted, RunError, RunOptions, STOP};
@@ -102,17 +103,24 @@ fn resolve_for_own_task(settings_json: &str) -> anyhow::Result<(Config, toml::Ta
 
 /// The settings JSON as a TOML table (twice: one to resolve, one to keep).
 fn settings_table(settings_json: &str) -> anyhow::Result<(toml::Table, toml::Table)> {
-    let json: serde_json::Value = serde_json::from_str(settings_json)?;
+    let json: serde_json::Value = serde_json::from_str(settings_json)
+        .map_err(|e| UsageError(format!("settings: {e} (a number out of range?)")))?;
     match to_toml(json) {
         Some(toml::Value::Table(t)) => Ok((t.clone(), t)),
         _ => Err(UsageError("settings must be a table of keys".into()).into()),
     }
 }
 
+/// The key under which the Python half sends a float JSON cannot hold (NaN, ±infinity).
+const NON_FINITE: &str = "$non-finite-float";
+
 /// JSON to TOML; `null`s are dropped (a keyword left at `None`).
 fn to_toml(v: serde_json::Value) -> Option<toml::Value> {
     use serde_json::Value as J;
     Some(match v {
+        J::Object(o) if o.len() == 1 && o.contains_key(NON_FINITE) => {
+            toml::Value::Float(o[NON_FINITE].as_str()?.parse().ok()?)
+        }
         J::Null => return None,
         J::Bool(b) => toml::Value::Boolean(b),
         J::Number(n) => match n.as_i64() {
@@ -670,12 +678,26 @@ impl Search {
     }
 
     /// Writes the search's state (the checkpoint format) to `path`; between generations.
-    fn save(&self, path: PathBuf) -> PyResult<()> {
+    /// An existing file is replaced only when it is an aurora checkpoint, or `overwrite`.
+    #[pyo3(signature = (path, overwrite=false))]
+    fn save(&self, path: PathBuf, overwrite: bool) -> PyResult<()> {
         guarded(|| {
             if self.asked.is_some() || !self.inner.is_initialised() {
                 return Err(value_error(
                     "save works between generations: tell the genotypes asked, and save after the initial population",
                 ));
+            }
+            if path.is_dir() {
+                return Err(PyIsADirectoryError::new_err(format!(
+                    "{} is a directory; give a file name",
+                    path.display()
+                )));
+            }
+            if path.exists() && !overwrite && !checkpoint::is_checkpoint_file(&path) {
+                return Err(PyFileExistsError::new_err(format!(
+                    "{} exists and is not an aurora checkpoint; pass overwrite=True to replace it, or choose another path",
+                    path.display()
+                )));
             }
             let saved = Saved {
                 settings_json: self.settings_json.clone(),
@@ -727,7 +749,13 @@ fn encode_rows<'py>(
 ) -> PyResult<Bound<'py, PyBytes>> {
     let network = model.network();
     let refs: Vec<&[f64]> = rows.iter().map(Vec::as_slice).collect();
-    let codes = Model::encode_with(network.as_ref(), &model.parameters, &model.scaler, &refs);
+    let codes = model
+        .encode_finite(network.as_ref(), &refs)
+        .map_err(|row| {
+            value_error(format!(
+                "sensory data row {row}: its latent code is not finite: {TOO_FAR}"
+            ))
+        })?;
     Ok(bytes(py, codes.into_iter().flat_map(|c| c.latent)))
 }
 
@@ -791,6 +819,11 @@ impl Encoder {
             let refs: Vec<&[f64]> = rows.iter().map(Vec::as_slice).collect();
             let shape = self.model.scaler.shape();
             let out = self.model.reconstruct(&refs);
+            if let Some(row) = out.iter().position(|r| !r.iter().all(|v| v.is_finite())) {
+                return Err(value_error(format!(
+                    "sensory data row {row}: its reconstruction is not finite: {TOO_FAR}"
+                )));
+            }
             Ok(bytes(
                 py,
                 out.iter().flat_map(|r| {

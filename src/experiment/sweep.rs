@@ -150,6 +150,62 @@ fn label(v: &toml::Value) -> String {
         .collect()
 }
 
+/// Refuses a sweep folder that is a file, lies inside a run directory, or holds files but
+/// no `sweep.toml` (it is not a sweep folder, so nothing of a sweep goes there).
+pub fn check_sweep_folder(out: &Path) -> Result<(), UsageError> {
+    super::check_output_folder(out)?;
+    let holds_files = std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
+    if holds_files && !out.join("sweep.toml").is_file() {
+        return Err(UsageError(format!(
+            "{} is not empty and holds no sweep.toml, so it is not a sweep folder; choose a new or empty folder",
+            out.display()
+        )));
+    }
+    Ok(())
+}
+
+/// A digest of the settings a sweep file holds (its TOML table in canonical form, so that
+/// comments and layout do not count): a job array records the one it was submitted with,
+/// and its tasks refuse to run once the file says otherwise ([`check_digest`]).
+pub fn file_digest(path: &Path) -> Result<String, UsageError> {
+    let table = read_toml_file(path, "sweep file")?;
+    let text = toml::to_string(&table).expect("a TOML table serialises");
+    Ok(format!("{:08x}", crc32fast::hash(text.as_bytes())))
+}
+
+/// Refuses to run a task of the sweep in `out` when its `sweep.toml` no longer has the
+/// `expected` digest: the run at an index may then be another run than was submitted.
+pub fn check_digest(out: &Path, expected: &str) -> Result<(), UsageError> {
+    let file = out.join("sweep.toml");
+    if file_digest(&file)? != expected {
+        return Err(UsageError(format!(
+            "{} has changed since this job array was submitted, so its run indices may name other runs; restore the file, or submit the edited sweep into a new folder",
+            file.display()
+        )));
+    }
+    Ok(())
+}
+
+/// The most runs a sweep may have. Every command on a sweep (and every array task) expands
+/// it, about 40 µs a run (4 s for the largest), its status is one line a run and each run a
+/// folder of `runs/`; Slurm's job arrays hold 1001 tasks by default.
+pub const MAX_RUNS: u128 = 100_000;
+
+/// Refuses a sweep of more than [`MAX_RUNS`] runs, before any is made.
+fn check_size(runs: u128) -> Result<(), UsageError> {
+    if runs > MAX_RUNS {
+        let shown = if runs == u128::MAX {
+            "more than 2^128".to_string()
+        } else {
+            runs.to_string()
+        };
+        return Err(UsageError(format!(
+            "sweep: {shown} runs (seeds × grid values × cases) is more than the {MAX_RUNS} a sweep may have; split it into several sweeps"
+        )));
+    }
+    Ok(())
+}
+
 impl Sweep {
     /// Expands a sweep table into its runs: `base` and `grid` as documented above, crossed
     /// with `seeds`.
@@ -177,10 +233,14 @@ impl Sweep {
                     "sweep: give the seeds either as `seeds` or as grid.seed, not both".into(),
                 ))
             }
-            Some(toml::Value::Integer(n)) if n >= 1 => dims.push(key_dimension(
-                vec!["seed".into()],
-                (1..=n).map(toml::Value::Integer).collect(),
-            )),
+            Some(toml::Value::Integer(n)) if n >= 1 => {
+                // Refused before its seeds are made.
+                check_size(n as u128)?;
+                dims.push(key_dimension(
+                    vec!["seed".into()],
+                    (1..=n).map(toml::Value::Integer).collect(),
+                ))
+            }
             Some(toml::Value::Array(seeds)) if !seeds.is_empty() => {
                 dims.push(key_dimension(vec!["seed".into()], seeds))
             }
@@ -216,23 +276,24 @@ impl Sweep {
                 "sweep: unknown key `{key}`; a sweep file has `seeds`, `cases`, [base] and [grid]"
             )));
         }
-        let mut combos: Vec<Vec<usize>> = vec![Vec::new()];
-        for alternatives in &dims {
-            combos = combos
-                .into_iter()
-                .flat_map(|c| {
-                    (0..alternatives.len()).map(move |i| {
-                        let mut c = c.clone();
-                        c.push(i);
-                        c
-                    })
-                })
-                .collect();
-        }
-        let mut runs = Vec::with_capacity(combos.len());
-        for combo in combos {
+        let count = dims
+            .iter()
+            .try_fold(1u128, |n, d| n.checked_mul(d.len() as u128))
+            .unwrap_or(u128::MAX);
+        check_size(count)?;
+        let count = count as usize;
+        let mut runs = Vec::with_capacity(count);
+        let mut names = std::collections::HashSet::with_capacity(count);
+        for r in 0..count {
             let mut flags = toml::Table::new();
             let mut name = Vec::new();
+            // Run r's alternative in each dimension, the last dimension varying fastest.
+            let mut rest = r;
+            let mut combo = vec![0; dims.len()];
+            for (k, alternatives) in dims.iter().enumerate().rev() {
+                combo[k] = rest % alternatives.len();
+                rest /= alternatives.len();
+            }
             for (alternatives, &i) in dims.iter().zip(&combo) {
                 for (path, value) in &alternatives[i] {
                     insert_path(&mut flags, path, value.clone());
@@ -244,7 +305,7 @@ impl Sweep {
             } else {
                 name.join("_")
             };
-            if runs.iter().any(|r: &SweepRun| r.name == name) {
+            if !names.insert(name.clone()) {
                 return Err(UsageError(format!(
                     "sweep: run {name} appears twice (a seed or a grid value is repeated); list each once"
                 )));
@@ -265,6 +326,7 @@ impl Sweep {
     /// array tasks and a later call read it. A `sweep.toml` already there is kept when it
     /// stands for the same runs and refused otherwise: it is another sweep's, or the user's.
     pub fn record(&self, sweep_file: &Path, out: &Path) -> Result<()> {
+        check_sweep_folder(out)?;
         let target = out.join("sweep.toml");
         if target.exists() {
             let same_file = crate::files::same_file(&target, sweep_file);
@@ -307,6 +369,7 @@ impl Sweep {
             ))
             .into());
         };
+        check_sweep_folder(out)?;
         let runs_dir = out.join("runs");
         r.check(&runs_dir)?;
         if !options.quiet {
@@ -326,6 +389,9 @@ impl Sweep {
         options: &RunOptions,
         finished: &(dyn Fn(&Path) -> Result<()> + Sync),
     ) -> Result<Vec<PathBuf>> {
+        super::check_output_folder(out)?;
+        // Each job is a thread of this process: as many as `--threads` may be.
+        crate::search::check_threads(jobs).map_err(|e| UsageError(format!("--jobs: {e}")))?;
         let runs_dir = out.join("runs");
         std::fs::create_dir_all(&runs_dir)
             .with_context(|| format!("cannot create {}", runs_dir.display()))?;
@@ -657,5 +723,147 @@ mod tests {
             .unwrap_err()
             .0
             .contains("generations"));
+    }
+
+    #[test]
+    fn sweeps_too_large_are_refused_before_their_runs_are_made() {
+        let msg = sweep("seeds = 10000000000\n").unwrap_err().0;
+        assert_eq!(
+            msg,
+            "sweep: 10000000000 runs (seeds × grid values × cases) is more than the 100000 a sweep may have; split it into several sweeps"
+        );
+        // 400 seeds × 300 values.
+        let values: Vec<String> = (0..300).map(|v| v.to_string()).collect();
+        let text = format!(
+            "seeds = 400\n[grid]\nreference_seed = [{}]\n",
+            values.join(", ")
+        );
+        assert!(sweep(&text).unwrap_err().0.contains("120000 runs"));
+        // 40 keys of 10 values: 10⁴⁰ runs, more than a u128 counts.
+        let grid: String = (0..40)
+            .map(|k| format!("k{k} = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]\n"))
+            .collect();
+        let msg = sweep(&format!("[grid]\n{grid}")).unwrap_err().0;
+        assert!(msg.contains("more than 2^128 runs"), "{msg}");
+    }
+}
+
+/// Sweep files under random input: each expands into at most [`MAX_RUNS`] runs of unique
+/// names and valid settings, or is refused in one line; never a panic.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    const KEYS: &[&str] = &[
+        "seed",
+        "variant",
+        "preset",
+        "generations",
+        "offspring",
+        "threshold",
+        "rule",
+        "encoder",
+        "ballistic.gene_min",
+        "ballistic.gene_max",
+        "network.hidden",
+        "nope",
+    ];
+
+    fn value() -> impl Strategy<Value = toml::Value> {
+        prop_oneof![
+            (-3i64..50).prop_map(toml::Value::Integer),
+            any::<i64>().prop_map(toml::Value::Integer),
+            prop::num::f64::ANY.prop_map(toml::Value::Float),
+            prop::sample::select(vec![
+                "thesis",
+                "cully2019",
+                "genotype",
+                "incremental",
+                "mlp",
+                "x",
+                ""
+            ])
+            .prop_map(|s| toml::Value::String(s.into())),
+            Just(toml::Value::Table(toml::Table::new())),
+        ]
+    }
+
+    fn table() -> impl Strategy<Value = toml::Table> {
+        prop::collection::vec((prop::sample::select(KEYS), value()), 0..4).prop_map(|pairs| {
+            let mut t = toml::Table::new();
+            for (key, v) in pairs {
+                let path: Vec<String> = key.split('.').map(str::to_string).collect();
+                insert_path(&mut t, &path, v);
+            }
+            t
+        })
+    }
+
+    fn list() -> impl Strategy<Value = toml::Value> {
+        prop_oneof![
+            prop::collection::vec(value(), 0..4).prop_map(toml::Value::Array),
+            value(),
+        ]
+    }
+
+    fn sweep_table() -> impl Strategy<Value = toml::Table> {
+        let seeds = prop_oneof![
+            (-2i64..6).prop_map(toml::Value::Integer),
+            Just(toml::Value::Integer(10_000_000_000)),
+            list(),
+        ];
+        let grid = prop::collection::vec((prop::sample::select(KEYS), list()), 0..3);
+        let cases = prop::collection::vec(table().prop_map(toml::Value::Table), 0..3);
+        (
+            prop::option::of(seeds),
+            prop::option::of(table()),
+            grid,
+            prop::option::of(cases),
+            any::<bool>(),
+        )
+            .prop_map(|(seeds, base, grid, cases, stray)| {
+                let mut t = toml::Table::new();
+                if let Some(s) = seeds {
+                    t.insert("seeds".into(), s);
+                }
+                if let Some(b) = base {
+                    t.insert("base".into(), toml::Value::Table(b));
+                }
+                if !grid.is_empty() {
+                    let g: toml::Table =
+                        grid.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+                    t.insert("grid".into(), toml::Value::Table(g));
+                }
+                if let Some(c) = cases {
+                    t.insert("cases".into(), toml::Value::Array(c));
+                }
+                if stray {
+                    t.insert("stray".into(), toml::Value::Integer(1));
+                }
+                t
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+
+        #[test]
+        fn a_sweep_file_expands_or_is_refused_in_one_line(table in sweep_table()) {
+            match Sweep::from_table(table) {
+                Ok(sweep) => {
+                    prop_assert!(!sweep.runs.is_empty() && sweep.runs.len() as u128 <= MAX_RUNS);
+                    let mut names: Vec<&str> = sweep.runs.iter().map(|r| r.name.as_str()).collect();
+                    names.sort_unstable();
+                    names.dedup();
+                    prop_assert_eq!(names.len(), sweep.runs.len());
+                    for run in &sweep.runs {
+                        let again = Config::parse(&run.config.to_toml()).ok();
+                        prop_assert_eq!(again.as_ref(), Some(&run.config));
+                    }
+                }
+                Err(UsageError(msg)) => prop_assert!(!msg.is_empty() && !msg.contains('\n'), "{}", msg),
+            }
+        }
     }
 }

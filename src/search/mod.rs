@@ -10,6 +10,7 @@
 //! Training, re-encoding and the threshold rule all happen inside `tell`.
 
 pub mod curiosity;
+pub mod memory;
 pub mod mutation;
 pub mod selector;
 pub mod settings;
@@ -130,6 +131,57 @@ pub enum Error {
         "the reference distribution needs a task with a ground truth, and this one declares none"
     )]
     NoReferenceSpace,
+    /// The settings' data cannot fit in this machine's memory ([`memory::check`]).
+    #[error("{0}")]
+    TooBig(String),
+    #[error("{0}")]
+    Reference(String),
+    /// A saved state that does not fit its settings and task ([`Search::restore`]).
+    #[error("the saved search does not fit its settings: {0}")]
+    State(String),
+    #[error(
+        "the gene bounds [{0}, {1}] must be finite numbers with lo < hi and a finite width hi − lo"
+    )]
+    GeneBounds(String, String),
+}
+
+/// Refuses a reference the metrics cannot be computed against: empty, holding a value
+/// that is not finite, or binned over bounds that are not a finite interval.
+fn check_reference(bounds: &[(f64, f64); 2], reference: &[[f64; 2]]) -> Result<(), Error> {
+    if let Some(Err(Error::GeneBounds(lo, hi))) = bounds
+        .iter()
+        .map(|&b| check_gene_bounds(b))
+        .find(Result::is_err)
+    {
+        return Err(Error::Reference(format!(
+            "the ground truth's bounds [{lo}, {hi}] must be finite numbers with lo < hi and a finite width"
+        )));
+    }
+    if reference.is_empty() {
+        return Err(Error::Reference(
+            "the reference distribution is empty; give at least one ground truth".into(),
+        ));
+    }
+    if let Some(i) = reference
+        .iter()
+        .position(|p| !p.iter().all(|v| v.is_finite()))
+    {
+        return Err(Error::Reference(format!(
+            "reference point {i} is not finite (NaN or infinite); the reference holds finite ground truths only"
+        )));
+    }
+    Ok(())
+}
+
+/// Refuses gene bounds that cannot be sampled or mutated: not finite, empty, or wider than
+/// the largest `f64`.
+pub fn check_gene_bounds((lo, hi): (f64, f64)) -> Result<(), Error> {
+    if lo.is_finite() && hi.is_finite() && lo < hi && (hi - lo).is_finite() {
+        Ok(())
+    } else {
+        let show = crate::files::format_f64;
+        Err(Error::GeneBounds(show(lo), show(hi)))
+    }
 }
 
 /// Refuses a thread count above 64 or 4 per core, whichever is more. More threads than that
@@ -309,6 +361,8 @@ impl Search {
         pool: Arc<rayon::ThreadPool>,
     ) -> Result<Self, Error> {
         settings.check(task.as_ref())?;
+        check_gene_bounds(task.gene_bounds())?;
+        memory::check(memory::parts(&settings, task.as_ref())).map_err(Error::TooBig)?;
         let describer = describer(&settings, &task)?;
         let archive = Archive::new(
             describer.dimension(),
@@ -344,6 +398,7 @@ impl Search {
             .ground_truth()
             .ok_or(Error::NoReferenceSpace)?
             .bounds;
+        check_reference(&bounds, reference)?;
         self.tracker = Some(Tracker::new(bounds, reference));
         self.reset_observers();
         Ok(self)
@@ -357,6 +412,7 @@ impl Search {
         state: SearchState<'_>,
     ) -> Result<Self, Error> {
         let mut search = Self::new(settings, task, pool)?;
+        search.check_state(&state).map_err(Error::State)?;
         search.stage = Stage::Generations;
         search.generation = state.generation;
         search.next_id = state.next_id;
@@ -370,6 +426,64 @@ impl Search {
         }
         search.reset_observers();
         Ok(search)
+    }
+
+    /// Refuses a saved state this search cannot continue from (a damaged or edited file
+    /// whose checksum still holds): no member, a threshold that is not positive and finite,
+    /// a member whose genes, sensory data, ground truth or descriptor do not have the
+    /// task's and describer's sizes or are not finite, or a model missing, unneeded or of
+    /// another encoder, shape or sensory shape than the settings.
+    fn check_state(&self, state: &SearchState<'_>) -> Result<(), String> {
+        if state.members.is_empty() {
+            return Err("it holds no member".into());
+        }
+        if !(state.threshold > 0.0 && state.threshold.is_finite()) {
+            return Err(format!("its threshold is {}", state.threshold));
+        }
+        let genes = self.task.genotype_len();
+        let sensory = self.task.sensory_shape().len();
+        let dim = self.archive.descriptor_dim();
+        let (lo, hi) = self.task.gene_bounds();
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        for (slot, m) in state.members.iter().enumerate() {
+            let e = &m.evaluation;
+            let fits = m.genes.len() == genes
+                && m.genes.iter().all(|g| (lo..=hi).contains(g))
+                && e.sensory.len() == sensory
+                && m.descriptor.len() == dim
+                && finite(&m.genes)
+                && finite(&e.sensory)
+                && finite(&e.ground_truth)
+                && finite(&m.descriptor)
+                && m.curiosity.is_finite();
+            if !fits {
+                return Err(format!(
+                    "member {slot} does not have {genes} genes within the gene bounds, {sensory} sensory values and a {dim}-D descriptor, all finite"
+                ));
+            }
+        }
+        let wanted = self
+            .settings
+            .encoder
+            .filter(|_| self.settings.variant.is_learned());
+        match (wanted, state.model.as_deref()) {
+            (None, None) => Ok(()),
+            (None, Some(_)) => Err("it holds a model, and these settings have no encoder".into()),
+            (Some(_), None) => Err("it holds no model, and these settings train one".into()),
+            (Some(kind), Some(model)) => {
+                model.validate()?;
+                let sensory = self.task.sensory_shape();
+                if model.network != kind
+                    || model.shape != self.settings.network
+                    || model.scaler.shape() != sensory
+                {
+                    return Err(
+                        "its model is of another encoder, network shape or sensory shape than these settings".into(),
+                    );
+                }
+                Ok(())
+            }
+        }
     }
 
     /// The state to save, borrowing the archive. Only meaningful between generations
