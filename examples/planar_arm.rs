@@ -1,18 +1,27 @@
 //! A task of your own, outside the crate: a planar two-link arm whose sensory data is its
 //! fingertip's path (x, y and the gripper's angle, 25 steps of 3 channels), searched by
-//! AURORA with the `incremental` variant and the `lstm` encoder through the ask/tell
-//! interface. The encoder sizes itself from the task's declared shape: 3 one-hot tokens per
-//! step into the LSTM, 3 values out per step into the section-9 network's 3×25 image.
+//! AURORA with the `incremental` variant through the ask/tell interface. The encoder sizes
+//! itself from the task's declared shape: by default `ae`, the section-9 autoencoder over
+//! the path as a 3×25 image; `--encoder lstm` (3 one-hot tokens per step into an LSTM of
+//! 32, 3 values out per step into that network) learns little on this task: its trainings'
+//! lines in `log.txt` say so, and `--compare` measures it.
 //!
-//! `cargo run --release --example planar_arm` runs 40 generations and prints the archive's
-//! growth; `tests/example.rs` runs it on a shorter budget.
+//! `cargo run --release --example planar_arm` runs 100 generations and prints the archive's
+//! growth (`-- --out DIR` also writes its run directory, for `aurora plot DIR`); `-- --compare`
+//! compares the learned descriptors' ground-truth grid coverage with the hand-coded ones'
+//! over 3 seeds (`--encoder E`, `--generations G` for either); `tests/example.rs` runs it on
+//! a shorter budget.
 
 use std::error::Error;
 use std::f64::consts::PI;
+use std::path::Path;
 use std::sync::Arc;
+
+use clap::ValueEnum;
 
 use aurora::descriptor::Variant;
 use aurora::encoder::EncoderKind;
+use aurora::experiment::RunDirectory;
 use aurora::search::settings::Preset;
 use aurora::search::{worker_pool, GenerationStats, Search, Settings};
 use aurora::task::{Evaluation, GroundTruth, Layout, SensoryShape, Task};
@@ -87,42 +96,121 @@ impl Task for PlanarArm {
     }
 }
 
-/// Runs `generations` generations of `incremental` AURORA with a small `lstm` encoder (32
-/// hidden units, 10-epoch cap) on the arm, evaluating every asked genotype here, and returns
-/// each generation's statistics.
-pub fn search_arm(generations: u64) -> Result<Vec<GenerationStats>, Box<dyn Error>> {
+/// What a search of the arm is to do: its variant, generations and seed, and the run
+/// directory it writes, if any.
+pub struct ArmRun<'a> {
+    pub variant: Variant,
+    /// The learned variants' encoder.
+    pub encoder: EncoderKind,
+    pub generations: u64,
+    pub seed: u64,
+    pub out: Option<&'a Path>,
+}
+
+/// Runs AURORA on the arm with the defaults of a task of one's own
+/// ([`Settings::for_task`]: l from the initial population's descriptors, the thesis's
+/// retraining schedule scaled to the generations), the learned variants with the run's
+/// encoder (`lstm` with 32 hidden units and 30 epochs a training), evaluating every asked genotype
+/// here; writes the run directory when asked (so `aurora plot`, `compare` and `analyse
+/// shuffle` read it). Returns each generation's statistics.
+pub fn search_arm(run: &ArmRun) -> Result<Vec<GenerationStats>, Box<dyn Error>> {
     let task: Arc<dyn Task> = Arc::new(PlanarArm);
-    let mut settings = Settings::defaults(
+    let encoder = run.variant.is_learned().then_some(run.encoder);
+    let mut settings = Settings::for_task(
         Preset::Thesis,
-        Variant::Incremental,
-        Some(EncoderKind::Lstm),
-        &task.budget(),
+        run.variant,
+        encoder,
+        task.as_ref(),
+        run.generations,
     );
-    settings.retrain_after = vec![10, 30];
-    settings.training.epochs = 10;
-    settings.network.hidden = 32;
+    settings.seed = run.seed;
+    if run.encoder == EncoderKind::Lstm {
+        settings.training.epochs = 30;
+        settings.network.hidden = 32;
+    }
     let mut search = Search::new(settings, task.clone(), worker_pool(0)?)?;
+    let mut directory = match run.out {
+        Some(dir) => Some(RunDirectory::create(dir, &search, run.generations, true)?),
+        None => None,
+    };
     let mut stats = Vec::new();
-    while search.generation < generations {
+    while search.generation < run.generations {
         let genotypes = search.ask()?;
         let evaluations = genotypes.iter().map(|g| task.evaluate(g)).collect();
-        if let Some(generation) = search.tell(evaluations)? {
-            stats.push(generation);
+        let told = search.tell(evaluations)?;
+        if let Some(directory) = &mut directory {
+            for training in directory.record(&mut search, told.as_ref())? {
+                training.lines().iter().for_each(|l| println!("{l}"));
+            }
         }
+        stats.extend(told);
+    }
+    if let Some(directory) = directory {
+        println!("run directory: {}", directory.finish(&search)?.display());
     }
     Ok(stats)
 }
 
 #[allow(dead_code)] // `tests/example.rs` includes this file for `search_arm` alone.
 fn main() -> Result<(), Box<dyn Error>> {
-    for s in search_arm(40)? {
-        if s.generation % 5 == 4 || s.dropped.is_some() {
+    // `--compare`: the learned run's ground-truth coverage against the hand-coded one's
+    // over 3 seeds; otherwise one incremental run (`--out DIR` writes its run directory).
+    let args: Vec<String> = std::env::args().collect();
+    let value = |flag: &str| {
+        args.iter()
+            .position(|a| a == flag)
+            .and_then(|i| args.get(i + 1))
+    };
+    let generations = match value("--generations") {
+        Some(g) => g.parse()?,
+        None => 100,
+    };
+    let encoder = match value("--encoder") {
+        Some(e) => EncoderKind::from_str(e, true)?,
+        None => EncoderKind::Ae,
+    };
+    if args.iter().any(|a| a == "--compare") {
+        let name = encoder.to_possible_value().map(|v| v.get_name().to_owned());
+        println!(
+            "seed | handcoded grid coverage | incremental ({}) grid coverage | ratio",
+            name.unwrap_or_default()
+        );
+        for seed in 1..=3 {
+            let coverage = |variant| -> Result<f64, Box<dyn Error>> {
+                let run = ArmRun {
+                    variant,
+                    encoder,
+                    generations,
+                    seed,
+                    out: None,
+                };
+                let last = search_arm(&run)?.pop().ok_or("no generation")?;
+                Ok(last.diversity.ok_or("no ground truth")?.grid_coverage)
+            };
+            let (hand, learned) = (
+                coverage(Variant::Handcoded)?,
+                coverage(Variant::Incremental)?,
+            );
+            println!("{seed} | {hand:.3} | {learned:.3} | {:.2}", learned / hand);
+        }
+        return Ok(());
+    }
+    let out = value("--out").map(Path::new);
+    let run = ArmRun {
+        variant: Variant::Incremental,
+        encoder,
+        generations,
+        seed: 1,
+        out,
+    };
+    for s in search_arm(&run)? {
+        if s.generation % 10 == 9 || s.dropped.is_some() {
+            let coverage = s.diversity.map_or(f64::NAN, |d| d.grid_coverage);
             println!(
-                "generation {:>3}: archive {:>4}, l = {:.3e}, rmse {:.4}{}",
+                "generation {:>3}: archive {:>4}, l = {:.3e}, grid coverage {coverage:.3}{}",
                 s.generation,
                 s.size,
                 s.threshold,
-                s.rmse.unwrap_or(f64::NAN),
                 s.dropped
                     .map(|d| format!(", retrained (dropped {d})"))
                     .unwrap_or_default()

@@ -278,6 +278,14 @@ class Search:
     evaluation's fitness; it is recorded (QD-score, grid mean fitness, ...) and, with
     ``use_fitness=True``, read by the archive's rules. Other settings are the
     ``config.toml`` keys, as for :func:`run`.
+
+    A task of your own gets defaults that adapt to it: the novelty threshold starts from
+    the initial population's descriptors (``initial_threshold="vat"``), and retraining
+    follows the preset's schedule scaled to ``generations`` (its default: 1000), unless
+    those settings are given. ``out`` makes the search write a run directory as it goes
+    (``aurora run``'s files, plus the archive's sensory data), which ``aurora plot``,
+    ``compare`` and ``analyse shuffle`` read; :meth:`finish` completes it. ``metrics()``
+    gives the generations' rows and ``trainings()`` each training's numbers and log lines.
     """
 
     def __init__(
@@ -295,6 +303,8 @@ class Search:
         seed: int = 1,
         reference: Any = None,
         threads: int = 0,
+        out: "Optional[str | os.PathLike]" = None,
+        force: bool = False,
         settings: Optional[Mapping[str, Any]] = None,
         **keywords: Any,
     ):
@@ -330,6 +340,8 @@ class Search:
             r = np.ascontiguousarray(reference, dtype=np.float64)
             ref = _floats(r, (r.shape[0], 2), "reference")
         self._core = _core.Search(_json(table), declared, ref, _count("threads", threads, 0))
+        if out is not None:
+            self._core.record_to(os.fspath(out), force=force)
 
     @classmethod
     def _wrap(cls, core: "_core.Search") -> "Search":
@@ -415,6 +427,38 @@ class Search:
                 columns["fitness"] = out["fitness"]
             return pd.DataFrame(columns)
         raise ValueError(f"return_type must be 'dict' or 'pandas', not {return_type!r}")
+
+    def metrics(self, return_type: str = "pandas"):
+        """The generations' rows so far, as ``metrics.csv`` holds them: a pandas DataFrame
+        (``return_type="pandas"``) or a dict of column name to numpy array (``"dict"``; empty
+        cells are NaN)."""
+        text = self._core.metrics_csv()
+        if return_type == "pandas":
+            import io
+
+            import pandas as pd
+
+            return pd.read_csv(io.StringIO(text))
+        if return_type == "dict":
+            lines = text.splitlines()
+            names = lines[0].split(",")
+            rows = [[float(v) if v else np.nan for v in line.split(",")] for line in lines[1:]]
+            values = np.array(rows, dtype=np.float64).reshape(len(rows), len(names))
+            return {name: values[:, i] for i, name in enumerate(names)}
+        raise ValueError(f"return_type must be 'pandas' or 'dict', not {return_type!r}")
+
+    def trainings(self) -> list:
+        """Each training since the search was made or loaded: a dict of its ``generation``,
+        ``epochs``, ``loss_first`` and ``loss_last``, ``relative_rmse`` (the reconstruction
+        RMSE over the data's own spread), ``code_spread``, ``collapsed``, ``dropped`` (by the
+        re-insertion, of ``size_before``), ``threshold_before``/``threshold_after`` and its
+        ``lines`` (the training's line of ``log.txt``, then one line per warning)."""
+        return self._core.trainings()
+
+    def finish(self) -> "Run":
+        """Completes the run directory given as ``out``: the final ``metrics.csv``,
+        ``archive.csv``, ``sensory.csv`` and the figures. Returns the opened :class:`Run`."""
+        return Run.open(self._core.finish())
 
     def archive_csv(self) -> str:
         """The archive as ``aurora run`` writes ``archive.csv``."""

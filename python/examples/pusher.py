@@ -1,19 +1,26 @@
 """AURORA on a third task, from Python: MuJoCo's Pusher (Gymnasium's ``Pusher-v5``).
 
-A genotype is an open-loop controller: 14 genes in [-1, 1], the 7 joint torques at the
-start of a 50-step episode and at its end (scaled to the action range [-2, 2], linearly
-interpolated in between). The sensory data is the object's (x, y) every 2 steps (25 steps
-of 2 channels), its final position the ground truth, and its fitness minus the episode's
-control cost (Pusher-v5's own ``reward_ctrl``, −0.1·|a|² a step, summed: in [−140, 0]). The
-search is ``incremental`` with a small ``lstm`` encoder; every genotype that ``ask()`` gives
-is simulated here and told back, with its fitness. ``--use-fitness`` lets the archive keep
-the cheaper of two close controllers; the fitness is recorded either way (QD-score, grid
-mean fitness in the metrics rows).
+Every episode starts with the arm posed so that its fingertip rests on the table 10 cm
+beside the object (the pose comes from inverse kinematics, once: ``start_pose``). A
+genotype is a controller around that pose: 14 genes in [-1, 1], the 7 joints' offsets from
+it at the start of a 50-step episode and at its end (0.3 rad a unit, linearly
+interpolated in between), tracked by a PD controller whose torques are clipped to the
+action range [-2, 2]. Random controllers from a random pose in the joint ranges almost never
+touch the object (none of 100 moved it 1 cm); from this pose most push it. The sensory
+data is the object's (x, y) every 2 steps (25 steps of 2 channels), its final position the
+ground truth (the grid's bounds: 15 cm around its start), and its fitness minus the
+episode's control cost (Pusher-v5's own ``reward_ctrl``, −0.1·|a|² a step, summed: in
+[−140, 0]). The search is ``incremental`` with the ``ae`` encoder (``--encoder``); every
+genotype that ``ask()`` gives is simulated here and told back, with its fitness.
+``--use-fitness`` lets the archive keep the cheaper of two close controllers; the fitness
+is recorded either way (QD-score, grid mean fitness in the metrics rows).
 
-    python python/examples/pusher.py --generations 50 --out pusher
+    python python/examples/pusher.py --generations 20 --out pusher
 
-draws the archive into ``pusher/pusher-archive.png`` and prints what a generation costs,
-split into simulation and search (ask, tell, training).
+draws the archive into ``pusher/pusher-archive.png`` (the object's final positions, its
+start marked, coloured by the first latent coordinate with a colour key), prints what a
+generation costs, split into simulation and search (ask, tell, training), and the share of
+the archive's controllers that moved the object more than 1 cm.
 """
 
 from __future__ import annotations
@@ -29,50 +36,105 @@ import aurora_qd
 EPISODE_STEPS = 50
 RECORD_EVERY = 2
 RECORDS = EPISODE_STEPS // RECORD_EVERY
-#: The object's (x, y) in the observation of Pusher-v5.
-OBJECT = slice(17, 19)
+#: The object's (x, y, z) in the observation of Pusher-v5.
+OBJECT = slice(17, 20)
 #: The fitness's bounds: Pusher-v5's control cost weighs |a|² by 0.1, and each of the 7
 #: torques is at most 2 in magnitude, so a step costs at most 0.1·7·4 = 2.8.
 FITNESS_BOUNDS = (-2.8 * EPISODE_STEPS, 0.0)
+#: Where the fingertip starts, from the object's centre (m): on its +x side.
+BESIDE = np.array([0.1, 0.0, 0.0])
+#: Radians of joint offset per unit of gene, and the PD controller's gains.
+SCALE, KP, KD = 0.3, 10.0, 1.0
+#: Half the side of the ground truth's square around the object's start (m).
+REACH = 0.15
 
 
-def actions(genes: np.ndarray) -> np.ndarray:
-    """The controller's torques, shape (50, 7): start and end torques, interpolated."""
-    start, end = genes[:7], genes[7:]
-    w = np.linspace(0.0, 1.0, EPISODE_STEPS)[:, None]
-    return (2.0 * ((1.0 - w) * start + w * end)).astype(np.float32)
+def start_pose(env) -> np.ndarray:
+    """The 7 joint angles that put the fingertip (body ``tips_arm``) at the object's start
+    plus ``BESIDE``: damped least squares from 20 fixed random poses, kept inside the joint
+    ranges; the closest. Deterministic (its own seed)."""
+    import mujoco
 
-
-def episode(env, genes: np.ndarray) -> tuple:
-    """The object's path (25, 2), final position (2,) and fitness (minus the control cost)
-    under one controller. Every episode starts from the same state (reset seed 0), so a
-    genotype's behaviour is a function of its genes."""
+    u = env.unwrapped
+    m, d = u.model, u.data
     obs, _ = env.reset(seed=0)
+    target = obs[OBJECT] + BESIDE
+    tip = m.body("tips_arm").id
+    lo, hi = m.jnt_range[:7, 0], m.jnt_range[:7, 1]
+    qpos, jac = d.qpos.copy(), np.zeros((3, m.nv))
+    rng = np.random.default_rng(0)
+
+    def fingertip(q):
+        d.qpos[:] = np.concatenate([q, qpos[7:]])
+        mujoco.mj_forward(m, d)
+        return d.xpos[tip].copy()
+
+    best, best_error = None, np.inf
+    for _ in range(20):
+        q = rng.uniform(lo, hi)
+        for _ in range(300):
+            error = target - fingertip(q)
+            mujoco.mj_jacBody(m, d, jac, None, tip)
+            j = jac[:, :7]
+            q = np.clip(q + 0.5 * j.T @ np.linalg.solve(j @ j.T + 1e-3 * np.eye(3), error), lo, hi)
+        error = np.linalg.norm(target - fingertip(q))
+        if error < best_error:
+            best, best_error = q, error
+    env.reset(seed=0)
+    return best
+
+
+def targets(start: np.ndarray, genes: np.ndarray) -> np.ndarray:
+    """The controller's joint targets, shape (50, 7): the start pose plus the genes' start
+    and end offsets, interpolated."""
+    w = np.linspace(0.0, 1.0, EPISODE_STEPS)[:, None]
+    return start + SCALE * ((1.0 - w) * genes[:7] + w * genes[7:])
+
+
+def episode(env, start: np.ndarray, genes: np.ndarray) -> tuple:
+    """The object's path (25, 2), final position (2,), fitness (minus the control cost) and
+    the torques applied (50, 7) under one controller. Every episode starts from the same
+    state (reset seed 0, then the arm at ``start`` at rest), so a genotype's behaviour is a
+    function of its genes."""
+    u = env.unwrapped
+    env.reset(seed=0)
+    qpos = u.data.qpos.copy()
+    qpos[:7] = start
+    u.set_state(qpos, np.zeros(u.model.nv))
+    lo, hi = u.model.jnt_range[:7, 0], u.model.jnt_range[:7, 1]
     path = np.empty((RECORDS, 2))
+    applied = np.empty((EPISODE_STEPS, 7), dtype=np.float32)
     fitness = 0.0
-    for t, action in enumerate(actions(genes)):
-        obs, _, _, _, info = env.step(action)
+    for t, target in enumerate(targets(start, genes)):
+        q, qd = u.data.qpos[:7], u.data.qvel[:7]
+        applied[t] = np.clip(KP * (np.clip(target, lo, hi) - q) - KD * qd, -2.0, 2.0)
+        obs, _, _, _, info = env.step(applied[t])
         fitness += info["reward_ctrl"]
         if t % RECORD_EVERY == RECORD_EVERY - 1:
-            path[t // RECORD_EVERY] = obs[OBJECT]
-    return path, path[-1], fitness
+            path[t // RECORD_EVERY] = obs[OBJECT][:2]
+    return path, path[-1], fitness, applied
 
 
 def main(generations: int = 20, offspring: int = 200, initial_population: int = 200,
          seed: int = 1, out: "str | Path" = "pusher", quiet: bool = False,
-         use_fitness: bool = False) -> dict:
+         use_fitness: bool = False, variant: str = "incremental", encoder: str = "ae",
+         draw_figure: bool = True) -> dict:
     """Runs the search and returns its figures: generations, archive size, the last metrics
-    row, and seconds spent simulating and searching."""
+    row, the share of the archive that moved the object more than 1 cm, and seconds spent
+    simulating and searching."""
     import gymnasium as gym
 
     env = gym.make("Pusher-v5")
+    start = start_pose(env)
+    obs, _ = env.reset(seed=0)
+    origin = obs[OBJECT][:2]
+    learned = {"encoder": encoder} if variant != "handcoded" else {}
     search = aurora_qd.Search(
         genotype_len=14, gene_bounds=(-1.0, 1.0), sensory_shape=(RECORDS, 2),
-        ground_truth_bounds=((-2.0, 2.0), (-2.0, 2.0)), fitness_bounds=FITNESS_BOUNDS,
-        use_fitness=use_fitness, variant="incremental",
-        encoder="lstm", network__hidden=32, training__epochs=20,
-        retrain_after=[g for g in (5, 15, 35, 75) if g < generations],
-        offspring=offspring, initial_population=initial_population, seed=seed)
+        ground_truth_bounds=tuple((c - REACH, c + REACH) for c in origin),
+        fitness_bounds=FITNESS_BOUNDS, use_fitness=use_fitness, variant=variant,
+        generations=generations, offspring=offspring,
+        initial_population=initial_population, seed=seed, **learned)
     simulated = searched = 0.0
     episodes = 0
     last = None
@@ -84,7 +146,7 @@ def main(generations: int = 20, offspring: int = 200, initial_population: int = 
         truth = np.empty((len(genotypes), 2))
         fitness = np.empty(len(genotypes))
         for i, genes in enumerate(genotypes):
-            sensory[i], truth[i], fitness[i] = episode(env, genes)
+            sensory[i], truth[i], fitness[i], _ = episode(env, start, genes)
         t2 = time.perf_counter()
         row = search.tell(sensory, ground_truth=truth, fitness=fitness)
         t3 = time.perf_counter()
@@ -95,30 +157,37 @@ def main(generations: int = 20, offspring: int = 200, initial_population: int = 
             last = row
             if not quiet:
                 print(f"generation {row['generation']}: archive {row['size']}, "
-                      f"{row['offspring_evaluated']} episodes, max fitness "
-                      f"{row['max_fitness']:.2f}, QD-score {row['qd_score']:.0f}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    figure = draw(search, out / "pusher-archive.png")
+                      f"{row['offspring_evaluated']} episodes, grid coverage "
+                      f"{row['grid_coverage']:.3f}, max fitness {row['max_fitness']:.2f}, "
+                      f"QD-score {row['qd_score']:.0f}")
+    moved = np.linalg.norm(search.data()["ground_truth"] - origin, axis=1) > 0.01
     report = {
         "generations": generations,
         "archive": len(search),
         "metrics": last,
+        "moved_share": float(moved.mean()),
         "episodes": episodes,
         "simulation_seconds": simulated,
         "search_seconds": searched,
         "seconds_per_episode": simulated / max(episodes, 1),
-        "figure": figure,
+        "figure": None,
     }
+    if draw_figure:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        report["figure"] = draw(search, origin, out / "pusher-archive.png")
     if not quiet:
         print(f"{episodes} episodes: {simulated:.1f} s simulating "
               f"({1000 * report['seconds_per_episode']:.2f} ms each), {searched:.1f} s "
-              f"searching (ask, tell and training); archive {len(search)}; {figure}")
+              f"searching (ask, tell and training); archive {len(search)}, "
+              f"{100 * report['moved_share']:.0f} % of it moved the object more than 1 cm; "
+              f"{report['figure']}")
     return report
 
 
-def draw(search: "aurora_qd.Search", path: Path) -> Path:
-    """The archive's final object positions, coloured by their first latent coordinate."""
+def draw(search: "aurora_qd.Search", origin: np.ndarray, path: Path) -> Path:
+    """The archive's final object positions, coloured by their first latent coordinate
+    (or the descriptor's first coordinate), with the object's start marked."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -128,12 +197,29 @@ def draw(search: "aurora_qd.Search", path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6, 5))
     points = ax.scatter(data["ground_truth"][:, 0], data["ground_truth"][:, 1], s=6,
                         c=data["descriptor"][:, 0], cmap="viridis")
-    fig.colorbar(points, label="latent 1")
-    ax.set(xlabel="object final x", ylabel="object final y",
+    fig.colorbar(points, label="descriptor 1 (latent 1 for a learned variant)")
+    ax.scatter([origin[0]], [origin[1]], marker="x", s=80, c="red", label="object's start")
+    ax.legend(loc="upper right")
+    ax.set(xlabel="object final x (m)", ylabel="object final y (m)",
            title=f"Pusher-v5: {len(search)} controllers")
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def compare(generations: int, seeds: int, encoder: str) -> list:
+    """The learned descriptors' grid coverage against the ground truth's, per seed."""
+    rows = []
+    print(f"seed | handcoded grid coverage | incremental ({encoder}) grid coverage | ratio"
+          " | moved > 1 cm (handcoded, incremental)")
+    for seed in range(1, seeds + 1):
+        hand, learned = (main(generations, seed=seed, quiet=True, variant=v, encoder=encoder,
+                              draw_figure=False) for v in ("handcoded", "incremental"))
+        h, lc = hand["metrics"]["grid_coverage"], learned["metrics"]["grid_coverage"]
+        rows.append((seed, h, lc, lc / h))
+        print(f"{seed} | {h:.3f} | {lc:.3f} | {lc / h:.2f} | "
+              f"{hand['moved_share']:.2f}, {learned['moved_share']:.2f}")
+    return rows
 
 
 if __name__ == "__main__":
@@ -142,7 +228,14 @@ if __name__ == "__main__":
     parser.add_argument("--offspring", type=int, default=200)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", default="pusher")
+    parser.add_argument("--encoder", default="ae")
     parser.add_argument("--use-fitness", action="store_true",
                         help="let the archive keep the cheaper of two close controllers")
+    parser.add_argument("--compare", type=int, metavar="SEEDS",
+                        help="compare incremental's grid coverage with handcoded's over SEEDS")
     a = parser.parse_args()
-    main(a.generations, a.offspring, seed=a.seed, out=a.out, use_fitness=a.use_fitness)
+    if a.compare:
+        compare(a.generations, a.compare, a.encoder)
+    else:
+        main(a.generations, a.offspring, seed=a.seed, out=a.out, use_fitness=a.use_fitness,
+             encoder=a.encoder)

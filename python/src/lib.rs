@@ -12,7 +12,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use pyo3::exceptions::{
     PyFileExistsError, PyFileNotFoundError, PyIsADirectoryError, PyKeyboardInterrupt, PyOSError,
@@ -24,9 +24,10 @@ use pyo3::types::{PyBytes, PyDict};
 use aurora::encoder::model::{Model, TOO_FAR};
 use aurora::experiment::checkpoint::{self, Checkpoint};
 use aurora::experiment::config::Config;
-use aurora::experiment::{Interrupted, RunError, RunOptions, STOP};
+use aurora::experiment::output::GenerationRecord;
+use aurora::experiment::{Interrupted, RunDirectory, RunError, RunOptions, STOP};
 use aurora::files::one_line;
-use aurora::search::{self, GenerationStats, Search as CoreSearch};
+use aurora::search::{self, GenerationStats, Search as CoreSearch, Settings, TrainingEvent};
 use aurora::task::{Evaluation, FitnessBounds, GroundTruth, Layout, SensoryShape, Task};
 use aurora::UsageError;
 
@@ -329,9 +330,41 @@ struct Search {
     reference: Option<Vec<[f64; 2]>>,
     /// Rows of the last ask, until its tell.
     asked: Option<usize>,
+    /// Every training since the search was made or loaded, as the dicts `trainings()` gives
+    /// (their models dropped: a long run would otherwise keep one per training).
+    trainings: Vec<Py<PyDict>>,
+    /// The generations the search is to run (its run directory's `config.toml`).
+    generations: u64,
+    /// Its `metrics.csv` rows so far (saved and loaded with it).
+    records: Vec<GenerationRecord>,
+    /// When it was made or loaded; a loaded one's rows go on from its last `seconds`.
+    started: Instant,
+    seconds_offset: f64,
+    /// The run directory it writes, when asked for one.
+    run: Option<RunDirectory>,
 }
 
 impl Search {
+    fn training<'py>(py: Python<'py>, t: &TrainingEvent) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("generation", t.generation)?;
+        d.set_item("epochs", t.report.epochs.len())?;
+        d.set_item("abandoned", t.report.abandoned.clone())?;
+        if let Some(g) = &t.diagnosis {
+            d.set_item("loss_first", g.loss_first)?;
+            d.set_item("loss_last", g.loss_last)?;
+            d.set_item("relative_rmse", g.relative_rmse)?;
+            d.set_item("code_spread", g.code_spread)?;
+            d.set_item("collapsed", g.collapsed)?;
+        }
+        d.set_item("dropped", t.dropped)?;
+        d.set_item("size_before", t.size_before)?;
+        d.set_item("threshold_before", t.threshold.0)?;
+        d.set_item("threshold_after", t.threshold.1)?;
+        d.set_item("lines", t.lines())?;
+        Ok(d)
+    }
+
     fn build(
         settings_json: &str,
         declared: Option<DeclaredSpec>,
@@ -344,6 +377,7 @@ impl Search {
             None => resolve(settings_json)?,
         };
         let mut settings = config.search.clone();
+        let mut generations = config.generations;
         let task: Arc<dyn Task> = match &declared {
             None => config.task(),
             Some(d) => {
@@ -358,14 +392,31 @@ impl Search {
                     ground_truth: d.ground_truth,
                     fitness_bounds: d.fitness_bounds,
                 };
-                // The built-in task's budget does not apply to the caller's: the trait's
-                // default one does.
-                let budget = task.budget();
-                if !given.contains_key("offspring") {
-                    settings.offspring = budget.offspring;
+                // What the presets tuned to the built-in tasks does not apply to the
+                // caller's: the defaults of a task of one's own do (its budget, l from the
+                // data, the retraining schedule scaled to the generations), where not given.
+                if !given.contains_key("generations") {
+                    generations = task.budget().generations;
                 }
-                if !given.contains_key("pretrain_grid") {
-                    settings.pretrain_grid = budget.pretrain_design;
+                let own = Settings::for_task(
+                    config.preset,
+                    settings.variant,
+                    settings.encoder,
+                    &task,
+                    generations,
+                );
+                let keep = |key: &str| given.contains_key(key);
+                if !keep("offspring") {
+                    settings.offspring = own.offspring;
+                }
+                if !keep("pretrain_grid") {
+                    settings.pretrain_grid = own.pretrain_grid;
+                }
+                if !keep("initial_threshold") {
+                    settings.initial_threshold = own.initial_threshold;
+                }
+                if !keep("retrain_after") {
+                    settings.retrain_after = own.retrain_after;
                 }
                 Arc::new(task)
             }
@@ -384,7 +435,39 @@ impl Search {
             declared,
             reference,
             asked: None,
+            trainings: Vec::new(),
+            generations,
+            records: Vec::new(),
+            started: Instant::now(),
+            seconds_offset: 0.0,
+            run: None,
         })
+    }
+
+    /// After a tell or step that returned `stats`: the metrics row, and the run directory's
+    /// files where there is one, and the trainings as dicts.
+    fn after_tell(&mut self, py: Python<'_>, stats: Option<&GenerationStats>) -> PyResult<()> {
+        let events = match &mut self.run {
+            Some(run) => {
+                let events = run.record(&mut self.inner, stats).map_err(to_py)?;
+                // The row the run directory wrote, so that metrics() and its metrics.csv agree.
+                if stats.is_some() {
+                    self.records.extend(run.records().last().cloned());
+                }
+                events
+            }
+            None => {
+                if let Some(s) = stats {
+                    let seconds = self.seconds_offset + self.started.elapsed().as_secs_f64();
+                    self.records.push(GenerationRecord::of(s, seconds));
+                }
+                self.inner.take_trainings()
+            }
+        };
+        for event in events {
+            self.trainings.push(Self::training(py, &event)?.unbind());
+        }
+        Ok(())
     }
 
     fn stats<'py>(py: Python<'py>, s: &GenerationStats) -> PyResult<Bound<'py, PyDict>> {
@@ -570,6 +653,7 @@ impl Search {
                 .collect();
             let stats = self.inner.tell(evaluations).map_err(|e| to_py(e.into()))?;
             self.asked = None;
+            self.after_tell(py, stats.as_ref())?;
             stats.map(|s| Self::stats(py, &s)).transpose()
         })
     }
@@ -589,8 +673,52 @@ impl Search {
             }
             let inner = &mut self.inner;
             let stats = py.detach(|| inner.step());
+            self.after_tell(py, stats.as_ref())?;
             stats.map(|s| Self::stats(py, &s)).transpose()
         })
+    }
+
+    /// `metrics.csv` of the generations so far (a task with a fitness gets its columns).
+    fn metrics_csv(&self) -> String {
+        let fitness = self.inner.task().fitness_bounds().is_some();
+        aurora::experiment::output::metrics_csv(&self.records, fitness)
+    }
+
+    /// Makes `out` the search's run directory (`aurora run`'s files, written as the search
+    /// goes, and the archive's sensory data); before the first ask.
+    #[pyo3(signature = (out, force=false))]
+    fn record_to(&mut self, out: PathBuf, force: bool) -> PyResult<()> {
+        guarded(|| {
+            if self.inner.is_initialised() || self.asked.is_some() || self.inner.generation > 0 {
+                return Err(value_error(
+                    "a run directory records a search from its start: call record_to before the first ask",
+                ));
+            }
+            if self.run.is_some() {
+                return Err(value_error(
+                    "this search already records to a run directory",
+                ));
+            }
+            let run =
+                RunDirectory::create(&out, &self.inner, self.generations, force).map_err(to_py)?;
+            self.run = Some(run);
+            Ok(())
+        })
+    }
+
+    /// Writes the run directory's final files and figures; returns its path.
+    fn finish(&mut self) -> PyResult<PathBuf> {
+        guarded(|| {
+            let run = self.run.take().ok_or_else(|| {
+                value_error("this search records to no run directory: pass out= to Search")
+            })?;
+            run.finish(&self.inner).map_err(to_py)
+        })
+    }
+
+    /// Every training since the search was made or loaded: its numbers and its log lines.
+    fn trainings<'py>(&self, py: Python<'py>) -> Vec<Bound<'py, PyDict>> {
+        self.trainings.iter().map(|t| t.bind(py).clone()).collect()
     }
 
     #[getter]
@@ -706,7 +834,7 @@ impl Search {
             };
             let bytes = checkpoint::encode(&Checkpoint {
                 config_toml: Cow::Owned(serde_json::to_string(&saved).expect("serialises")),
-                records: Cow::Owned(Vec::new()),
+                records: Cow::Borrowed(&self.records),
                 log: Cow::Owned(Vec::new()),
                 search: self.inner.state(),
             });
@@ -730,14 +858,17 @@ impl Search {
                     path.display()
                 ))
             })?;
-            Self::build(
+            let mut search = Self::build(
                 &saved.settings_json,
                 saved.declared,
                 saved.reference,
                 threads,
                 Some(c.search),
             )
-            .map_err(to_py)
+            .map_err(to_py)?;
+            search.records = c.records.into_owned();
+            search.seconds_offset = search.records.last().map_or(0.0, |r| r.seconds);
+            Ok(search)
         })
     }
 }

@@ -24,21 +24,33 @@ def test_the_pusher_example_searches_and_draws_its_archive(tmp_path):
     low, high = pusher.FITNESS_BOUNDS
     assert low <= report["metrics"]["max_fitness"] < high
     assert report["metrics"]["qd_score"] > 0
+    # From the start pose the controllers push: some of the archive moved the object.
+    assert report["moved_share"] > 0
     # 30 initial episodes, then the mutated ones of each generation.
     assert 30 < report["episodes"] <= 30 + 4 * 30
     assert report["simulation_seconds"] > 0 and report["search_seconds"] > 0
     figure = Path(report["figure"])
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    # The controller's torques are the genes' interpolation, inside the action range.
+    import gymnasium as gym
     import numpy as np
 
+    env = gym.make("Pusher-v5")
+    start = pusher.start_pose(env)
+    # The start pose puts the fingertip beside the object, as the inverse kinematics aims.
+    obs, _ = env.reset(seed=0)
+    qpos = env.unwrapped.data.qpos.copy()
+    qpos[:7] = start
+    env.unwrapped.set_state(qpos, np.zeros(env.unwrapped.model.nv))
+    fingertip = env.unwrapped.data.xpos[env.unwrapped.model.body("tips_arm").id]
+    np.testing.assert_allclose(fingertip, obs[17:20] + pusher.BESIDE, atol=1e-3)
+    # The controller's targets are the start pose plus the genes' interpolated offsets.
     genes = np.linspace(-1, 1, 14)
-    a = pusher.actions(genes)
-    assert a.shape == (50, 7)
-    np.testing.assert_allclose(a[0], 2 * genes[:7], rtol=1e-6)
-    np.testing.assert_allclose(a[-1], 2 * genes[7:], rtol=1e-6)
-    # The fitness is minus Pusher-v5's control cost, 0.1·|a|² a step, summed.
-    import gymnasium as gym
-
-    _, _, fitness = pusher.episode(gym.make("Pusher-v5"), genes)
-    np.testing.assert_allclose(fitness, -0.1 * (a.astype(np.float64) ** 2).sum(), rtol=1e-5)
+    t = pusher.targets(start, genes)
+    assert t.shape == (50, 7)
+    np.testing.assert_allclose(t[0], start + pusher.SCALE * genes[:7])
+    np.testing.assert_allclose(t[-1], start + pusher.SCALE * genes[7:])
+    # The fitness is minus Pusher-v5's control cost, 0.1·|a|² a step, summed over the
+    # torques applied, which stay in the action range.
+    _, _, fitness, applied = pusher.episode(env, start, genes)
+    assert np.abs(applied).max() <= 2.0
+    np.testing.assert_allclose(fitness, -0.1 * (applied.astype(np.float64) ** 2).sum(), rtol=1e-5)

@@ -6,6 +6,7 @@
 //! networks see a scaled trajectory in block layout (the 50 x's, then the 50 y's) whatever
 //! the task's own layout: the [`model::Scaler`] reorders.
 
+pub mod diagnosis;
 pub mod isa;
 pub mod mlp;
 pub mod model;

@@ -160,6 +160,23 @@ impl Config {
         let mut table = defaults.clone();
         merge(&mut table, file_table.clone());
         merge(&mut table, flags.clone());
+        // The presets' l = 0.01 fits their tasks' 2-D codes: an incremental run of another
+        // latent size starts l from its data, unless the settings say how it starts. A
+        // run's own config.toml written before initial_threshold existed (it lists every
+        // search key, vat_k among them, but not this one) keeps its fixed start, so that
+        // the run repeats and resumes as it was.
+        let latent = table
+            .get("network")
+            .and_then(|n| n.get("latent"))
+            .and_then(toml::Value::as_integer);
+        let given = flags.contains_key("initial_threshold")
+            || file_table.contains_key("initial_threshold")
+            || file_table.contains_key("vat_k");
+        let default_latent = crate::encoder::Shape::default().latent as i64;
+        if variant == Variant::Incremental && !given && latent.is_some_and(|l| l != default_latent)
+        {
+            table.insert("initial_threshold".into(), "vat".into());
+        }
         // Counts are unsigned: name a negative one plainly rather than as a type error.
         for key in COUNT_KEYS {
             if let Some(v) = table
@@ -498,6 +515,45 @@ mod tests {
             .iter()
             .map(|(k, v)| (k.to_string(), v.clone()))
             .collect()
+    }
+
+    /// l starts from the data for an incremental run of another latent size, unless the
+    /// settings name how it starts or the file is a run's own older config.toml.
+    #[test]
+    fn another_latent_size_starts_l_from_the_data() {
+        use crate::search::settings::InitialThreshold;
+        let start = |file: toml::Table, f: &[(&str, toml::Value)]| {
+            Config::resolve_tables(file, flags(f))
+                .unwrap()
+                .search
+                .initial_threshold
+        };
+        let latent = |n: i64| {
+            let mut network = toml::Table::new();
+            network.insert("latent".into(), n.into());
+            let mut t = toml::Table::new();
+            t.insert("network".into(), network.into());
+            t
+        };
+        let incremental = [("variant", "incremental".into()), ("encoder", "mlp".into())];
+        assert_eq!(start(latent(3), &incremental), InitialThreshold::Vat);
+        assert_eq!(start(latent(2), &incremental), InitialThreshold::Fixed);
+        assert_eq!(
+            start(
+                latent(3),
+                &[("variant", "pretrained".into()), ("encoder", "mlp".into())]
+            ),
+            InitialThreshold::Fixed
+        );
+        let named = [
+            ("variant", "incremental".into()),
+            ("encoder", "mlp".into()),
+            ("initial_threshold", "fixed".into()),
+        ];
+        assert_eq!(start(latent(3), &named), InitialThreshold::Fixed);
+        let mut older = latent(3);
+        older.insert("vat_k".into(), 60000.0.into());
+        assert_eq!(start(older, &incremental), InitialThreshold::Fixed);
     }
 
     #[test]

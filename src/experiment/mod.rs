@@ -9,6 +9,7 @@ pub mod sweep;
 
 pub mod checkpoint;
 pub mod lock;
+mod run_files;
 
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
@@ -20,12 +21,14 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::files::{atomic_write, enum_name};
 use crate::metrics::reference;
-use crate::search::{memory, GenerationStats, Search, SearchState, TrainingEvent};
+use crate::search::{memory, Search, SearchState};
 use crate::UsageError;
 use checkpoint::Checkpoint;
 use config::Config;
 use lock::{RunLock, LOCK_FILE};
-use output::{metrics_csv, search_archive_csv, training_csv, GenerationRecord};
+use output::GenerationRecord;
+use run_files::RunFiles;
+pub use run_files::{OwnTask, RunDirectory};
 
 /// How a run is carried out (none of it changes the results).
 #[derive(Clone, Debug)]
@@ -136,9 +139,6 @@ impl RunError {
     }
 }
 
-/// Generations between rewrites of `metrics.csv` during a run.
-const METRICS_FLUSH_EVERY: u64 = 100;
-
 /// The default run directory: `runs/<variant>-<preset>-s<seed>-<time>`.
 pub fn default_run_dir(config: &Config) -> PathBuf {
     let name = format!(
@@ -158,9 +158,16 @@ pub fn default_run_dir(config: &Config) -> PathBuf {
     dir
 }
 
-/// Whether `dir` holds a run: a `config.toml` that reads as an aurora configuration.
+/// Whether `dir` holds a run: a `config.toml` that reads as an aurora configuration, or as
+/// the configuration of a caller's task's run (with its `[own_task]` table).
 fn holds_a_run(dir: &Path) -> bool {
-    std::fs::read_to_string(dir.join("config.toml")).is_ok_and(|t| Config::parse(&t).is_ok())
+    let Ok(text) = std::fs::read_to_string(dir.join("config.toml")) else {
+        return false;
+    };
+    Config::parse(&text).is_ok()
+        || text
+            .parse::<toml::Table>()
+            .is_ok_and(|t| t.get("own_task").is_some_and(toml::Value::is_table))
 }
 
 /// The run directory `path` lies in, itself or a folder above it (resolved, so that a
@@ -302,30 +309,6 @@ pub fn reference_points(config: &Config) -> Result<Vec<[f64; 2]>> {
         &config.reference_key(),
         &config.reference_spec(),
     )
-}
-
-fn record(stats: &GenerationStats, seconds: f64) -> GenerationRecord {
-    let coverage = stats.coverage.expect("a run's search tracks its reference");
-    GenerationRecord {
-        generation: stats.generation,
-        size: stats.size,
-        threshold: stats.threshold,
-        klc_x: coverage.klc_x,
-        klc_y: coverage.klc_y,
-        klc_mean: coverage.klc_mean,
-        klc_joint: coverage.klc_joint,
-        coverage: coverage.coverage,
-        offspring_evaluated: stats.offspring_evaluated,
-        added: stats.added,
-        replaced: stats.replaced,
-        rejected: stats.rejected,
-        seconds,
-        rmse: stats.rmse,
-        dropped: stats.dropped,
-        min_curiosity: stats.min_curiosity,
-        diversity: stats.diversity,
-        quality: stats.quality,
-    }
 }
 
 fn progress_bar(generations: u64, quiet: bool) -> ProgressBar {
@@ -526,14 +509,11 @@ fn drive(
     start: Instant,
     options: &RunOptions,
 ) -> Result<RunSummary> {
-    let Progress {
-        mut records,
-        mut log,
-    } = progress;
+    let Progress { records, log } = progress;
     let config_toml = config.to_toml();
-    let fitness = search.task().fitness_bounds().is_some();
+    let mut files = RunFiles::new(dir, &search, records, log);
     let mut writer = checkpoint::Writer::default();
-    let mut save = |search: &Search, records: &[GenerationRecord], log: &[String]| -> Result<()> {
+    let mut save = |search: &Search, files: &RunFiles| -> Result<()> {
         if options.checkpoint_every == 0 {
             return Ok(());
         }
@@ -541,15 +521,15 @@ fn drive(
             dir,
             &Checkpoint {
                 config_toml: Cow::Borrowed(&config_toml),
-                records: Cow::Borrowed(records),
-                log: Cow::Borrowed(log),
+                records: Cow::Borrowed(&files.records),
+                log: Cow::Borrowed(&files.log),
                 search: search.state(),
             },
         )
     };
     // Seconds go on from where a resumed run stopped; the clock started with the run (or
     // the resume), so pretraining and the initial training count.
-    let offset = records.last().map_or(0.0, |r| r.seconds);
+    let offset = files.records.last().map_or(0.0, |r| r.seconds);
     let bar = progress_bar(config.generations, options.quiet);
     bar.set_position(search.generation);
     let mut write = std::time::Duration::ZERO;
@@ -568,40 +548,26 @@ fn drive(
                 search.step();
             }
             let started = Instant::now();
-            for event in search.take_trainings() {
-                record_training(dir, &event, &mut log, &bar)?;
-            }
-            save(&search, &records, &log)?;
+            files.trainings(&mut search, &bar)?;
+            save(&search, &files)?;
             write += started.elapsed();
         }
         while search.generation < config.generations {
             let stats = search
                 .step()
                 .expect("an initialised search runs generations");
-            let rec = record(&stats, offset + start.elapsed().as_secs_f64());
-            bar.set_message(format!("archive {} | KLC {:.4}", rec.size, rec.klc_mean));
+            let seconds = offset + start.elapsed().as_secs_f64();
+            let klc = stats.coverage.map_or(f64::NAN, |c| c.klc_mean);
+            bar.set_message(format!("archive {} | KLC {klc:.4}", stats.size));
             bar.inc(1);
-            records.push(rec);
             let started = Instant::now();
-            let trainings = search.take_trainings();
-            for event in &trainings {
-                record_training(dir, event, &mut log, &bar)?;
-            }
-            if stats.generation == 0 || !trainings.is_empty() {
-                write_snapshot(dir, &search, stats.generation)?;
-            }
-            let done = search.generation;
             let stop = STOP.load(Ordering::SeqCst);
-            if stop || done.is_multiple_of(METRICS_FLUSH_EVERY) {
-                atomic_write(
-                    &dir.join("metrics.csv"),
-                    metrics_csv(&records, fitness).as_bytes(),
-                )?;
-            }
+            let trained = files.generation(&mut search, &stats, seconds, stop, &bar)?;
+            let done = search.generation;
             let periodic =
                 options.checkpoint_every > 0 && done.is_multiple_of(options.checkpoint_every);
-            if stop || periodic || !trainings.is_empty() {
-                save(&search, &records, &log)?;
+            if stop || periodic || !trained.is_empty() {
+                save(&search, &files)?;
             }
             write += started.elapsed();
             if stop {
@@ -629,19 +595,12 @@ fn drive(
             })
         }
     })?;
-    atomic_write(
-        &dir.join("metrics.csv"),
-        metrics_csv(&records, fitness).as_bytes(),
-    )?;
-    atomic_write(
-        &dir.join("archive.csv"),
-        search_archive_csv(&search).as_bytes(),
-    )?;
+    files.finish(&search)?;
     if !options.keep_checkpoints {
         checkpoint::remove_all(dir)?;
     }
     write += started.elapsed();
-    let last = records.pop().expect("at least one generation");
+    let last = files.records.pop().expect("at least one generation");
     let summary = RunSummary {
         dir: dir.to_path_buf(),
         last,
@@ -656,52 +615,13 @@ fn drive(
             config.generations,
             last.seconds,
             last.size,
-            last.klc_mean,
-            last.coverage
+            last.klc_mean(),
+            last.reference.map_or(f64::NAN, |c| c.coverage)
         );
         let this_session = start.elapsed().as_secs_f64();
         eprintln!("time this session: {}", summary.phase_line(this_session));
     }
     Ok(summary)
-}
-
-/// Writes a training's `training-<generation>.csv` and `model-<generation>.json`, and adds
-/// its line to `log.txt` (and to the terminal).
-fn record_training(
-    dir: &Path,
-    event: &TrainingEvent,
-    log: &mut Vec<String>,
-    bar: &ProgressBar,
-) -> Result<()> {
-    let g = event.generation;
-    atomic_write(
-        &dir.join(format!("training-{g}.csv")),
-        training_csv(&event.report).as_bytes(),
-    )?;
-    event.model.save(&dir.join(format!("model-{g}.json")))?;
-    let what = match &event.report.abandoned {
-        Some(reason) => format!("training failed: {reason}"),
-        None => format!("trained for {} epochs", event.report.epochs.len()),
-    };
-    let dropped = event
-        .dropped
-        .map(|d| format!("; re-insertion dropped {d} members"))
-        .unwrap_or_default();
-    let line = format!("generation {g}: {what}{dropped}");
-    bar.println(&line);
-    log.push(line);
-    let mut text = log.join("\n");
-    text.push('\n');
-    atomic_write(&dir.join("log.txt"), text.as_bytes())
-}
-
-/// Saves the archive as it stands into `archives/g<generation>.csv` (for the figures).
-fn write_snapshot(dir: &Path, search: &Search, generation: u64) -> Result<()> {
-    let folder = dir.join("archives");
-    std::fs::create_dir_all(&folder)
-        .with_context(|| format!("cannot create {}", folder.display()))?;
-    let csv = search_archive_csv(search);
-    atomic_write(&folder.join(format!("g{generation}.csv")), csv.as_bytes())
 }
 
 #[cfg(test)]

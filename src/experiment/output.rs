@@ -4,6 +4,8 @@
 use crate::archive::Individual;
 use crate::files::format_f64;
 use crate::metrics::quality::{Diversity, Quality};
+use crate::metrics::Coverage;
+use crate::search::GenerationStats;
 
 /// Header of `metrics.csv`, less the fitness columns.
 pub const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped,min_curiosity,grid_coverage,entropy,uniformity";
@@ -18,11 +20,9 @@ pub struct GenerationRecord {
     pub generation: u64,
     pub size: usize,
     pub threshold: f64,
-    pub klc_x: f64,
-    pub klc_y: f64,
-    pub klc_mean: f64,
-    pub klc_joint: f64,
-    pub coverage: f64,
+    /// KLC (x, y, mean, joint) and coverage against the reference distribution (empty for a
+    /// search that has none).
+    pub reference: Option<Coverage>,
     pub offspring_evaluated: usize,
     pub added: usize,
     pub replaced: usize,
@@ -45,21 +45,47 @@ pub struct GenerationRecord {
 }
 
 impl GenerationRecord {
+    /// The KLC mean against the reference (NaN for a search without one).
+    pub fn klc_mean(&self) -> f64 {
+        self.reference.map_or(f64::NAN, |c| c.klc_mean)
+    }
+
+    /// The row of a generation's statistics, `seconds` into the run.
+    pub fn of(stats: &GenerationStats, seconds: f64) -> Self {
+        Self {
+            generation: stats.generation,
+            size: stats.size,
+            threshold: stats.threshold,
+            reference: stats.coverage,
+            offspring_evaluated: stats.offspring_evaluated,
+            added: stats.added,
+            replaced: stats.replaced,
+            rejected: stats.rejected,
+            seconds,
+            rmse: stats.rmse,
+            dropped: stats.dropped,
+            min_curiosity: stats.min_curiosity,
+            diversity: stats.diversity,
+            quality: stats.quality,
+        }
+    }
+
     /// The row, with the fitness columns when `fitness` (empty where a value is missing).
     pub fn csv_row(&self, fitness: bool) -> String {
         let f = format_f64;
         let opt = |v: Option<f64>| v.map(f).unwrap_or_default();
         let d = self.diversity.as_ref();
+        let c = self.reference.as_ref();
         let mut row = format!(
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.generation,
             self.size,
             f(self.threshold),
-            f(self.klc_x),
-            f(self.klc_y),
-            f(self.klc_mean),
-            f(self.klc_joint),
-            f(self.coverage),
+            opt(c.map(|c| c.klc_x)),
+            opt(c.map(|c| c.klc_y)),
+            opt(c.map(|c| c.klc_mean)),
+            opt(c.map(|c| c.klc_joint)),
+            opt(c.map(|c| c.coverage)),
             self.offspring_evaluated,
             self.added,
             self.replaced,

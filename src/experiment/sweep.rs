@@ -455,7 +455,10 @@ impl Sweep {
             match result {
                 Ok(Some(s)) => bar.println(format!(
                     "done {}: archive {}, KLC mean {:.4}, {:.1} s",
-                    r.name, s.last.size, s.last.klc_mean, s.last.seconds
+                    r.name,
+                    s.last.size,
+                    s.last.klc_mean(),
+                    s.last.seconds
                 )),
                 Ok(None) => {}
                 Err(e) => failures

@@ -42,7 +42,7 @@ fn bin(v: f64, bounds: (f64, f64)) -> Option<usize> {
 }
 
 /// The metrics of one archive against the reference.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Coverage {
     pub klc_x: f64,
     pub klc_y: f64,

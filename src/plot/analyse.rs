@@ -28,6 +28,7 @@ use super::stats::Quartiles;
 use crate::archive::index::NeighbourIndex;
 use crate::encoder::model::Model;
 use crate::experiment::config::Config;
+use crate::task::SensoryShape;
 use crate::UsageError;
 
 /// Genotype-grid points per gene of the latent-fill analysis (the thesis's 150).
@@ -179,7 +180,13 @@ pub fn latent_fill(dir: &Path, per_gene: usize) -> Result<LatentFill> {
         .into());
     }
     let run = LearnedRun::open(dir, "latent-fill")?;
-    let task = run.config.task();
+    let config = run.config.as_ref().ok_or_else(|| {
+        UsageError(format!(
+            "latent-fill passes a genotype design through the task's simulator, and {} is a run of a task of the caller's own, which aurora cannot simulate; encode your own design's trajectories with the run's model (aurora encode, or Encoder.encode in Python)",
+            dir.display()
+        ))
+    })?;
+    let task = config.task();
     // A task with more genes than two has no full grid: as many uniform random genotypes
     // as the two-gene grid would have.
     let size = if task.genotype_len() == 2 {
@@ -188,9 +195,9 @@ pub fn latent_fill(dir: &Path, per_gene: usize) -> Result<LatentFill> {
         per_gene.saturating_mul(per_gene)
     };
     let count = task.design_len(size) as u128;
-    let need = crate::search::memory::genotypes("--per-gene", count, &run.config.search, &*task);
+    let need = crate::search::memory::genotypes("--per-gene", count, &config.search, &*task);
     crate::search::memory::check([need]).map_err(UsageError)?;
-    let grid = task.design(size, run.config.search.seed);
+    let grid = task.design(size, config.search.seed);
     let encode = run.model.encoder();
     let codes: Vec<[f64; 2]> = grid
         .par_iter()
@@ -373,23 +380,33 @@ pub fn shuffle_test(dir: &Path, samples: usize, seed: u64) -> Result<ShuffleTest
         archive.genes.len(),
         samples.min(archive.genes.len()),
     );
-    let task = run.config.task();
-    let trajectories = drawn
-        .iter()
-        .map(|member| {
-            let evaluation = task.evaluate(&archive.genes[member]).with_context(|| {
-                format!(
-                    "{}: member {member} (line {}) is a dead throw when re-evaluated; was the archive written with this config.toml?",
-                    dir.join("archive.csv").display(),
-                    member + 2
-                )
-            })?;
-            Ok((member, evaluation.sensory))
-        })
-        .collect::<Result<Vec<_>>>()?;
+    // A built-in task is simulated again; a caller's task's run saved its sensory data.
+    let trajectories = match &run.config {
+        Some(config) => {
+            let task = config.task();
+            drawn
+                .iter()
+                .map(|member| {
+                    let evaluation = task.evaluate(&archive.genes[member]).with_context(|| {
+                        format!(
+                            "{}: member {member} (line {}) is a dead throw when re-evaluated; was the archive written with this config.toml?",
+                            dir.join("archive.csv").display(),
+                            member + 2
+                        )
+                    })?;
+                    Ok((member, evaluation.sensory))
+                })
+                .collect::<Result<Vec<_>>>()?
+        }
+        None => {
+            let saved = saved_sensory(dir, archive.genes.len())?;
+            drawn.iter().map(|m| (m, saved[m].clone())).collect()
+        }
+    };
     let encode = run.model.encoder();
     let mut test = shuffle_with(
         &trajectories,
+        run.model.scaler.shape(),
         &archive.descriptor,
         |t| plane(&encode(t).latent),
         &mut rng,
@@ -453,13 +470,14 @@ pub fn shuffle_test(dir: &Path, samples: usize, seed: u64) -> Result<ShuffleTest
 }
 
 /// The computation of [`shuffle_test`] without a run directory. Each sample is (a label
-/// kept as [`ShuffledPair::member`], a trajectory laid out x₀…x_{T−1}, y₀…y_{T−1}); each
-/// trajectory gets its own random non-identity order of its T time steps
-/// ([`time_shuffle`]), drawn from `rng` in sample order, and both versions are passed
-/// through `encode`. `archive` holds the descriptors whose nearest-neighbour spacing the
-/// distances are compared with (at least 2).
+/// kept as [`ShuffledPair::member`], a trajectory of `shape`); each trajectory gets its own
+/// random non-identity order of its time steps ([`time_shuffle`]), drawn from `rng` in
+/// sample order, and both versions are passed through `encode`. `archive` holds the
+/// descriptors whose nearest-neighbour spacing the distances are compared with (at least
+/// 2).
 pub fn shuffle_with<E, R>(
     samples: &[(usize, Vec<f64>)],
+    shape: SensoryShape,
     archive: &[[f64; 2]],
     encode: E,
     rng: &mut R,
@@ -474,12 +492,14 @@ where
         .iter()
         .map(|(member, trajectory)| {
             anyhow::ensure!(
-                trajectory.len() >= 4 && trajectory.len() % 2 == 0,
-                "sample {member}: a trajectory of {} values is not x and y blocks of at least 2 time steps each",
-                trajectory.len()
+                trajectory.len() == shape.len() && shape.steps >= 2,
+                "sample {member}: a trajectory of {} values is not {} steps of {} channels, at least 2 steps",
+                trajectory.len(),
+                shape.steps,
+                shape.channels
             );
-            let order = shuffled_order(trajectory.len() / 2, rng);
-            let shuffled = time_shuffle(trajectory, &order);
+            let order = shuffled_order(shape.steps, rng);
+            let shuffled = time_shuffle(trajectory, shape, &order);
             Ok(ShuffledPair {
                 member: *member,
                 true_descriptor: encode(trajectory),
@@ -516,18 +536,38 @@ pub fn shuffled_order<R: Rng>(steps: usize, rng: &mut R) -> Vec<usize> {
     order
 }
 
-/// `trajectory` (x block then y block, one value per time step in each) with its time steps
-/// in `order`: step t of the result is step `order[t]` of the input, in both blocks, so every
-/// (x, y) point is kept and only their sequence changes.
-pub fn time_shuffle(trajectory: &[f64], order: &[usize]) -> Vec<f64> {
-    let steps = trajectory.len() / 2;
-    assert_eq!(order.len(), steps, "one index per time step");
-    let (xs, ys) = trajectory.split_at(steps);
-    order
-        .iter()
-        .map(|&t| xs[t])
-        .chain(order.iter().map(|&t| ys[t]))
-        .collect()
+/// `trajectory` (of `shape`) with its time steps in `order`: step t of the result is step
+/// `order[t]` of the input, in every channel, so every recorded point is kept and only their
+/// sequence changes.
+pub fn time_shuffle(trajectory: &[f64], shape: SensoryShape, order: &[usize]) -> Vec<f64> {
+    assert_eq!(order.len(), shape.steps, "one index per time step");
+    let mut out = vec![0.0; trajectory.len()];
+    for (t, &from) in order.iter().enumerate() {
+        for c in 0..shape.channels {
+            out[shape.index(t, c)] = trajectory[shape.index(from, c)];
+        }
+    }
+    out
+}
+
+/// A caller's task's run's saved sensory data (`sensory.csv`), one row per member of its
+/// `members` archive rows.
+fn saved_sensory(dir: &Path, members: usize) -> Result<Vec<Vec<f64>>> {
+    let table = super::table::Table::read(&dir.join("sensory.csv"))?;
+    let columns = (0..)
+        .map(|i| format!("s{i}"))
+        .take_while(|name| table.has(name))
+        .map(|name| table.numbers(&name))
+        .collect::<Result<Vec<_>>>()?;
+    anyhow::ensure!(
+        table.len() == members,
+        "{} has {} rows for the {members} members of archive.csv",
+        dir.join("sensory.csv").display(),
+        table.len()
+    );
+    Ok((0..members)
+        .map(|row| columns.iter().map(|c| c[row]).collect())
+        .collect())
 }
 
 /// The median over `points` of the distance from each to the nearest other point; needs at
@@ -554,7 +594,8 @@ pub fn median_nearest_neighbour_distance(points: &[[f64; 2]]) -> Result<f64> {
 struct LearnedRun {
     dir: PathBuf,
     id: RunIdentity,
-    config: Config,
+    /// The configuration (`None` for a run of a caller's own task).
+    config: Option<Config>,
     model: Model,
     model_generation: u64,
     /// `archive.csv`, with descriptors.
@@ -577,8 +618,13 @@ impl LearnedRun {
         let path = dir.join("config.toml");
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("cannot read {}", path.display()))?;
-        let config =
-            Config::parse(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?;
+        // A caller's task's run has no configuration aurora can run (its [own_task] table).
+        let config = match id.own_task {
+            Some(_) => None,
+            None => Some(
+                Config::parse(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?,
+            ),
+        };
         let (model_generation, model_path) = final_model(dir)?;
         let model = Model::load(&model_path)?;
         let archive = Archive::read(&dir.join("archive.csv"), true)?;
@@ -614,6 +660,7 @@ fn final_model(dir: &Path) -> Result<(u64, PathBuf)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::task::Layout;
 
     /// A trajectory of `steps` time steps with distinct values: x_t = a + t, y_t = b − t².
     fn trajectory(steps: usize, a: f64, b: f64) -> Vec<f64> {
@@ -671,18 +718,32 @@ mod tests {
         assert_eq!(BoundingBox::of(&[[f64::INFINITY, 0.0]]), None);
     }
 
+    /// The ballistic task's layout, 50 points as x and y blocks.
+    const BLOCKS: SensoryShape = SensoryShape::points(Layout::Blocks);
+
     #[test]
     fn time_shuffle_moves_whole_points() {
         let t = trajectory(50, 0.0, 100.0);
         let reversed: Vec<usize> = (0..50).rev().collect();
-        let s = time_shuffle(&t, &reversed);
+        let s = time_shuffle(&t, BLOCKS, &reversed);
         for step in 0..50 {
             assert_eq!((s[step], s[50 + step]), (t[49 - step], t[50 + 49 - step]));
         }
+        let blocks = SensoryShape { steps: 3, ..BLOCKS };
         let small = [1.0, 2.0, 3.0, 10.0, 20.0, 30.0];
         assert_eq!(
-            time_shuffle(&small, &[2, 0, 1]),
+            time_shuffle(&small, blocks, &[2, 0, 1]),
             vec![3.0, 1.0, 2.0, 30.0, 10.0, 20.0]
+        );
+        // Interleaved (x0, y0, x1, y1, …), as air-hockey records: whole points move too.
+        let interleaved = SensoryShape {
+            layout: Layout::Interleaved,
+            ..blocks
+        };
+        let small = [1.0, 10.0, 2.0, 20.0, 3.0, 30.0];
+        assert_eq!(
+            time_shuffle(&small, interleaved, &[2, 0, 1]),
+            vec![3.0, 30.0, 1.0, 10.0, 2.0, 20.0]
         );
     }
 
@@ -732,7 +793,7 @@ mod tests {
             [sorted_sum(&t[..50]), sorted_sum(&t[50..])]
         };
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let test = shuffle_with(&samples(), &ARCHIVE, blind, &mut rng).unwrap();
+        let test = shuffle_with(&samples(), BLOCKS, &ARCHIVE, blind, &mut rng).unwrap();
         assert_eq!(test.pairs.len(), 7);
         let members: Vec<usize> = test.pairs.iter().map(|p| p.member).collect();
         assert_eq!(members, vec![0, 10, 20, 30, 40, 50, 60]);
@@ -751,7 +812,7 @@ mod tests {
         // x₀ and y₁ of the trajectory: any order that moves step 0 or 1 moves the code.
         let sensitive = |t: &[f64]| [t[0], t[51]];
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let test = shuffle_with(&samples(), &ARCHIVE, sensitive, &mut rng).unwrap();
+        let test = shuffle_with(&samples(), BLOCKS, &ARCHIVE, sensitive, &mut rng).unwrap();
         for (pair, (_, t)) in test.pairs.iter().zip(samples()) {
             assert_eq!(pair.true_descriptor, [t[0], t[51]]);
         }
@@ -760,6 +821,7 @@ mod tests {
         // The same seed gives the same test.
         let again = shuffle_with(
             &samples(),
+            BLOCKS,
             &ARCHIVE,
             sensitive,
             &mut ChaCha8Rng::seed_from_u64(3),
@@ -773,14 +835,14 @@ mod tests {
         let encode = |t: &[f64]| [t[0], 0.0];
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let odd = [(4, vec![0.0; 99])];
-        let e = shuffle_with(&odd, &ARCHIVE, encode, &mut rng).unwrap_err();
+        let e = shuffle_with(&odd, BLOCKS, &ARCHIVE, encode, &mut rng).unwrap_err();
         assert!(
             e.to_string()
-                .starts_with("sample 4: a trajectory of 99 values"),
+                .starts_with("sample 4: a trajectory of 99 values is not 50 steps of 2"),
             "{e}"
         );
-        assert!(shuffle_with(&[], &ARCHIVE, encode, &mut rng).is_err());
-        assert!(shuffle_with(&samples(), &ARCHIVE[..1], encode, &mut rng).is_err());
+        assert!(shuffle_with(&[], BLOCKS, &ARCHIVE, encode, &mut rng).is_err());
+        assert!(shuffle_with(&samples(), BLOCKS, &ARCHIVE[..1], encode, &mut rng).is_err());
     }
 
     #[test]

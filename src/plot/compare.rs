@@ -222,14 +222,22 @@ fn written_files() -> Vec<String> {
 
 /// A run's resolved settings but its seed, as dotted keys and their values. Read through
 /// the configuration, so that a file an older build wrote (without a key added since)
-/// compares equal to one that spells the key's default.
+/// compares equal to one that spells the key's default; a caller's task's run (with its
+/// `[own_task]` table) as written, every setting spelt out.
 fn settings(dir: &Path) -> Result<BTreeMap<String, String>> {
     let path = dir.join("config.toml");
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("cannot read {}", path.display()))?;
-    let config = crate::experiment::config::Config::parse(&text)
-        .with_context(|| format!("{}", path.display()))?;
-    let table = toml::Table::try_from(&config).context("a configuration serialises")?;
+    let plain: toml::Table = text
+        .parse()
+        .with_context(|| format!("{}: not valid TOML", path.display()))?;
+    let table = if plain.contains_key("own_task") {
+        plain
+    } else {
+        let config = crate::experiment::config::Config::parse(&text)
+            .with_context(|| format!("{}", path.display()))?;
+        toml::Table::try_from(&config).context("a configuration serialises")?
+    };
     let mut out: BTreeMap<String, String> = crate::experiment::config::leaves(&table)
         .into_iter()
         .map(|(path, value)| (path.join("."), value.to_string()))

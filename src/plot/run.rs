@@ -17,15 +17,18 @@ pub(crate) fn draw_run(dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut written = Vec::new();
 
+    // A caller's task's run has a reference distribution only when it was given one.
     let reference_path = dir.join("reference.csv");
-    let text = std::fs::read_to_string(&reference_path)
-        .with_context(|| format!("cannot read {}", reference_path.display()))?;
-    let points =
-        reference::from_csv(&text).with_context(|| format!("{}", reference_path.display()))?;
-    let title = format!("Reference distribution ({} points)", points.len());
-    let axes = id.ground_truth_axes();
-    let scatter = Scatter::ground_truth(title, &axes, &points, rank_colours(&points));
-    written.extend(save(&scatter, &out, "reference")?);
+    if id.own_task.is_none() || reference_path.exists() {
+        let text = std::fs::read_to_string(&reference_path)
+            .with_context(|| format!("cannot read {}", reference_path.display()))?;
+        let points =
+            reference::from_csv(&text).with_context(|| format!("{}", reference_path.display()))?;
+        let title = format!("Reference distribution ({} points)", points.len());
+        let axes = id.ground_truth_axes();
+        let scatter = Scatter::ground_truth(title, &axes, &points, rank_colours(&points));
+        written.extend(save(&scatter, &out, "reference")?);
+    }
 
     for (generation, path) in numbered_files(&dir.join("archives"), "g")? {
         let when = format!("generation {generation}");

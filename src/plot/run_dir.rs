@@ -10,7 +10,7 @@ use super::table::Table;
 /// The settings that name a run in titles and legends. Read from `config.toml` as plain
 /// TOML rather than through [`crate::experiment::config::Config`], so a run written by
 /// another version of aurora (other keys, other variants) still plots.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub(crate) struct RunIdentity {
     /// The task (`ballistic` when the file names none).
     pub task: String,
@@ -18,6 +18,8 @@ pub(crate) struct RunIdentity {
     /// The learned encoder, for the variants that have one.
     pub encoder: Option<String>,
     pub seed: i64,
+    /// The `[own_task]` table of a run of a caller's task.
+    pub own_task: Option<crate::experiment::OwnTask>,
 }
 
 impl RunIdentity {
@@ -42,17 +44,36 @@ impl RunIdentity {
             Some(_) => anyhow::bail!("{}: key seed is not an integer", path.display()),
             None => anyhow::bail!("{}: missing key seed", path.display()),
         };
+        let own_task = match table.get("own_task") {
+            Some(t) => Some(
+                t.clone()
+                    .try_into()
+                    .with_context(|| format!("{}: [own_task] is damaged", path.display()))?,
+            ),
+            None => None,
+        };
         Ok(Self {
             task: string("task")?.unwrap_or_else(|| "ballistic".into()),
             variant,
             encoder: string("encoder")?,
             seed,
+            own_task,
         })
     }
 
-    /// The axes of the task's ground-truth scatters.
+    /// The axes of the task's ground-truth scatters: a caller's task's declared ones, or a
+    /// built-in task's.
     pub(crate) fn ground_truth_axes(&self) -> super::figure::GroundTruthAxes {
-        super::figure::GroundTruthAxes::of_named(&self.task)
+        let declared = self.own_task.as_ref().and_then(|t| t.ground_truth.as_ref());
+        match declared {
+            Some(g) => super::figure::GroundTruthAxes {
+                x_label: g.labels[0].clone(),
+                y_label: g.labels[1].clone(),
+                x_range: g.view[0][0]..g.view[0][1],
+                y_range: g.view[1][0]..g.view[1][1],
+            },
+            None => super::figure::GroundTruthAxes::of_named(&self.task),
+        }
     }
 
     /// Whether the descriptor the archive searched is the ground truth itself, which makes a
@@ -162,8 +183,14 @@ impl Metric {
         }
     }
 
-    /// Whether every `metrics.csv` has it (the others may be missing or empty).
+    /// Whether every `metrics.csv` has it (the others may be missing or empty: the KLC
+    /// and coverage cells of a search without a reference distribution are empty).
     fn required(self) -> bool {
+        matches!(self, Metric::Size)
+    }
+
+    /// Whether every `metrics.csv` has its column (empty cells or not).
+    fn always_a_column(self) -> bool {
         matches!(
             self,
             Metric::Size | Metric::KlcX | Metric::KlcY | Metric::KlcMean | Metric::Coverage
@@ -199,7 +226,7 @@ impl Metrics {
             .map(|&m| {
                 if m.required() {
                     Ok(table.numbers(m.column())?.into_iter().map(Some).collect())
-                } else if table.has(m.column()) {
+                } else if m.always_a_column() || table.has(m.column()) {
                     table.optional_numbers(m.column())
                 } else {
                     Ok(vec![None; table.len()])

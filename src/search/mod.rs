@@ -24,10 +24,11 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::archive::threshold::{Moment, Schedule};
+use crate::archive::threshold::{volume_adaptive, Moment, Schedule};
 use crate::archive::{Archive, Batch, Individual, Outcome};
 use crate::descriptor::learned::{self, Learned};
 use crate::descriptor::{Context, Describer, Genotype, Handcoded, Variant};
+use crate::encoder::diagnosis::{Diagnosis, Sample};
 use crate::encoder::model::Model;
 use crate::encoder::train::TrainingReport;
 use crate::encoder::Shape;
@@ -36,7 +37,7 @@ use crate::metrics::{Coverage, Tracker};
 use crate::task::{Evaluation, FitnessBounds, Task};
 use curiosity::{PENALTY, REWARD};
 pub use selector::Selector;
-pub use settings::{CuriosityCredit, Initialisation, Settings};
+pub use settings::{CuriosityCredit, InitialThreshold, Initialisation, Settings};
 
 /// What one generation did.
 #[derive(Clone, Debug, PartialEq)]
@@ -64,16 +65,60 @@ pub struct GenerationStats {
     pub quality: Option<Quality>,
 }
 
+/// Samples of a pretraining dataset that its training's diagnosis describes.
+const DIAGNOSIS_SAMPLES: usize = 2000;
+
 /// A training of the encoder, for the run directory to record.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainingEvent {
     /// The generation it followed (0 also for the trainings before the first generation).
     pub generation: u64,
     pub report: TrainingReport,
-    /// Members dropped by the re-insertion that followed (none before generation 0).
+    /// Members dropped by the re-insertion that followed (none before generation 0), and
+    /// the archive's size before it.
     pub dropped: Option<usize>,
+    pub size_before: usize,
+    /// l before the training and after what followed it (the re-insertion's VAT).
+    pub threshold: (f64, f64),
+    /// How it went, on the samples it was trained on (none for an abandoned training).
+    pub diagnosis: Option<Diagnosis>,
     /// The model as it stands after the training.
     pub model: Model,
+}
+
+impl TrainingEvent {
+    /// Whether the re-insertion that followed dropped more than half of the archive.
+    pub fn collapsed_the_archive(&self) -> bool {
+        self.dropped.is_some_and(|d| 2 * d > self.size_before)
+    }
+
+    /// The training in one line (`log.txt`'s), then one line per warning.
+    pub fn lines(&self) -> Vec<String> {
+        let g = self.generation;
+        let mut what = match &self.report.abandoned {
+            Some(reason) => format!("training failed: {reason}"),
+            None => format!("trained for {} epochs", self.report.epochs.len()),
+        };
+        if let Some(d) = &self.diagnosis {
+            what.push_str(&format!(", {}", d.summary()));
+        }
+        if let Some(dropped) = self.dropped {
+            what.push_str(&format!("; re-insertion dropped {dropped} members"));
+        }
+        let mut lines = vec![format!("generation {g}: {what}")];
+        if self.collapsed_the_archive() {
+            let (old, new) = self.threshold;
+            lines.push(format!(
+                "warning: the re-insertion after this training dropped {} of {} members (l {old} → {new}): the new codes put most of the archive within l of each other",
+                self.dropped.unwrap_or_default(),
+                self.size_before
+            ));
+        }
+        if let Some(d) = &self.diagnosis {
+            lines.extend(d.warnings());
+        }
+        lines
+    }
 }
 
 /// A mistake in driving a search, or in what it was given.
@@ -707,7 +752,27 @@ impl Search {
         let start = Instant::now();
         if let Some(report) = self.describer.learn_dataset(&data, ctx) {
             self.phases.train += start.elapsed();
-            self.record_training(report, None);
+            // The dataset as the trained encoder describes it, for the diagnosis (its first
+            // DIAGNOSIS_SAMPLES samples: an estimate, at a bounded cost).
+            let mut trained: Vec<Individual> = evaluations
+                .into_iter()
+                .flatten()
+                .take(DIAGNOSIS_SAMPLES)
+                .map(|e| Individual {
+                    id: 0,
+                    genes: Vec::new(),
+                    evaluation: e,
+                    descriptor: Vec::new(),
+                    curiosity: 0.0,
+                    reconstruction_error: None,
+                })
+                .collect();
+            if report.abandoned.is_none() {
+                self.describer.describe(&mut trained, &self.pool);
+            }
+            let diagnosis = self.diagnose(&report, &trained);
+            let l = self.archive.threshold;
+            self.record_training(report, diagnosis, None, 0, l);
         }
         self.stage = Stage::Initial(Vec::new());
     }
@@ -742,10 +807,11 @@ impl Search {
             pool: &self.pool,
         };
         let start = Instant::now();
-        if let Some(report) = self.describer.learn_initial(&data, ctx) {
+        let trained = self.describer.learn_initial(&data, ctx);
+        if trained.is_some() {
             self.phases.train += start.elapsed();
-            self.record_training(report, None);
         }
+        let threshold_before = self.archive.threshold;
         let start = Instant::now();
         let mut batches: Vec<Vec<Individual>> = Vec::new();
         let mut population = population.into_iter();
@@ -759,15 +825,24 @@ impl Search {
         }
         self.phases.describe += start.elapsed();
         let start = Instant::now();
-        if self.describer.initial_descriptors_last() {
+        let from_data = self.settings.initial_threshold == InitialThreshold::Vat;
+        if from_data || self.describer.initial_descriptors_last() {
             let descriptors: Vec<&[f64]> = batches
                 .iter()
                 .flatten()
                 .map(|i| i.descriptor.as_slice())
                 .collect();
-            self.archive.threshold = self
-                .schedule
-                .next(self.archive.threshold, Moment::Initial(&descriptors));
+            self.archive.threshold = if from_data {
+                volume_adaptive(&descriptors, self.settings.vat_k)
+            } else {
+                self.schedule
+                    .next(self.archive.threshold, Moment::Initial(&descriptors))
+            };
+        }
+        self.phases.insert += start.elapsed();
+        if let Some(report) = trained {
+            let diagnosis = self.diagnose(&report, batches.iter().flatten());
+            self.record_training(report, diagnosis, None, 0, threshold_before);
         }
         for batch in batches {
             match self.settings.initialisation {
@@ -780,7 +855,6 @@ impl Search {
             }
         }
         self.reset_observers();
-        self.phases.insert += start.elapsed();
         self.stage = Stage::Generations;
     }
 
@@ -796,16 +870,52 @@ impl Search {
             .map(|grid| Occupancy::of(grid, truths()));
     }
 
-    /// Queues a training (just finished, its model in place) for the caller.
-    fn record_training(&mut self, report: TrainingReport, dropped: Option<usize>) {
+    /// How a training went on `trained`, its samples as the new model describes them (none
+    /// for an abandoned training).
+    fn diagnose<'a>(
+        &self,
+        report: &TrainingReport,
+        trained: impl IntoIterator<Item = &'a Individual>,
+    ) -> Option<Diagnosis> {
+        if report.abandoned.is_some() {
+            return None;
+        }
+        let samples: Vec<Sample> = trained
+            .into_iter()
+            .filter_map(|m| {
+                Some(Sample {
+                    sensory: &m.evaluation.sensory,
+                    code: &m.descriptor,
+                    rmse: m.reconstruction_error?,
+                })
+            })
+            .collect();
+        Diagnosis::of(report, &self.model()?.scaler, &samples)
+    }
+
+    /// Queues a training (just finished, its model in place) for the caller, with its
+    /// diagnosis, what the re-insertion that followed dropped of the archive's
+    /// `size_before`, and l before it.
+    fn record_training(
+        &mut self,
+        report: TrainingReport,
+        diagnosis: Option<Diagnosis>,
+        dropped: Option<usize>,
+        size_before: usize,
+        threshold_before: f64,
+    ) {
+        let model = self
+            .model()
+            .cloned()
+            .expect("a trained describer has its model");
         self.trainings.push(TrainingEvent {
             generation: self.generation,
             report,
             dropped,
-            model: self
-                .model()
-                .cloned()
-                .expect("a trained describer has its model"),
+            size_before,
+            threshold: (threshold_before, self.archive.threshold),
+            diagnosis,
+            model,
         });
     }
 
@@ -972,11 +1082,13 @@ impl Search {
         // Only a hook that trained counts (the others merely check the schedule).
         let report = report?;
         self.phases.train += start.elapsed();
-        let before = self.archive.len();
+        let (before, threshold_before) = (self.archive.len(), self.archive.threshold);
         let start = Instant::now();
+        let mut diagnosis = None;
         if report.abandoned.is_none() {
             let mut members = self.archive.take_members();
             self.describer.describe(&mut members, &self.pool);
+            diagnosis = self.diagnose(&report, &members);
             let descriptors: Vec<&[f64]> =
                 members.iter().map(|m| m.descriptor.as_slice()).collect();
             self.archive.threshold = self
@@ -987,7 +1099,7 @@ impl Search {
         }
         self.phases.reencode += start.elapsed();
         let dropped = before - self.archive.len();
-        self.record_training(report, Some(dropped));
+        self.record_training(report, diagnosis, Some(dropped), before, threshold_before);
         Some(dropped)
     }
 }

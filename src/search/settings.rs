@@ -53,6 +53,38 @@ pub enum Initialisation {
     ArchiveRule,
 }
 
+/// How the novelty threshold l starts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum InitialThreshold {
+    /// The `threshold` setting, until the threshold rule first moves it (the presets, whose
+    /// 0.01 fits their tasks' descriptors).
+    #[default]
+    Fixed,
+    /// The volume-adaptive rule (spec section 8a) on the initial population's descriptors,
+    /// as soon as they are final (after the initial training, for `incremental`): a
+    /// threshold that fits the descriptors' scale, whatever the task and the latent size.
+    Vat,
+}
+
+/// The generations the presets' retraining schedules were made for (spec section 7).
+pub const SCHEDULE_GENERATIONS: u64 = 5000;
+
+/// A retraining schedule made for [`SCHEDULE_GENERATIONS`] scaled to `generations`: each
+/// generation g becomes round(g·generations/5000); those below 1, at or past the last
+/// generation, or equal to the one before are dropped. The thesis's 50, 150, 350, …
+/// (intervals doubling, dense early) becomes 1, 3, 7, 15, 31, 63 for 100 generations.
+pub fn scaled_schedule(schedule: &[u64], generations: u64) -> Vec<u64> {
+    let mut out: Vec<u64> = Vec::new();
+    for &g in schedule {
+        let scaled = (g as f64 * generations as f64 / SCHEDULE_GENERATIONS as f64).round() as u64;
+        if scaled >= 1 && scaled < generations && out.last().is_none_or(|&p| p < scaled) {
+            out.push(scaled);
+        }
+    }
+    out
+}
+
 /// Everything a [`super::Search`] reads. Field docs give units and meaning; the presets
 /// (`experiment::config`) give the defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -78,6 +110,10 @@ pub struct Settings {
     pub novelty_neighbours: usize,
     /// Novelty threshold l: fixed value, or the starting value of an adaptive rule.
     pub threshold: f64,
+    /// Whether l starts at `threshold` or from the initial population's descriptors
+    /// (absent in earlier files: `threshold`).
+    #[serde(default)]
+    pub initial_threshold: InitialThreshold,
     pub threshold_rule: ThresholdRule,
     /// K of the volume-adaptive threshold maxdist/√K.
     pub vat_k: f64,
@@ -177,6 +213,7 @@ impl Settings {
             epsilon: 0.1,
             novelty_neighbours: 15,
             threshold: 0.01,
+            initial_threshold: InitialThreshold::Fixed,
             threshold_rule: match variant {
                 Variant::Handcoded => ThresholdRule::Fixed,
                 Variant::Genotype | Variant::Incremental | Variant::Pretrained => {
@@ -219,6 +256,25 @@ impl Settings {
             training,
             metrics: MetricSettings::default(),
         }
+    }
+
+    /// The defaults of `preset` for a task of the caller's own, run for `generations`: the
+    /// preset's ([`Settings::defaults`] with the task's budget) but where the presets are
+    /// tuned to the thesis's ballistic task: l starts from the data
+    /// ([`InitialThreshold::Vat`]), since a caller's descriptors have their own scale, and
+    /// retraining follows the preset's schedule [scaled](scaled_schedule) to
+    /// `generations`.
+    pub fn for_task(
+        preset: Preset,
+        variant: Variant,
+        encoder: Option<EncoderKind>,
+        task: &dyn Task,
+        generations: u64,
+    ) -> Self {
+        let mut settings = Self::defaults(preset, variant, encoder, &task.budget());
+        settings.initial_threshold = InitialThreshold::Vat;
+        settings.retrain_after = scaled_schedule(&settings.retrain_after, generations);
+        settings
     }
 
     /// Refuses settings that `task` cannot serve: fitness used where the task has none, a
@@ -267,5 +323,25 @@ impl Settings {
             csc_period: self.csc_period,
             csc_target: self.csc_target,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedules_scale_to_the_budget() {
+        let thesis = [50, 150, 350, 750, 1550, 3150];
+        assert_eq!(scaled_schedule(&thesis, 5000), thesis);
+        assert_eq!(scaled_schedule(&thesis, 100), [1, 3, 7, 15, 31, 63]);
+        // 0.15 and 0.45 round to 0, 1.05 to 1, 2.25 to 2, 4.65 to 5, 9.45 to 9.
+        assert_eq!(scaled_schedule(&thesis, 15), [1, 2, 5, 9]);
+        // cully2019's 1, 51, 151, …: 0.01 and 0.51 → 0 and 1, then 2 (1.51), 4, 8, 16, 32.
+        let cully = [1, 51, 151, 351, 751, 1551, 3151];
+        assert_eq!(scaled_schedule(&cully, 50), [1, 2, 4, 8, 16, 32]);
+        // Nothing falls at or past the last generation.
+        assert_eq!(scaled_schedule(&thesis, 2), [1]);
+        assert!(scaled_schedule(&thesis, 1).is_empty());
     }
 }
