@@ -189,7 +189,7 @@ struct ReproduceArgs {
 /// How runs are carried out; none of it changes their results.
 #[derive(Args)]
 struct ExecArgs {
-    /// No progress bar or summary.
+    /// No progress bar or summary: a run prints its directory's path alone when it ends.
     #[arg(long, short)]
     quiet: bool,
     /// Evaluation threads per run, at most 64 or 4 per core; results do not depend on it
@@ -226,6 +226,14 @@ impl ExecArgs {
             )?;
         }
         Ok(())
+    }
+
+    /// Under `--quiet`, which silences the summary that names it, prints the finished
+    /// run's directory on standard output (for a script to read).
+    fn name_the_directory(&self, dir: &Path) {
+        if self.quiet {
+            println!("{}", dir.display());
+        }
     }
 }
 
@@ -624,11 +632,15 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 },
             )?;
             args.exec.figures(&summary.dir)?;
+            args.exec.name_the_directory(&summary.dir);
         }
         Command::Resume(args) => {
             install_interrupt_handler()?;
             match resume(&args.dir, &args.exec.options())? {
-                Some(summary) => args.exec.figures(&summary.dir)?,
+                Some(summary) => {
+                    args.exec.figures(&summary.dir)?;
+                    args.exec.name_the_directory(&summary.dir);
+                }
                 // A run killed while its figures were drawn is complete without them.
                 None if !args.exec.no_figures && !aurora::plot::figures_complete(&args.dir) => {
                     args.exec.figures(&args.dir)?;

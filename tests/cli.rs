@@ -29,7 +29,7 @@ fn a_run_writes_its_directory() {
     let t = tmp();
     let dir = path(t.path(), "run");
     let d = dir.to_str().unwrap();
-    run_ok(&[
+    let out = run_ok(&[
         "run",
         "--generations",
         "40",
@@ -39,6 +39,9 @@ fn a_run_writes_its_directory() {
         d,
         "--quiet",
     ]);
+    // Quiet: no progress or summary, but the directory's path for a script to read.
+    assert_eq!(String::from_utf8_lossy(&out.stdout), format!("{d}\n"));
+    assert_eq!(String::from_utf8_lossy(&out.stderr), "");
     let metrics = read(&dir, "metrics.csv");
     let mut lines = metrics.lines();
     assert_eq!(lines.next(), Some(METRICS_HEADER));

@@ -16,14 +16,31 @@ fn slurm_available(test: &str) -> bool {
         .iter()
         .flat_map(std::env::split_paths)
         .any(|d| d.join("sbatch").is_file());
-    if !found {
-        // Straight to stderr: libtest captures only the print macros.
+    // Straight to stderr: libtest captures only the print macros.
+    let skip = |why: &str| {
+        // CI starts Slurm and asks for these tests: there a missing Slurm is a failure.
+        assert!(
+            std::env::var_os("AURORA_REQUIRE_SLURM").is_none(),
+            "{test}: {why}, and AURORA_REQUIRE_SLURM is set"
+        );
         let _ = writeln!(
             std::io::stderr(),
-            "SKIPPED {test}: sbatch is not on PATH (`.ci/slurm.sh start` installs and starts Slurm)"
+            "SKIPPED {test}: {why} (`.ci/slurm.sh start` installs and starts a single-node Slurm; CI does)"
         );
+        false
+    };
+    if !found {
+        return skip("sbatch is not on PATH");
     }
-    found
+    // A client without a controller (slurmctld stopped, or never configured) cannot run
+    // a job: `scontrol ping` says whether one answers.
+    let ping = Command::new("scontrol").arg("ping").output();
+    match ping {
+        Ok(out) if out.status.success() && String::from_utf8_lossy(&out.stdout).contains("UP") => {
+            true
+        }
+        _ => skip("Slurm's client is here but no controller answers `scontrol ping`"),
+    }
 }
 
 /// Polls `done` every 200 ms until it holds, failing after `limit`.

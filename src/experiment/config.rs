@@ -414,7 +414,7 @@ pub fn read_toml_file(path: &Path, what: &str) -> Result<toml::Table, UsageError
 fn parse_value<T: serde::de::DeserializeOwned>(key: &str, v: toml::Value) -> Result<T, UsageError> {
     v.clone()
         .try_into()
-        .map_err(|e: toml::de::Error| UsageError(format!("{key}: {}", one_line(&e.to_string()))))
+        .map_err(|e: toml::de::Error| UsageError(format!("{key}: {}", plain(&e.to_string()))))
 }
 
 /// The error of a configuration that does not deserialise, naming the setting at fault:
@@ -432,10 +432,32 @@ fn locate(defaults: &toml::Table, given: [&toml::Table; 2], error: &toml::de::Er
             merge(&mut one, single);
         }
         if let Err(e) = toml::Value::Table(one).try_into::<Config>() {
-            return UsageError(format!("{}: {}", path.join("."), one_line(&e.to_string())));
+            return UsageError(format!("{}: {}", path.join("."), plain(&e.to_string())));
         }
     }
-    UsageError(format!("config: {}", one_line(&error.to_string())))
+    UsageError(format!("config: {}", plain(&error.to_string())))
+}
+
+/// A deserialiser's message on one line in a user's words: "`x` is not one of …" for
+/// serde's "unknown variant", and the Rust types of "expected u64" named as numbers.
+fn plain(message: &str) -> String {
+    let line = one_line(message);
+    if let Some(rest) = line.strip_prefix("unknown variant ") {
+        if let Some((value, choices)) = rest.split_once(", expected ") {
+            let choices = choices.strip_prefix("one of ").unwrap_or(choices);
+            return format!("{value} is not a choice here; choose {choices}");
+        }
+    }
+    let line = line.replace("invalid type: ", "");
+    let named = [
+        ("expected usize", "expected a whole number of at least 0"),
+        ("expected u64", "expected a whole number of at least 0"),
+        ("expected u32", "expected a whole number of at least 0"),
+        ("expected i64", "expected a whole number"),
+        ("expected f64", "expected a number"),
+        ("expected a boolean", "expected true or false"),
+    ];
+    named.iter().fold(line, |l, (from, to)| l.replace(from, to))
 }
 
 /// Every value of `table` that is not a table, with its path of keys.
@@ -462,6 +484,17 @@ pub(crate) fn leaves(table: &toml::Table) -> Vec<(Vec<&str>, &toml::Value)> {
 /// Refuses a key of `given` that the configuration does not have; `known` is a whole
 /// configuration's table (whose only optional key is `encoder`).
 fn check_keys(known: &toml::Table, given: &toml::Table, prefix: &str) -> Result<(), UsageError> {
+    check_keys_under(known, known, given, prefix)
+}
+
+/// [`check_keys`] within the table `known` at `prefix` of the whole `root`, which a
+/// misplaced key is looked for in.
+fn check_keys_under(
+    root: &toml::Table,
+    known: &toml::Table,
+    given: &toml::Table,
+    prefix: &str,
+) -> Result<(), UsageError> {
     for (key, value) in given {
         let path = if prefix.is_empty() {
             key.clone()
@@ -469,24 +502,68 @@ fn check_keys(known: &toml::Table, given: &toml::Table, prefix: &str) -> Result<
             format!("{prefix}.{key}")
         };
         match (known.get(key), value) {
-            (Some(toml::Value::Table(k)), toml::Value::Table(g)) => check_keys(k, g, &path)?,
+            (Some(toml::Value::Table(k)), toml::Value::Table(g)) => {
+                check_keys_under(root, k, g, &path)?
+            }
             (Some(_), _) => {}
             (None, _) if prefix.is_empty() && key == "encoder" => {}
-            (None, _) => {
-                let names: Vec<&str> = known.keys().map(String::as_str).collect();
-                let place = if prefix.is_empty() {
-                    "at the top level".to_string()
-                } else {
-                    format!("in [{prefix}]")
-                };
-                return Err(UsageError(format!(
-                    "unknown setting `{path}`; the settings {place} are: {}",
-                    names.join(", ")
-                )));
-            }
+            (None, _) => return Err(UsageError(unknown_key(root, known, key, prefix))),
         }
     }
     Ok(())
+}
+
+/// The message for `key`, unknown in the table at `prefix`: where it belongs if another
+/// table has it, else the closest name if one is near (Jaro-Winkler similarity 0.8 or
+/// more), then the table's names.
+fn unknown_key(root: &toml::Table, known: &toml::Table, key: &str, prefix: &str) -> String {
+    let path = if prefix.is_empty() {
+        key.to_string()
+    } else {
+        format!("{prefix}.{key}")
+    };
+    let place = if prefix.is_empty() {
+        "at the top level".to_string()
+    } else {
+        format!("in [{prefix}]")
+    };
+    let mut homes = Vec::new();
+    find_key(root, key, "", &mut homes);
+    homes.retain(|h| h != &path);
+    if let Some(home) = homes.first() {
+        let table = home.rsplit_once('.').map_or("the top level", |(t, _)| t);
+        return format!(
+            "setting `{path}` is not {place}: it belongs in [{table}]; write `{home}` (with --set) or put `{key}` under [{table}] in the file"
+        );
+    }
+    let names: Vec<&str> = known.keys().map(String::as_str).collect();
+    let near = names
+        .iter()
+        .map(|n| (strsim::jaro_winkler(key, n), *n))
+        .filter(|(score, _)| *score >= 0.8)
+        .max_by(|a, b| a.0.total_cmp(&b.0));
+    let hint = near.map_or(String::new(), |(_, n)| format!("did you mean `{n}`? "));
+    format!(
+        "unknown setting `{path}`; {hint}the settings {place} are: {}",
+        names.join(", ")
+    )
+}
+
+/// Every dotted path under `table` whose last part is `key`, tables first found first.
+fn find_key(table: &toml::Table, key: &str, prefix: &str, out: &mut Vec<String>) {
+    for (name, value) in table {
+        let path = if prefix.is_empty() {
+            name.clone()
+        } else {
+            format!("{prefix}.{name}")
+        };
+        if name == key {
+            out.push(path.clone());
+        }
+        if let toml::Value::Table(t) = value {
+            find_key(t, key, &path, out);
+        }
+    }
 }
 
 /// Overlays `top` onto `base`, table by table.
@@ -515,6 +592,32 @@ mod tests {
             .iter()
             .map(|(k, v)| (k.to_string(), v.clone()))
             .collect()
+    }
+
+    /// A misspelt key gets the closest name, a misplaced one the table it belongs in.
+    #[test]
+    fn unknown_keys_are_pointed_to_what_was_meant() {
+        let err = |f: &[(&str, toml::Value)]| {
+            Config::resolve_tables(toml::Table::new(), flags(f))
+                .unwrap_err()
+                .0
+        };
+        let e = err(&[("generatons", 10.into())]);
+        assert!(e.contains("did you mean `generations`?"), "{e}");
+        let e = err(&[("learning_rate", 0.1.into())]);
+        assert!(
+            e.contains("it belongs in [training]; write `training.learning_rate`"),
+            "{e}"
+        );
+        let mut training = toml::Table::new();
+        training.insert("epochz".into(), 3.into());
+        let e = err(&[("training", training.into())]);
+        assert!(
+            e.starts_with("unknown setting `training.epochz`; did you mean `epochs`?"),
+            "{e}"
+        );
+        let e = err(&[("zzzz", 1.into())]);
+        assert!(!e.contains("did you mean") && !e.contains("belongs"), "{e}");
     }
 
     /// l starts from the data for an incremental run of another latent size, unless the
@@ -678,8 +781,21 @@ mod tests {
         let network = toml::Table::from_iter([("precision".to_string(), "f16".into())]);
         let msg = err(&[("network", network.into())]);
         assert!(
-            msg.starts_with("network.precision: unknown variant `f16`"),
+            msg.starts_with("network.precision: `f16` is not a choice here; choose `f64`"),
             "{msg}"
+        );
+        // serde's words become a user's: the choices, or what a number must be.
+        assert_eq!(
+            err(&[("variant", "nope".into())]),
+            "variant: `nope` is not a choice here; choose `handcoded`, `genotype`, `incremental`, `pretrained`"
+        );
+        assert_eq!(
+            err(&[("offspring", "many".into())]),
+            "offspring: string \"many\", expected a whole number of at least 0"
+        );
+        assert_eq!(
+            err(&[("discard_clones", 3.into())]),
+            "discard_clones: integer `3`, expected true or false"
         );
         assert!(err(&[("offspring", "many".into())]).starts_with("offspring: "));
         assert!(err(&[("generations", (-5).into())])
