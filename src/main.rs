@@ -236,7 +236,8 @@ struct SettingsArgs {
     /// preset).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Task to search [default: ballistic; air-hockey defaults to 1000 generations of 128].
+    /// Task to search [default: ballistic; air-hockey defaults to 1000 generations of 128, maze to
+    /// 10 000 of 128].
     #[arg(long)]
     task: Option<TaskName>,
     /// How behaviour descriptors are obtained [default: handcoded].

@@ -18,6 +18,7 @@ pub use crate::search::settings::Preset;
 use crate::search::Settings;
 use crate::task::air_hockey::AirHockey;
 use crate::task::ballistic::{Ballistic, DeadThrows};
+use crate::task::maze::Maze;
 use crate::task::Task;
 pub use crate::task::TaskName;
 use crate::UsageError;
@@ -50,6 +51,10 @@ pub struct Config {
     /// The air-hockey task's simulation settings (spec section 10).
     #[serde(default)]
     pub air_hockey: AirHockey,
+    /// The maze task's settings: present for the maze only, so that the other tasks'
+    /// `config.toml` stays as it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub maze: Option<Maze>,
 }
 
 /// The default encoder of a built-in task.
@@ -57,6 +62,7 @@ fn default_encoder(task: TaskName) -> EncoderKind {
     match task {
         TaskName::Ballistic => EncoderKind::Ae,
         TaskName::AirHockey => EncoderKind::Mlp,
+        TaskName::Maze => EncoderKind::Mlp,
     }
 }
 
@@ -98,6 +104,7 @@ impl Config {
                 },
             },
             air_hockey: AirHockey::default(),
+            maze: (task == TaskName::Maze).then(Maze::default),
         }
     }
 
@@ -326,6 +333,7 @@ impl Config {
         match self.task {
             TaskName::Ballistic => Arc::new(self.ballistic.clone()),
             TaskName::AirHockey => Arc::new(self.air_hockey.clone()),
+            TaskName::Maze => Arc::new(self.maze.clone().unwrap_or_default()),
         }
     }
 

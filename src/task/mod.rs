@@ -13,6 +13,7 @@
 
 pub mod air_hockey;
 pub mod ballistic;
+pub mod maze;
 
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -26,6 +27,10 @@ pub enum Layout {
     Blocks,
     /// x0, y0, x1, y1, … (the air-hockey task).
     Interleaved,
+    /// An image of `height` × `width` pixels, each channel a plane of rows (all of channel
+    /// 0 row by row, then channel 1, …): blocks of `steps` = height · width pixels. Image
+    /// encoders read the pixels' neighbourhoods; the others see the planes as blocks.
+    Image { height: usize, width: usize },
 }
 
 /// Number of recorded (x, y) points of a built-in task's trajectory.
@@ -39,6 +44,9 @@ pub enum TaskName {
     Ballistic,
     /// The air-hockey task of spec section 10 (the original AURORA's second).
     AirHockey,
+    /// The hard maze of the AURORA-CSC paper (Grillotti & Cully 2022): a two-wheeled robot,
+    /// seen through a top-view camera ([`maze`]).
+    Maze,
 }
 
 impl TaskName {
@@ -48,6 +56,7 @@ impl TaskName {
         match self {
             TaskName::Ballistic => std::sync::Arc::new(ballistic::Ballistic::thesis()),
             TaskName::AirHockey => std::sync::Arc::new(air_hockey::AirHockey::default()),
+            TaskName::Maze => std::sync::Arc::new(maze::Maze::default()),
         }
     }
 
@@ -62,7 +71,7 @@ impl Layout {
     /// point `t`.
     pub fn index(self, t: usize, c: usize) -> usize {
         match self {
-            Layout::Blocks => c * STEPS + t,
+            Layout::Blocks | Layout::Image { .. } => c * STEPS + t,
             Layout::Interleaved => 2 * t + c,
         }
     }
@@ -87,6 +96,24 @@ impl SensoryShape {
         }
     }
 
+    /// An image of `height` × `width` pixels of `channels` values, laid out as
+    /// [`Layout::Image`] says: a "step" is a pixel.
+    pub const fn image(height: usize, width: usize, channels: usize) -> Self {
+        Self {
+            steps: height * width,
+            channels,
+            layout: Layout::Image { height, width },
+        }
+    }
+
+    /// Height and width when the sensory data is an image.
+    pub fn image_size(&self) -> Option<(usize, usize)> {
+        match self.layout {
+            Layout::Image { height, width } => Some((height, width)),
+            Layout::Blocks | Layout::Interleaved => None,
+        }
+    }
+
     /// Number of values of one trajectory.
     pub fn len(&self) -> usize {
         self.steps * self.channels
@@ -100,7 +127,7 @@ impl SensoryShape {
     /// Index, within a flattened trajectory, of channel `c` of step `t`.
     pub fn index(&self, t: usize, c: usize) -> usize {
         match self.layout {
-            Layout::Blocks => c * self.steps + t,
+            Layout::Blocks | Layout::Image { .. } => c * self.steps + t,
             Layout::Interleaved => self.channels * t + c,
         }
     }
@@ -186,6 +213,15 @@ impl FitnessBounds {
     }
 }
 
+/// A picture of a behaviour, `width` × `height` RGB pixels in rows from the top (the maze's
+/// camera view), for figures.
+#[derive(Clone, Debug, PartialEq)]
+pub struct View {
+    pub width: usize,
+    pub height: usize,
+    pub rgb: Vec<[u8; 3]>,
+}
+
 /// A task: a simulator plus the facts about its genotype and its sensory data that search,
 /// metrics and figures need. Any caller may implement it; the built-in ones are
 /// [`ballistic::Ballistic`] and [`air_hockey::AirHockey`].
@@ -210,6 +246,12 @@ pub trait Task: Send + Sync {
     /// evaluation carries a fitness in them, which the metrics always record and the
     /// archive reads when `use_fitness` is set. `None` (the default): no fitness.
     fn fitness_bounds(&self) -> Option<FitnessBounds> {
+        None
+    }
+    /// A picture of what `genes` do (the maze's top view at the end of its episode), which
+    /// the run figures tile for a sample of members; `None` (the default) when the task
+    /// has none.
+    fn view(&self, _genes: &[f64]) -> Option<View> {
         None
     }
     /// The descriptor of the `genotype` variant (spec section 3): the genes themselves
