@@ -34,6 +34,9 @@ pub enum Suite {
     /// Air-hockey episodes per second, and a whole hand-coded air-hockey run at the
     /// original's budget (1000 generations × 128).
     AirHockey,
+    /// Maze robot steps per second, with and without the camera image, and a whole
+    /// hand-coded maze run of `--generations` × 128.
+    Maze,
 }
 
 /// What to measure.
@@ -133,6 +136,7 @@ pub fn bench(options: &BenchOptions) -> Result<()> {
             Suite::LearnedRun => learned_run(options)?,
             Suite::Phases => phases(options)?,
             Suite::AirHockey => air_hockey(options)?,
+            Suite::Maze => maze(options)?,
         }
     }
     Ok(())
@@ -234,7 +238,6 @@ fn encoder(options: &BenchOptions) {
 /// Simulated air-hockey episodes per second, single-threaded and on the run's pool, and one
 /// whole hand-coded run at the task's default budget.
 fn air_hockey(options: &BenchOptions) -> Result<()> {
-    use rayon::prelude::*;
     let config = Config::defaults(
         Preset::Thesis,
         TaskName::AirHockey,
@@ -243,31 +246,10 @@ fn air_hockey(options: &BenchOptions) -> Result<()> {
     );
     let task = config.task();
     let genotypes = task.design(400, 7);
-    let single = median(
-        (0..options.repeats)
-            .map(|_| {
-                let t = Instant::now();
-                genotypes.iter().for_each(|g| {
-                    std::hint::black_box(task.evaluate(g));
-                });
-                genotypes.len() as f64 / t.elapsed().as_secs_f64()
-            })
-            .collect(),
-    );
     let pool = crate::search::worker_pool(options.threads)?;
-    let parallel = median(
-        (0..options.repeats)
-            .map(|_| {
-                let t = Instant::now();
-                pool.install(|| {
-                    genotypes.par_iter().for_each(|g| {
-                        std::hint::black_box(task.evaluate(g));
-                    })
-                });
-                genotypes.len() as f64 / t.elapsed().as_secs_f64()
-            })
-            .collect(),
-    );
+    let (single, parallel) = throughput(options, &pool, &genotypes, |g| {
+        std::hint::black_box(task.evaluate(g));
+    });
     println!(
         "air-hockey episodes per second (10 s simulated, {} physics steps each): {single:.0} on one thread, {parallel:.0} on {} threads ({:.2}x)",
         config.air_hockey.phase1_steps().unwrap_or(0) + 50 * config.air_hockey.steps_per_record().unwrap_or(0),
@@ -278,6 +260,70 @@ fn air_hockey(options: &BenchOptions) -> Result<()> {
     let (secs, size) = time_once(&config, options)?;
     println!(
         "hand-coded air-hockey run, {} generations x {} offspring: {secs:.1} s, final archive {size}",
+        config.generations, config.search.offspring
+    );
+    Ok(())
+}
+
+/// Genotypes run per second by `run`, on one thread and on `pool` (median of the repeats).
+fn throughput(
+    options: &BenchOptions,
+    pool: &rayon::ThreadPool,
+    genotypes: &[Vec<f64>],
+    run: impl Fn(&[f64]) + Sync,
+) -> (f64, f64) {
+    use rayon::prelude::*;
+    let rate = |parallel: bool| {
+        let t = Instant::now();
+        if parallel {
+            pool.install(|| genotypes.par_iter().for_each(|g| run(g)));
+        } else {
+            genotypes.iter().for_each(|g| run(g));
+        }
+        genotypes.len() as f64 / t.elapsed().as_secs_f64()
+    };
+    let single = median((0..options.repeats).map(|_| rate(false)).collect());
+    let parallel = median((0..options.repeats).map(|_| rate(true)).collect());
+    (single, parallel)
+}
+
+/// Maze robot steps per second (2000 a controller): the simulation alone, and the whole
+/// evaluation with the camera image rendered and pooled; then one hand-coded run of
+/// `--generations` × 128 (the paper's batch) with container-size control.
+fn maze(options: &BenchOptions) -> Result<()> {
+    use crate::task::maze::{simulate, STEPS};
+    let mut config = Config::defaults(Preset::Cully2019, TaskName::Maze, Variant::Handcoded, None);
+    let task = config.task();
+    let genotypes = task.design(400, 7);
+    let pool = crate::search::worker_pool(options.threads)?;
+    let threads = pool.current_num_threads();
+    let steps = STEPS as f64;
+    let (single, parallel) = throughput(options, &pool, &genotypes, |g| {
+        std::hint::black_box(simulate(g));
+    });
+    println!(
+        "maze robot steps per second, simulation alone: {:.2e} on one thread ({:.0} ns a step), {:.2e} on {threads} threads ({:.2}x)",
+        single * steps,
+        1e9 / (single * steps),
+        parallel * steps,
+        parallel / single
+    );
+    let (single_image, parallel_image) = throughput(options, &pool, &genotypes, |g| {
+        std::hint::black_box(task.evaluate(g));
+    });
+    println!(
+        "maze robot steps per second with the 200 x 200 image rendered and pooled: {:.2e} on one thread, {:.2e} on {threads} threads (the image costs {:.0}% of an evaluation)",
+        single_image * steps,
+        parallel_image * steps,
+        100.0 * (1.0 - single_image / single)
+    );
+    config.generations = options.generations;
+    config.search.threshold_rule = crate::archive::threshold::ThresholdRule::Csc;
+    config.search.threshold = 3.0;
+    reference_points(&config)?;
+    let (secs, size) = time_once(&config, options)?;
+    println!(
+        "hand-coded maze run (CSC), {} generations x {} offspring: {secs:.1} s, final archive {size}",
         config.generations, config.search.offspring
     );
     Ok(())
