@@ -86,7 +86,10 @@ impl Config {
             .is_learned()
             .then(|| encoder.unwrap_or(default_encoder(task)));
         let budget = task.with_defaults().budget();
-        let search = Settings::defaults(preset, variant, encoder, &budget);
+        let mut search = Settings::defaults(preset, variant, encoder, &budget);
+        // The paper's runs all use their task's fitness (`HAS_FIT`).
+        search.use_fitness =
+            preset == Preset::AuroraCsc && task.with_defaults().fitness_bounds().is_some();
         Self {
             task,
             preset,
@@ -97,7 +100,7 @@ impl Config {
             reference_seed: 0,
             ballistic: match preset {
                 Preset::Thesis => Ballistic::thesis(),
-                Preset::Cully2019 => Ballistic::cully2019(),
+                Preset::Cully2019 | Preset::AuroraCsc => Ballistic::cully2019(),
                 Preset::ThesisCode => Ballistic {
                     dead_throws: DeadThrows::Kept,
                     ..Ballistic::thesis()
@@ -563,6 +566,36 @@ mod tests {
         let g = Config::preset(Preset::Thesis, Variant::Genotype);
         assert_eq!(g.search.threshold_rule, ThresholdRule::Vat);
         assert_eq!(t.search.threshold_rule, ThresholdRule::Fixed);
+    }
+
+    #[test]
+    fn the_aurora_csc_preset_is_the_papers_maze_configuration() {
+        // maze-spec.md §3: batch 128 after 2 × 128 random genomes, p = 0.05 and η = 10
+        // clipped on [0, 1], uniform selection, CSC every generation towards 10 000 with
+        // α = 5e-6, sferes2's archive (k = 15, ε = 0.1), trainings at 1, 21, 51, 91, 141,
+        // 201, 271, … (44 by generation 10 000, 54 by 15 000), d = 10, fitness used.
+        let m = Config::defaults(
+            Preset::AuroraCsc,
+            TaskName::Maze,
+            Variant::Incremental,
+            None,
+        );
+        let s = &m.search;
+        assert_eq!((m.generations, s.offspring), (10_000, 128));
+        assert_eq!((s.initial_population, s.initial_batches), (128, 2));
+        assert_eq!((s.mutation, s.mutation_rate, s.mutation_eta), (Bounding::Clip, 0.05, 10.0));
+        assert_eq!(s.selector, crate::search::selector::Selector::Uniform);
+        assert_eq!((s.threshold_rule, s.csc_period), (ThresholdRule::Csc, 1));
+        assert_eq!((s.csc_alpha, s.csc_target), (5e-6, 10_000));
+        assert_eq!((s.rule, s.novelty_neighbours, s.epsilon), (Rule::Cully2019, 15, 0.1));
+        assert_eq!(s.retrain_after[..7], [1, 21, 51, 91, 141, 201, 271]);
+        assert_eq!(s.retrain_after.len(), 44);
+        assert_eq!(crate::search::settings::aurora_retraining(15_000).len(), 54);
+        assert_eq!((s.network.latent, s.metrics.grid, s.use_fitness), (10, 40, true));
+        // The ballistic task has no fitness, and the `ae` network a 2-D latent.
+        let b = Config::preset(Preset::AuroraCsc, Variant::Incremental);
+        assert_eq!((b.search.use_fitness, b.search.network.latent), (false, 2));
+        assert!(b.validate().is_ok() && b.check_task().is_ok());
     }
 
     #[test]

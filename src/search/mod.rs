@@ -1009,7 +1009,7 @@ mod tests {
         fn preset(preset: Preset, variant: Variant) -> Self {
             let task: Arc<dyn Task> = match preset {
                 Preset::Thesis => Arc::new(Ballistic::thesis()),
-                Preset::Cully2019 => Arc::new(Ballistic::cully2019()),
+                Preset::Cully2019 | Preset::AuroraCsc => Arc::new(Ballistic::cully2019()),
                 Preset::ThesisCode => Arc::new(Ballistic {
                     dead_throws: crate::task::ballistic::DeadThrows::Kept,
                     ..Ballistic::thesis()

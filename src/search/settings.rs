@@ -29,6 +29,26 @@ pub enum Preset {
     /// `thesis` with the thesis code's own behaviour where the spec corrects it (spec
     /// section 15): dead throws kept, its mutation, its curiosity credit.
     ThesisCode,
+    /// The AURORA-CSC paper's maze and hexapod configuration (Grillotti & Cully 2022):
+    /// `cully2019` with 2 × batch random genotypes first, mutation p = 0.05 with η = 10,
+    /// uniform selection, container-size control every generation, its retraining schedule
+    /// 1, 21, 51, 91, …, a 10-D latent where the encoder takes one, and (on a task with a
+    /// fitness) fitness used.
+    AuroraCsc,
+}
+
+/// The AURORA code's retraining generations up to `last`: 1, then each the one before plus
+/// 10·(k + 1) for the k-th (`dimensionality_reduction.hpp:61-69`): 1, 21, 51, 91, 141, ….
+pub fn aurora_retraining(last: u64) -> Vec<u64> {
+    let mut out = vec![1];
+    for k in 1.. {
+        let next = out[out.len() - 1] + 10 * (k + 1);
+        if next > last {
+            break;
+        }
+        out.push(next);
+    }
+    out
 }
 
 /// Who collects a parent's curiosity credit when its slot changed hands during the
@@ -141,7 +161,8 @@ impl Settings {
         encoder: Option<EncoderKind>,
         budget: &Budget,
     ) -> Self {
-        let thesis = preset != Preset::Cully2019;
+        let thesis = !matches!(preset, Preset::Cully2019 | Preset::AuroraCsc);
+        let paper = preset == Preset::AuroraCsc;
         let code = preset == Preset::ThesisCode;
         let encoder = encoder.filter(|_| variant.is_learned());
         let mut training = TrainingConfig::preset(if thesis {
@@ -157,7 +178,7 @@ impl Settings {
             variant,
             seed: 1,
             offspring: budget.offspring,
-            initial_population: 200,
+            initial_population: if paper { budget.offspring } else { 200 },
             initial_batches: if thesis { 1 } else { 2 },
             initialisation: if thesis {
                 Initialisation::AsIs
@@ -178,6 +199,7 @@ impl Settings {
             novelty_neighbours: 15,
             threshold: 0.01,
             threshold_rule: match variant {
+                _ if paper => ThresholdRule::Csc,
                 Variant::Handcoded => ThresholdRule::Fixed,
                 Variant::Genotype | Variant::Incremental | Variant::Pretrained => {
                     ThresholdRule::Vat
@@ -185,7 +207,7 @@ impl Settings {
             },
             vat_k: 60000.0,
             csc_alpha: 5e-6,
-            csc_period: 10,
+            csc_period: if paper { 1 } else { 10 },
             csc_target: 10000,
             curiosity: if thesis {
                 Weights::Thesis
@@ -194,30 +216,46 @@ impl Settings {
             },
             mutation: match preset {
                 Preset::Thesis => Bounding::Bounded,
-                Preset::Cully2019 => Bounding::Clip,
+                Preset::Cully2019 | Preset::AuroraCsc => Bounding::Clip,
                 Preset::ThesisCode => Bounding::ThesisCode,
             },
             mutation_eta: 10.0,
-            mutation_rate: 0.1,
+            mutation_rate: if paper { 0.05 } else { 0.1 },
             discard_clones: thesis,
             curiosity_credit: if code {
                 CuriosityCredit::Slot
             } else {
                 CuriosityCredit::Parent
             },
-            selector: Selector::Curiosity,
+            selector: if paper {
+                Selector::Uniform
+            } else {
+                Selector::Curiosity
+            },
             use_fitness: false,
             encoder,
             train_initial: thesis,
-            retrain_after: if thesis {
+            retrain_after: if paper {
+                aurora_retraining(budget.generations)
+            } else if thesis {
                 vec![50, 150, 350, 750, 1550, 3150]
             } else {
                 vec![1, 51, 151, 351, 751, 1551, 3151]
             },
             pretrain_grid: budget.pretrain_design,
-            network: Shape::default(),
+            network: Shape {
+                latent: match encoder {
+                    Some(EncoderKind::Mlp | EncoderKind::Seq2seq) if paper => 10,
+                    _ => Shape::default().latent,
+                },
+                ..Shape::default()
+            },
             training,
-            metrics: MetricSettings::default(),
+            metrics: if paper {
+                MetricSettings { grid: 40 }
+            } else {
+                MetricSettings::default()
+            },
         }
     }
 
