@@ -583,15 +583,27 @@ mod tests {
         let s = &m.search;
         assert_eq!((m.generations, s.offspring), (10_000, 128));
         assert_eq!((s.initial_population, s.initial_batches), (128, 2));
-        assert_eq!((s.mutation, s.mutation_rate, s.mutation_eta), (Bounding::Clip, 0.05, 10.0));
+        assert_eq!(
+            (s.mutation, s.mutation_rate, s.mutation_eta),
+            (Bounding::Clip, 0.05, 10.0)
+        );
         assert_eq!(s.selector, crate::search::selector::Selector::Uniform);
         assert_eq!((s.threshold_rule, s.csc_period), (ThresholdRule::Csc, 1));
-        assert_eq!((s.csc_alpha, s.csc_target), (5e-6, 10_000));
-        assert_eq!((s.rule, s.novelty_neighbours, s.epsilon), (Rule::Cully2019, 15, 0.1));
+        assert_eq!(
+            (s.csc_alpha, s.csc_target, s.rebuild_period),
+            (5e-6, 10_000, 10)
+        );
+        assert_eq!(
+            (s.rule, s.novelty_neighbours, s.epsilon),
+            (Rule::Cully2019, 15, 0.1)
+        );
         assert_eq!(s.retrain_after[..7], [1, 21, 51, 91, 141, 201, 271]);
         assert_eq!(s.retrain_after.len(), 44);
         assert_eq!(crate::search::settings::aurora_retraining(15_000).len(), 54);
-        assert_eq!((s.network.latent, s.metrics.grid, s.use_fitness), (10, 40, true));
+        assert_eq!(
+            (s.network.latent, s.metrics.grid, s.use_fitness),
+            (10, 40, true)
+        );
         // The ballistic task has no fitness, and the `ae` network a 2-D latent.
         let b = Config::preset(Preset::AuroraCsc, Variant::Incremental);
         assert_eq!((b.search.use_fitness, b.search.network.latent), (false, 2));
@@ -706,6 +718,7 @@ mod properties {
         "csc_alpha",
         "csc_period",
         "csc_target",
+        "rebuild_period",
         "curiosity",
         "mutation",
         "mutation_eta",

@@ -38,6 +38,10 @@ use curiosity::{PENALTY, REWARD};
 pub use selector::Selector;
 pub use settings::{CuriosityCredit, Initialisation, Settings};
 
+/// The share of l a container rebuild re-inserts at (`rebuild_period`; the AURORA code's
+/// `dimensionality_reduction.hpp:339-362`).
+pub const REBUILD_FACTOR: f64 = 0.9;
+
 /// What one generation did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GenerationStats {
@@ -937,6 +941,12 @@ impl Search {
         );
         self.phases.insert += start.elapsed();
         let dropped = self.after_generation();
+        let period = self.settings.rebuild_period;
+        if dropped.is_none() && period > 0 && (self.generation + 1).is_multiple_of(period) {
+            let start = Instant::now();
+            self.rebuild();
+            self.phases.insert += start.elapsed();
+        }
 
         let stats = GenerationStats {
             generation: self.generation,
@@ -955,6 +965,17 @@ impl Search {
         };
         self.generation += 1;
         stats
+    }
+
+    /// Re-inserts every member, in archive order, at [`REBUILD_FACTOR`]·l, then restores l
+    /// (`rebuild_period`).
+    fn rebuild(&mut self) {
+        let l = self.archive.threshold;
+        let members = self.archive.take_members();
+        self.archive.threshold = REBUILD_FACTOR * l;
+        self.archive.insert_batch(members, Batch::Sequential);
+        self.archive.threshold = l;
+        self.reset_observers();
     }
 
     /// The describer's hook; after a retraining, re-encodes every member, lets the
@@ -1213,6 +1234,34 @@ mod tests {
             assert_eq!(a.step(), b.step());
         }
         assert_eq!(a.archive.members(), b.archive.members());
+    }
+
+    #[test]
+    fn a_rebuild_reinserts_every_member_at_nine_tenths_of_l() {
+        let mut config = Config::preset(Preset::Cully2019, Variant::Handcoded);
+        config.search.threshold = 0.02;
+        let mut plain = search(&config);
+        config.search.rebuild_period = 4;
+        let mut rebuilt = search(&config);
+        for _ in 0..3 {
+            assert_eq!(plain.step(), rebuilt.step());
+        }
+        // l triples (as container-size control would raise it over many generations): the
+        // rebuild at the end of generation 3 then thins the archive out.
+        plain.archive.threshold *= 3.0;
+        rebuilt.archive.threshold *= 3.0;
+        plain.step();
+        rebuilt.step();
+        let l = plain.archive.threshold;
+        let mut by_hand = crate::archive::Archive::new(2, plain.settings.rule_params(), 0.9 * l);
+        by_hand.insert_batch(plain.archive.members().to_vec(), Batch::Sequential);
+        assert_eq!(rebuilt.archive.members(), by_hand.members());
+        assert_eq!(rebuilt.archive.threshold, l);
+        assert!(rebuilt.archive.len() < plain.archive.len());
+        // No rebuild in the generations between.
+        let size = rebuilt.archive.len();
+        let stats = rebuilt.step().unwrap();
+        assert_eq!(stats.size, size + stats.added);
     }
 
     #[test]

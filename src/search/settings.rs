@@ -31,9 +31,9 @@ pub enum Preset {
     ThesisCode,
     /// The AURORA-CSC paper's maze and hexapod configuration (Grillotti & Cully 2022):
     /// `cully2019` with 2 × batch random genotypes first, mutation p = 0.05 with η = 10,
-    /// uniform selection, container-size control every generation, its retraining schedule
-    /// 1, 21, 51, 91, …, a 10-D latent where the encoder takes one, and (on a task with a
-    /// fitness) fitness used.
+    /// uniform selection, container-size control every generation with a container rebuild
+    /// every 10, its retraining schedule 1, 21, 51, 91, …, a 10-D latent where the encoder
+    /// takes one, and (on a task with a fitness) fitness used.
     AuroraCsc,
 }
 
@@ -107,6 +107,13 @@ pub struct Settings {
     pub csc_period: u64,
     /// Target archive size of container-size control.
     pub csc_target: usize,
+    /// Generations between container rebuilds (0: never; absent in earlier files: never):
+    /// every member is taken out and re-inserted, one after another, at 0.9·l, and l is
+    /// restored (the AURORA code's `T_UPDATE`, which lets container-size control shrink
+    /// the archive, not only slow its growth). A generation that retrained re-inserts
+    /// anyway and does not rebuild again.
+    #[serde(default)]
+    pub rebuild_period: u64,
     /// Curiosity wheel weights (spec section 5).
     pub curiosity: Weights,
     /// Mutation bounding (spec section 6).
@@ -209,6 +216,7 @@ impl Settings {
             csc_alpha: 5e-6,
             csc_period: if paper { 1 } else { 10 },
             csc_target: 10000,
+            rebuild_period: if paper { 10 } else { 0 },
             curiosity: if thesis {
                 Weights::Thesis
             } else {
