@@ -46,6 +46,10 @@ pub(crate) fn draw_run(dir: &Path) -> Result<Vec<PathBuf>> {
         &out,
     )?);
 
+    if let Some(task) = crate::task::TaskName::parse(&id.task) {
+        let archive = Archive::read(&dir.join("archive.csv"), false)?;
+        written.extend(member_views(task.with_defaults().as_ref(), &archive, &out)?);
+    }
     written.extend(generation_curves(&id, &metrics, &out)?);
     for (generation, path) in numbered_files(dir, "training-")? {
         let log = TrainingLog::read(&path)?;
@@ -108,6 +112,75 @@ fn archive_figures(
         }
     }
     Ok(written)
+}
+
+/// Cells per side of the ground-truth grid [`member_views`] samples.
+pub(crate) const VIEW_GRID: usize = 5;
+/// Pixels between two tiles of [`member_views`].
+const VIEW_GAP: usize = 4;
+
+/// `members-final.png`, for a task with views ([`crate::task::Task::view`]): the view of one
+/// member per occupied cell of a 5 × 5 grid over the ground-truth bounds (the fittest when
+/// the archive has a fitness, else the first in the file), tiled in the grid's layout (x to
+/// the right, y down, as the maze's camera sees it) with empty cells left blank.
+fn member_views(
+    task: &dyn crate::task::Task,
+    archive: &Archive,
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    let (Some(gt), Some(first)) = (task.ground_truth(), archive.genes.first()) else {
+        return Ok(Vec::new());
+    };
+    let Some(probe) = task.view(first) else {
+        return Ok(Vec::new());
+    };
+    let grid = crate::metrics::quality::Grid {
+        bounds: gt.bounds,
+        cells: VIEW_GRID,
+    };
+    let mut chosen: Vec<Option<usize>> = vec![None; VIEW_GRID * VIEW_GRID];
+    for (m, point) in archive.ground_truth.iter().enumerate() {
+        let Some(cell) = grid.index(point) else {
+            continue;
+        };
+        let fitness = |i: usize| archive.fitness.as_ref().map_or(0.0, |f| f[i]);
+        if chosen[cell].is_none_or(|c| fitness(m) > fitness(c)) {
+            chosen[cell] = Some(m);
+        }
+    }
+    let (w, h) = (probe.width, probe.height);
+    let width = VIEW_GRID * w + (VIEW_GRID - 1) * VIEW_GAP;
+    let height = VIEW_GRID * h + (VIEW_GRID - 1) * VIEW_GAP;
+    let mut rgb = vec![255u8; width * height * 3];
+    for (cell, member) in chosen.iter().enumerate() {
+        let Some(view) = member.and_then(|m| task.view(&archive.genes[m])) else {
+            continue;
+        };
+        // Grid cells are x-major (`Grid::index`): cell = ix·G + iy.
+        let (ix, iy) = (cell / VIEW_GRID, cell % VIEW_GRID);
+        let (left, top) = (ix * (w + VIEW_GAP), iy * (h + VIEW_GAP));
+        for y in 0..h.min(view.height) {
+            for x in 0..w.min(view.width) {
+                let at = ((top + y) * width + left + x) * 3;
+                rgb[at..at + 3].copy_from_slice(&view.rgb[y * view.width + x]);
+            }
+        }
+    }
+    let mut png = Vec::new();
+    {
+        let mut encoder = png::Encoder::new(&mut png, width as u32, height as u32);
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder
+            .write_header()
+            .context("cannot encode members-final.png")?;
+        writer
+            .write_image_data(&rgb)
+            .context("cannot encode members-final.png")?;
+    }
+    let path = out.join("members-final.png");
+    crate::files::atomic_write(&path, &png)?;
+    Ok(vec![path])
 }
 
 /// Series as plot coordinates.

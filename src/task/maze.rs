@@ -556,15 +556,21 @@ impl Controller {
         };
         let mut at = p.iter().copied();
         for row in c.input_hidden.iter_mut() {
-            row.iter_mut().for_each(|w| *w = at.next().expect("47 genes"));
+            row.iter_mut()
+                .for_each(|w| *w = at.next().expect("47 genes"));
         }
         for row in c.hidden_output.iter_mut() {
-            row.iter_mut().for_each(|w| *w = at.next().expect("47 genes"));
+            row.iter_mut()
+                .for_each(|w| *w = at.next().expect("47 genes"));
         }
         // The input neurons' biases exist but are never used.
         at.by_ref().take(INPUTS).for_each(drop);
-        c.output_bias.iter_mut().for_each(|b| *b = at.next().expect("47 genes"));
-        c.hidden_bias.iter_mut().for_each(|b| *b = at.next().expect("47 genes"));
+        c.output_bias
+            .iter_mut()
+            .for_each(|b| *b = at.next().expect("47 genes"));
+        c.hidden_bias
+            .iter_mut()
+            .for_each(|b| *b = at.next().expect("47 genes"));
         c
     }
 
@@ -894,7 +900,9 @@ mod tests {
                 assert!(m.is_obstacle(i, b) && m.is_obstacle(b, i));
             }
         }
-        assert!(MAP_RLE.lines().any(|l| l == "152: 0-2 56-60 144-153 197-199"));
+        assert!(MAP_RLE
+            .lines()
+            .any(|l| l == "152: 0-2 56-60 144-153 197-199"));
         assert!((56..=60).all(|x| m.is_obstacle(x, 152)));
         assert!(!m.is_obstacle(55, 152) && !m.is_obstacle(61, 152) && !m.is_obstacle(58, 153));
         assert!(!m.collides(20, 150), "the start is free");
@@ -905,8 +913,14 @@ mod tests {
     fn pixels_round_as_libfastsim() {
         // 0.33333334f: 1.5 units round to pixel 1 (0.5 away from zero), 1.49 to 0; pixel i
         // starts at 3i exactly.
-        assert_eq!((to_pixel(1.5), to_pixel(1.49), to_pixel(-40.0)), (1, 0, -13));
-        assert_eq!((to_pixel(450.0), to_pixel(580.5), to_pixel(580.49)), (150, 194, 193));
+        assert_eq!(
+            (to_pixel(1.5), to_pixel(1.49), to_pixel(-40.0)),
+            (1, 0, -13)
+        );
+        assert_eq!(
+            (to_pixel(450.0), to_pixel(580.5), to_pixel(580.49)),
+            (150, 194, 193)
+        );
         assert!((0..200).all(|i| to_world(i) == 3.0 * i as f32));
     }
 
@@ -970,11 +984,23 @@ mod tests {
         // Every ray from a free pixel (and some from walls) to every end point within 40
         // pixels, on and off the map, gives what checking every cell gives.
         let mut rays = 0;
-        for from in [(20, 150), (100, 100), (60, 151), (3, 3), (0, 0), (150, 40), (98, 17)] {
+        for from in [
+            (20, 150),
+            (100, 100),
+            (60, 151),
+            (3, 3),
+            (0, 0),
+            (150, 40),
+            (98, 17),
+        ] {
             for dx in -40..=40 {
                 for dy in -40..=40 {
                     let to = (from.0 + dx, from.1 + dy);
-                    assert_eq!(m.ray(from, to), m.trace(from, to, |_, _| 1), "{from:?} {to:?}");
+                    assert_eq!(
+                        m.ray(from, to),
+                        m.trace(from, to, |_, _| 1),
+                        "{from:?} {to:?}"
+                    );
                     rays += 1;
                 }
             }
@@ -1014,8 +1040,14 @@ mod tests {
         let rollout = simulate(&straight(1.0));
         let r = rollout.robot;
         let step = 5.0 * 5f64.tanh() * std::f64::consts::FRAC_1_SQRT_2;
-        assert!((f64::from(r.y) - (450.0 + 36.0 * step)).abs() < 5e-3, "{r:?}");
-        assert!((f64::from(r.x) - (60.0 + 36.0 * step)).abs() < 5e-3, "{r:?}");
+        assert!(
+            (f64::from(r.y) - (450.0 + 36.0 * step)).abs() < 5e-3,
+            "{r:?}"
+        );
+        assert!(
+            (f64::from(r.x) - (60.0 + 36.0 * step)).abs() < 5e-3,
+            "{r:?}"
+        );
         assert_eq!(r.pixel().1, 192);
         assert!(to_pixel((f64::from(r.y) + step) as f32) >= 194);
         // The floor is at bearing +π/4 from the heading: the right bumper.
@@ -1062,7 +1094,16 @@ mod tests {
         let mut queue = vec![(20, 150)];
         seen[150 * PIXELS + 20] = true;
         while let Some((x, y)) = queue.pop() {
-            for (dx, dy) in [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)] {
+            for (dx, dy) in [
+                (-1, -1),
+                (-1, 0),
+                (-1, 1),
+                (0, -1),
+                (0, 1),
+                (1, -1),
+                (1, 0),
+                (1, 1),
+            ] {
                 let (a, b) = (x + dx, y + dy);
                 if free(a, b) && !seen[b as usize * PIXELS + a as usize] {
                     seen[b as usize * PIXELS + a as usize] = true;
@@ -1108,7 +1149,16 @@ mod tests {
         // The ring's 16 pixels, and the heading line from the centre to (⌊3 + 20⌋, 150), over
         // the ring's (3, 0).
         let ring = [(0, 3), (0, -3), (-3, 0), (1, 3), (-1, 3), (1, -3), (-1, -3)];
-        let ring2 = [(3, 1), (3, -1), (-3, 1), (-3, -1), (2, 2), (-2, 2), (2, -2), (-2, -2)];
+        let ring2 = [
+            (3, 1),
+            (3, -1),
+            (-3, 1),
+            (-3, -1),
+            (2, 2),
+            (-2, 2),
+            (2, -2),
+            (-2, -2),
+        ];
         for (dx, dy) in ring.iter().chain(&ring2) {
             assert_eq!(at(20 + dx, 150 + dy), RING, "{dx} {dy}");
         }
@@ -1116,7 +1166,10 @@ mod tests {
             assert_eq!(at(20 + dx, 150), HEADING);
         }
         assert_eq!((at(19, 150), at(20, 151), at(21, 149)), (BODY, BODY, BODY));
-        assert_eq!((at(24, 150), at(20, 154), at(0, 0), at(10, 10)), (FREE, FREE, WALL, FREE));
+        assert_eq!(
+            (at(24, 150), at(20, 154), at(0, 0), at(10, 10)),
+            (FREE, FREE, WALL, FREE)
+        );
         let painted = picture.iter().filter(|&&c| c != FREE && c != WALL).count();
         assert_eq!(painted, 37);
         // The 4 × 4 block at x 20–23, y 148–151 holds 8 body, 3 ring (2,−2), (3,−1), (3,1),
@@ -1165,7 +1218,10 @@ mod tests {
         assert_eq!(e.sensory.len(), 600);
         let rollout = simulate(&genes);
         assert_eq!(e.sensory[3..6], rollout.path[1].map(f64::from));
-        assert_eq!(e.ground_truth, [rollout.robot.x, rollout.robot.y].map(f64::from));
+        assert_eq!(
+            e.ground_truth,
+            [rollout.robot.x, rollout.robot.y].map(f64::from)
+        );
         assert_eq!(e.fitness, Some(-f64::from(rollout.power)));
     }
 
@@ -1179,7 +1235,11 @@ mod tests {
             let (x, y) = r.robot.pixel();
             assert!(!m.collides(x, y), "{:?}", r.robot);
             assert!(bounds.contains(-f64::from(r.power)));
-            assert!(r.robot.lasers.iter().all(|&d| d == -1.0 || (0.0..=110.0).contains(&d)));
+            assert!(r
+                .robot
+                .lasers
+                .iter()
+                .all(|&d| d == -1.0 || (0.0..=110.0).contains(&d)));
         }
     }
 }
