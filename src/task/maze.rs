@@ -1,17 +1,17 @@
 //! The hard maze (Lehman & Stanley 2011) as the original AURORA code runs it (Grillotti &
-//! Cully 2022; `../shared/research/maze-spec.md`, whose sources are cited below as [A] the
-//! AURORA code, [F] libfastsim, [N] nn2): a two-wheeled robot with three lasers and two
+//! Cully 2022; `../shared/research/maze-spec.md`, whose sources are cited below as \[A\] the
+//! AURORA code, \[F\] libfastsim, \[N\] nn2): a two-wheeled robot with three lasers and two
 //! bumpers, driven for 2000 steps by a small neural network, seen at the end through a
 //! top-view camera.
 //!
-//! # The world ([F] `map.cpp`, `map.hpp`; spec §1)
-//! A 200 × 200 bitmap (`assets/maze_hard_rle.txt`, the runs of obstacle pixels of [A]
+//! # The world (\[F\] `map.cpp`, `map.hpp`; spec §1)
+//! A 200 × 200 bitmap (`assets/maze_hard_rle.txt`, the runs of obstacle pixels of \[A\]
 //! `resources/maze_hard.pbm`) over 600 × 600 world units, 3 units a pixel; pixel (0, 0) is
 //! the top left and world y points down. A world coordinate v lies in pixel
 //! `round(v · 200/600)` (the f32 factor 0.33333334, as libfastsim's `_fx`); a pixel i starts
 //! at world `i / _fx`, which is exactly 3i in f32.
 //!
-//! # The robot ([F] `robot.cpp`, `laser.cpp`, `posture.hpp`; spec §2)
+//! # The robot (\[F\] `robot.cpp`, `laser.cpp`, `posture.hpp`; spec §2)
 //! - Radius 10 units (the XML's `diameter="10"` is passed as the radius), 3 pixels; wheels 20
 //!   units apart. Start pose (60, 450, π/4).
 //! - Three lasers at +45°, 0° and −45° from the heading, 100 units long, traced pixel by pixel
@@ -25,7 +25,7 @@
 //!   the right (bearing in (0, π/2)) and the left one for (−π/2, 0). The lasers then read at
 //!   the final pose.
 //!
-//! # The controller ([A] `gen_mlp.hpp`, [N] `af.hpp`, `nn.hpp`; spec §3)
+//! # The controller (\[A\] `gen_mlp.hpp`, \[N\] `af.hpp`, `nn.hpp`; spec §3)
 //! 5 inputs (the three laser distances in world units, any reading below 0 or above 100 read
 //! as 100, then the left and right bumpers as 0 or 1) → 5 hidden → 2 outputs, every neuron
 //! `tanh(5·Σ wᵢxᵢ + b)`, no bias input, no input→output link. nn2 updates all neurons at
@@ -34,13 +34,13 @@
 //! `5·o₁` (right) units.
 //!
 //! The genotype is sferes2's: **47 genes in [0, 1]**, each mapped to a network parameter
-//! `10g − 5` in [−5, 5] ([S] `phen/parameters.hpp`), so that polynomial mutation with
+//! `10g − 5` in [−5, 5] (\[S\] `phen/parameters.hpp`), so that polynomial mutation with
 //! `mutation = "clip"` (δ added to the gene, then clipped to [0, 1]) is the original's
 //! operator exactly. The order is nn2's: the 25 weights input i → hidden j (i-major), the 10
 //! weights hidden j → output k (j-major), then the 12 biases in vertex order: inputs 0–4
 //! (pass-through neurons, so these 5 genes do nothing), outputs 0–1, hidden 0–4.
 //!
-//! # An episode ([A] `fit_maze.hpp:327-410`; spec §2, §5)
+//! # An episode (\[A\] `fit_maze.hpp:327-410`; spec §2, §5)
 //! 2000 steps of: read the lasers and bumpers left by the last move; at steps 9, 19, …,
 //! 1999 record the pose (x, y, θ) (the path observation); clamp the lasers; one controller
 //! step; move; add o₀² + o₁² to the power used. Ground truth: the final (x, y), in [0, 600]².
@@ -83,7 +83,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{Budget, Evaluation, FitnessBounds, GroundTruth, Layout, SensoryShape, Task, View};
 
-/// The wall bitmap, as runs of obstacle pixels per row ([A] `resources/maze_hard.pbm`).
+/// The wall bitmap, as runs of obstacle pixels per row (\[A\] `resources/maze_hard.pbm`).
 const MAP_RLE: &str = include_str!("../../assets/maze_hard_rle.txt");
 
 /// Pixels per side of the bitmap.
@@ -633,7 +633,7 @@ pub fn simulate(genes: &[f64]) -> Rollout {
 /// A 200 × 200 RGB top view, row-major.
 pub type Picture = Vec<[u8; 3]>;
 
-/// The screen after `DisplaySurface::update` ([A] `fit_maze.hpp:40-98`): the map, then the
+/// The screen after `DisplaySurface::update` (\[A\] `fit_maze.hpp:40-98`): the map, then the
 /// robot's disc, its red ring and its green heading line.
 pub fn render(map: &Map, robot: &Robot) -> Picture {
     let mut picture: Picture = map
