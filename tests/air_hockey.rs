@@ -4,7 +4,7 @@
 use std::path::Path;
 
 mod common;
-use common::{command, read, run_ok};
+use common::{read, refused_run, run_ok};
 
 /// A short air-hockey run with a small reference, plus `extra` arguments.
 fn hockey(dir: &Path, extra: &[&str]) {
@@ -132,21 +132,8 @@ fn every_variant_and_encoder_runs_on_air_hockey() {
 
 #[test]
 fn bad_air_hockey_settings_are_named() {
-    let t = tempfile::tempdir().unwrap();
-    let out = command(&[
-        "run",
-        "--task",
-        "air-hockey",
-        "--set",
-        "air_hockey.time_step=0.03",
-        "--out",
-        t.path().join("x").to_str().unwrap(),
-    ])
-    .output()
-    .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("air_hockey.time_step must divide"), "{err}");
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(!t.path().join("x").exists());
+    refused_run(
+        &["--task", "air-hockey", "--set", "air_hockey.time_step=0.03"],
+        "air_hockey.time_step must divide",
+    );
 }

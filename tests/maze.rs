@@ -8,7 +8,7 @@ use aurora::task::maze::{Maze, BODY, HEADING, RING};
 use aurora::task::Task;
 
 mod common;
-use common::{command, read, run_ok};
+use common::{read, refused_run, run_ok};
 
 /// A short maze run with a small reference, plus `extra` arguments.
 fn maze(dir: &Path, extra: &[&str]) {
@@ -176,21 +176,8 @@ fn learned_variants_read_the_image_or_the_path() {
 
 #[test]
 fn bad_maze_settings_are_named() {
-    let t = tempfile::tempdir().unwrap();
-    let out = command(&[
-        "run",
-        "--task",
-        "maze",
-        "--set",
-        "maze.observation=pixels",
-        "--out",
-        t.path().join("x").to_str().unwrap(),
-    ])
-    .output()
-    .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("maze.observation"), "{err}");
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(!t.path().join("x").exists());
+    refused_run(
+        &["--task", "maze", "--set", "maze.observation=pixels"],
+        "maze.observation",
+    );
 }

@@ -302,83 +302,69 @@ impl Map {
         to: (i32, i32),
         clearance: impl Fn(i32, i32) -> i32,
     ) -> Option<(i32, i32)> {
-        let (mut x, mut y) = from;
-        let mut hit = self.blocked(x, y);
-        let mut skip = if hit { 0 } else { clearance(x, y) - 1 };
-        let (dx, dy) = (to.0 - x, to.1 - y);
-        let sx = if dx < 0 { -1 } else { 1 };
-        let sy = if dy < 0 { -1 } else { 1 };
-        let (ax, ay) = (dx.abs(), dy.abs());
-        if ay >= ax {
-            let (mut error, mut previous) = (ay, ay);
-            let mut left = ay;
-            while left > 0 {
-                // `skip` steps at once: error stays in (0, 2aY] after each, so they take
-                // ⌊(error + 2k·aX − 1)/2aY⌋ minor steps.
-                let k = skip.clamp(0, left - 1);
-                if k > 0 {
-                    let minor = (error + 2 * k * ax - 1) / (2 * ay);
-                    y += k * sy;
-                    x += minor * sx;
-                    error += 2 * k * ax - 2 * minor * ay;
-                    previous = error;
-                    left -= k;
-                }
-                left -= 1;
-                y += sy;
-                error += 2 * ax;
-                if error > 2 * ay {
-                    x += sx;
-                    error -= 2 * ay;
-                    match (error + previous).cmp(&(2 * ay)) {
-                        std::cmp::Ordering::Less => hit |= self.blocked(x - sx, y),
-                        std::cmp::Ordering::Greater => hit |= self.blocked(x, y - sy),
-                        std::cmp::Ordering::Equal => {
-                            hit |= self.blocked(x - sx, y) | self.blocked(x, y - sy)
-                        }
-                    }
-                }
-                hit |= self.blocked(x, y);
-                previous = error;
-                if hit {
-                    return Some((x, y));
-                }
-                skip = clearance(x, y) - 1;
-            }
+        let mut hit = self.blocked(from.0, from.1);
+        let mut skip = if hit {
+            0
         } else {
-            let (mut error, mut previous) = (ax, ax);
-            let mut left = ax;
-            while left > 0 {
-                let k = skip.clamp(0, left - 1);
-                if k > 0 {
-                    let minor = (error + 2 * k * ay - 1) / (2 * ax);
-                    x += k * sx;
-                    y += minor * sy;
-                    error += 2 * k * ay - 2 * minor * ax;
-                    previous = error;
-                    left -= k;
-                }
-                left -= 1;
-                x += sx;
-                error += 2 * ay;
-                if error > 2 * ax {
-                    y += sy;
-                    error -= 2 * ax;
-                    match (error + previous).cmp(&(2 * ax)) {
-                        std::cmp::Ordering::Less => hit |= self.blocked(x, y - sy),
-                        std::cmp::Ordering::Greater => hit |= self.blocked(x - sx, y),
-                        std::cmp::Ordering::Equal => {
-                            hit |= self.blocked(x, y - sy) | self.blocked(x - sx, y)
-                        }
+            clearance(from.0, from.1) - 1
+        };
+        // The routine steps along the major axis (Y when |ΔY| ≥ |ΔX|) and now and then
+        // along the minor one; `xy` maps (major, minor) back to (X, Y).
+        let y_major = (to.1 - from.1).abs() >= (to.0 - from.0).abs();
+        let xy = |major: i32, minor: i32| {
+            if y_major {
+                (minor, major)
+            } else {
+                (major, minor)
+            }
+        };
+        let (mut major, mut minor) = xy(from.0, from.1);
+        let (end_major, end_minor) = xy(to.0, to.1);
+        let (d_major, d_minor) = (end_major - major, end_minor - minor);
+        let s_major = if d_major < 0 { -1 } else { 1 };
+        let s_minor = if d_minor < 0 { -1 } else { 1 };
+        let (a_major, a_minor) = (d_major.abs(), d_minor.abs());
+        let blocked = |major: i32, minor: i32| {
+            let (x, y) = xy(major, minor);
+            self.blocked(x, y)
+        };
+        let (mut error, mut previous) = (a_major, a_major);
+        let mut left = a_major;
+        while left > 0 {
+            // `skip` steps at once: the error stays in (0, 2a_major] after each, so they
+            // take ⌊(error + 2k·a_minor − 1)/2a_major⌋ minor steps.
+            let k = skip.clamp(0, left - 1);
+            if k > 0 {
+                let minor_steps = (error + 2 * k * a_minor - 1) / (2 * a_major);
+                major += k * s_major;
+                minor += minor_steps * s_minor;
+                error += 2 * k * a_minor - 2 * minor_steps * a_major;
+                previous = error;
+                left -= k;
+            }
+            left -= 1;
+            major += s_major;
+            error += 2 * a_minor;
+            if error > 2 * a_major {
+                minor += s_minor;
+                error -= 2 * a_major;
+                // The side cell: the one before the minor step, or the one before the major
+                // step, or both when the line passes through their corner.
+                match (error + previous).cmp(&(2 * a_major)) {
+                    std::cmp::Ordering::Less => hit |= blocked(major, minor - s_minor),
+                    std::cmp::Ordering::Greater => hit |= blocked(major - s_major, minor),
+                    std::cmp::Ordering::Equal => {
+                        hit |= blocked(major, minor - s_minor) | blocked(major - s_major, minor)
                     }
                 }
-                hit |= self.blocked(x, y);
-                previous = error;
-                if hit {
-                    return Some((x, y));
-                }
-                skip = clearance(x, y) - 1;
             }
+            hit |= blocked(major, minor);
+            previous = error;
+            let (x, y) = xy(major, minor);
+            if hit {
+                return Some((x, y));
+            }
+            skip = clearance(x, y) - 1;
         }
         None
     }

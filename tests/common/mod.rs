@@ -57,3 +57,19 @@ pub fn png_colours(path: &Path) -> ((u32, u32), HashSet<[u8; 3]>) {
         .collect();
     ((frame.width, frame.height), colours)
 }
+
+/// Runs `aurora run` with `args` and an `--out` in a fresh directory, and insists on a
+/// refusal: exit status 2, one line of error containing `needle`, no run directory.
+pub fn refused_run(args: &[&str], needle: &str) {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("x");
+    let mut all = vec!["run"];
+    all.extend(args);
+    all.extend(["--out", dir.to_str().unwrap()]);
+    let out = command(&all).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(needle), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(!dir.exists());
+}
