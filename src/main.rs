@@ -372,7 +372,7 @@ struct BenchArgs {
     threads: usize,
     /// What to measure (repeatable); `learned-run` and `phases` take minutes (size `phases`
     /// with `--generations`: 500 gives every encoder's phases in under an hour).
-    #[arg(long, value_delimiter = ',', default_values = ["core", "encoder"])]
+    #[arg(long, value_delimiter = ',', default_values = ["core", "steps", "encoder"])]
     suite: Vec<Suite>,
 }
 

@@ -5,23 +5,32 @@
 
 use rand::{Rng, RngCore};
 
-use super::network::{dense, dense_backward};
-use super::TracedNetwork;
+use super::isa::Isa;
+use super::network::{dense_backward, dense_into, squared_error};
+use super::{MultiplyAdds, Network};
 
 /// Widths of the encoder's layers before the latent; the decoder mirrors them.
 const HIDDEN: [usize; 2] = [32, 8];
+/// Dense layers.
+const LAYERS: usize = 6;
 
 /// The MLP autoencoder of trajectories of `input` values (100 for the built-in tasks, any
 /// size for a caller's task) with latent dimension `latent`.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Mlp {
     pub input: usize,
     pub latent: usize,
 }
 
 impl Mlp {
+    /// The built-in tasks' network: 100 values, a 2-d latent.
+    const POINTS: Mlp = Mlp {
+        input: 100,
+        latent: 2,
+    };
+
     /// (inputs, outputs, ReLU?) of the six dense layers.
-    fn layers(&self) -> [(usize, usize, bool); 6] {
+    fn layers(&self) -> [(usize, usize, bool); LAYERS] {
         let [a, b] = HIDDEN;
         let d = self.latent;
         [
@@ -34,29 +43,143 @@ impl Mlp {
         ]
     }
 
-    /// Every layer's activations, the input first.
-    fn activations(&self, p: &[f64], input: &[f64]) -> Vec<Vec<f64>> {
-        let mut acts = vec![input.to_vec()];
-        let mut at = 0;
-        for (n_in, n_out, relu) in self.layers() {
-            let (k, rest) = p[at..].split_at(n_in * n_out);
-            let mut y = dense(acts.last().expect("the input"), k, &rest[..n_out]);
-            if relu {
-                y.iter_mut().for_each(|v| *v = v.max(0.0));
-            }
-            acts.push(y);
-            at += n_in * n_out + n_out;
+    /// Where each layer's kernel starts in the flat parameter vector, and the end.
+    fn offsets(&self) -> [usize; LAYERS + 1] {
+        let mut at = [0; LAYERS + 1];
+        for (l, (n_in, n_out, _)) in self.layers().into_iter().enumerate() {
+            at[l + 1] = at[l] + n_in * n_out + n_out;
         }
-        acts
+        at
     }
 }
 
-impl TracedNetwork for Mlp {
-    /// Every layer's activations, the input first.
-    type Trace = Vec<Vec<f64>>;
+/// One sample's activations and gradients: a thread's buffers, kept from one sample to
+/// the next so that no pass allocates.
+#[derive(Clone, Debug)]
+struct Work {
+    net: Mlp,
+    /// Each layer's output.
+    acts: [Vec<f64>; LAYERS],
+    /// The gradients of a layer's output and of its input.
+    d: [Vec<f64>; 2],
+}
 
+impl Work {
+    fn new(net: Mlp) -> Self {
+        let widest = net.layers().iter().map(|l| l.0.max(l.1)).max().unwrap_or(0);
+        Self {
+            net,
+            acts: net.layers().map(|(_, n_out, _)| vec![0.0; n_out]),
+            d: [vec![0.0; widest], vec![0.0; widest]],
+        }
+    }
+}
+
+thread_local! {
+    /// This thread's [`Work`], for the network it last served.
+    static WORK: std::cell::RefCell<Option<Box<Work>>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `pass` on this thread's [`Work`] for `net`.
+fn with_work<R>(net: Mlp, pass: impl FnOnce(&mut Work) -> R) -> R {
+    WORK.with(|cell| {
+        let mut work = cell.borrow_mut();
+        if work.as_ref().is_none_or(|w| w.net != net) {
+            *work = Some(Box::new(Work::new(net)));
+        }
+        pass(work.as_mut().expect("made above"))
+    })
+}
+
+/// The forward pass of one input into `w.acts`; `layers` of them (all six, or the
+/// encoder's three).
+#[inline(always)]
+fn forward_into(net: Mlp, p: &[f64], input: &[f64], w: &mut Work, layers: usize) {
+    let at = net.offsets();
+    for (l, (n_in, n_out, relu)) in net.layers().into_iter().enumerate().take(layers) {
+        let (k, b) = p[at[l]..at[l + 1]].split_at(n_in * n_out);
+        let (done, rest) = w.acts.split_at_mut(l);
+        let x = if l == 0 { input } else { &done[l - 1] };
+        let y = &mut rest[0];
+        dense_into(x, k, b, y);
+        if relu {
+            y.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+    }
+}
+
+/// The squared error of one sample against `target`: the forward pass, then the backward
+/// pass, which adds `weight ·` the parameter gradient into `grads`.
+#[inline(always)]
+fn gradient_pass(
+    net: Mlp,
+    p: &[f64],
+    [input, target]: [&[f64]; 2],
+    weight: f64,
+    w: &mut Work,
+    grads: &mut [f64],
+) -> f64 {
+    forward_into(net, p, input, w, LAYERS);
+    let at = net.offsets();
+    let layers = net.layers();
+    let [d, dx] = &mut w.d;
+    let n = net.input;
+    for ((g, o), t) in d[..n].iter_mut().zip(&w.acts[LAYERS - 1]).zip(target) {
+        *g = 2.0 * weight * (o - t);
+    }
+    for (l, &(n_in, n_out, relu)) in layers.iter().enumerate().rev() {
+        let d_out = &mut d[..n_out];
+        if relu {
+            // ReLU passes the gradient where its output was positive.
+            for (dv, &y) in d_out.iter_mut().zip(&w.acts[l]) {
+                if y <= 0.0 {
+                    *dv = 0.0;
+                }
+            }
+        }
+        let (dk, db) = grads[at[l]..at[l + 1]].split_at_mut(n_in * n_out);
+        let k = &p[at[l]..at[l] + n_in * n_out];
+        if l == 0 {
+            // The trajectory is data: no gradient for it.
+            dense_backward(input, k, d_out, None, dk, db);
+        } else {
+            let d_in = &mut dx[..n_in];
+            d_in.fill(0.0);
+            dense_backward(&w.acts[l - 1], k, d_out, Some(d_in), dk, db);
+            std::mem::swap(d, dx);
+        }
+    }
+    squared_error(&w.acts[LAYERS - 1], target)
+}
+
+/// The passes of one sample, compiled for the built-in tasks' network (100 values, a 2-d
+/// latent) as constants, with and without AVX2, and for any size
+/// ([`crate::encoder::isa::shaped`]).
+mod shaped {
+    use super::{forward_into, gradient_pass, Mlp, Work};
+    use crate::encoder::isa::shaped;
+
+    shaped! {
+        Mlp = Mlp::POINTS;
+        /// [`gradient_pass`] of one sample.
+        fn gradient(
+            p: &[f64],
+            sample: [&[f64]; 2],
+            weight: f64,
+            w: &mut Work,
+            grads: &mut [f64]
+        ) -> f64 = gradient_pass
+    }
+    shaped! {
+        Mlp = Mlp::POINTS;
+        /// The first `layers` layers of one input into `w`.
+        fn forward(p: &[f64], input: &[f64], w: &mut Work, layers: usize) -> () = forward_into
+    }
+}
+
+impl Network for Mlp {
     fn parameter_count(&self) -> usize {
-        self.layers().iter().map(|(i, o, _)| i * o + o).sum()
+        self.offsets()[LAYERS]
     }
 
     fn latent_dim(&self) -> usize {
@@ -64,7 +187,7 @@ impl TracedNetwork for Mlp {
     }
 
     fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64> {
-        let mut p = Vec::with_capacity(TracedNetwork::parameter_count(self));
+        let mut p = Vec::with_capacity(self.parameter_count());
         for (n_in, n_out, _) in self.layers() {
             let bound = (1.0 / (n_in + n_out) as f64).sqrt();
             p.extend((0..n_in * n_out).map(|_| rng.random_range(-bound..bound)));
@@ -73,56 +196,50 @@ impl TracedNetwork for Mlp {
         p
     }
 
-    fn trace(&self, p: &[f64], input: &[f64]) -> Vec<Vec<f64>> {
-        self.activations(p, input)
+    /// Every layer's input gradient is computed but the first's.
+    fn multiply_adds(&self, _input: usize) -> MultiplyAdds {
+        self.layers()
+            .iter()
+            .enumerate()
+            .map(|(l, &(n_in, n_out, _))| MultiplyAdds::dense(n_in, n_out, l > 0))
+            .fold(MultiplyAdds::default(), |a, b| a + b)
     }
 
-    fn latent<'t>(&self, acts: &'t Vec<Vec<f64>>) -> &'t [f64] {
-        &acts[3]
+    fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
+        with_work(*self, |w| {
+            inputs
+                .iter()
+                .map(|x| {
+                    shaped::forward(Isa::best(), *self, p, x, w, LAYERS);
+                    (w.acts[2].clone(), w.acts[LAYERS - 1].clone())
+                })
+                .collect()
+        })
     }
 
-    fn output<'t>(&self, acts: &'t Vec<Vec<f64>>) -> &'t [f64] {
-        &acts[6]
-    }
-
-    fn backward(
+    fn gradient_batch(
         &self,
         p: &[f64],
-        acts: &Vec<Vec<f64>>,
-        d_output: &[f64],
+        inputs: &[&[f64]],
+        targets: &[&[f64]],
+        weight: f64,
         grads: &mut [f64],
-        d_input: Option<&mut [f64]>,
-    ) {
-        let mut d = d_output.to_vec();
-        let layers = self.layers();
-        let mut end = p.len();
-        for (l, &(n_in, n_out, relu)) in layers.iter().enumerate().rev() {
-            if relu {
-                // ReLU passes the gradient where its output was positive.
-                for (dv, &y) in d.iter_mut().zip(&acts[l + 1]) {
-                    if y <= 0.0 {
-                        *dv = 0.0;
-                    }
-                }
-            }
-            let start = end - n_in * n_out - n_out;
-            let (dk, db) = grads[start..end].split_at_mut(n_in * n_out);
-            let mut dx = vec![0.0; n_in];
-            let wants_dx = l > 0 || d_input.is_some();
-            dense_backward(
-                &acts[l],
-                &p[start..start + n_in * n_out],
-                &d,
-                wants_dx.then_some(dx.as_mut_slice()),
-                dk,
-                db,
-            );
-            d = dx;
-            end = start;
-        }
-        if let Some(d_input) = d_input {
-            d_input.copy_from_slice(&d);
-        }
+    ) -> f64 {
+        with_work(*self, |w| {
+            inputs
+                .iter()
+                .zip(targets)
+                .map(|(x, t)| shaped::gradient(Isa::best(), *self, p, [x, t], weight, w, grads))
+                .sum()
+        })
+    }
+
+    /// The encoder's three layers.
+    fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
+        with_work(*self, |w| {
+            shaped::forward(Isa::best(), *self, p, input, w, 3);
+            w.acts[2].clone()
+        })
     }
 }
 
@@ -132,6 +249,39 @@ mod tests {
     use crate::encoder::Network;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn every_compiled_path_gives_the_same_bits() {
+        // As the section-9 network's test: each instruction set's constant-shape passes
+        // against the passes sized at run time.
+        use super::{gradient_pass, shaped, Work, LAYERS};
+        use crate::encoder::isa::Isa;
+        let net = Mlp::POINTS;
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let p = crate::encoder::testing::perturbed(&net, &mut rng);
+        let x: Vec<f64> = (0..100).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let run = |isa: Option<Isa>| {
+            let mut w = Work::new(net);
+            let mut grads = vec![0.0; p.len()];
+            let loss = match isa {
+                Some(isa) => shaped::gradient(isa, net, &p, [&x, &x], 0.3, &mut w, &mut grads),
+                None => gradient_pass(
+                    std::hint::black_box(net),
+                    &p,
+                    [&x, &x],
+                    0.3,
+                    &mut w,
+                    &mut grads,
+                ),
+            };
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            (loss.to_bits(), bits(&grads), bits(&w.acts[LAYERS - 1]))
+        };
+        let sized = run(None);
+        for isa in Isa::available() {
+            assert_eq!(run(Some(isa)), sized, "{isa:?}");
+        }
+    }
 
     #[test]
     fn parameter_count_by_hand() {

@@ -261,6 +261,42 @@ impl Shape {
     }
 }
 
+/// Multiply-adds of one sample's passes through a network, counted from its layer sizes:
+/// a dense layer [n_in, n_out] is n_in·n_out in the forward pass, as many for its kernel's
+/// gradient and as many again for its input's (unless nothing needs that, as for the
+/// trajectory); a convolution counts its taps that land inside the image times its input
+/// and output channels; a recurrent step its input product (one addition of a kernel row
+/// per one-hot token, counted as a multiply-add) and its recurrent product H·GH, and twice
+/// that backward. Element-wise work (activations, cells, pooling) is not counted. What
+/// `aurora bench` turns its step times into GFLOP/s with (README, speed section).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MultiplyAdds {
+    pub forward: u64,
+    pub backward: u64,
+}
+
+impl std::ops::Add for MultiplyAdds {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Self {
+            forward: self.forward + o.forward,
+            backward: self.backward + o.backward,
+        }
+    }
+}
+
+impl MultiplyAdds {
+    /// A dense layer [n_in, n_out]; `input_gradient`: whether its input's gradient is
+    /// computed.
+    pub fn dense(n_in: usize, n_out: usize, input_gradient: bool) -> Self {
+        let m = (n_in * n_out) as u64;
+        Self {
+            forward: m,
+            backward: m * (1 + u64::from(input_gradient)),
+        }
+    }
+}
+
 /// An autoencoder over a flat parameter vector. Trajectories are scaled, in block layout
 /// (channel after channel: the 50 x's, then the 50 y's, for the built-in tasks).
 ///
@@ -271,9 +307,7 @@ impl Shape {
 /// `target`.
 ///
 /// A network implements the two batch methods, which a batch engine (the recurrent layers)
-/// computes together; the single-sample methods are the batch of one. A network that
-/// handles one sample at a time through a trace of its forward pass implements
-/// [`TracedNetwork`] instead and gets this trait from it.
+/// computes together; the single-sample methods are the batch of one.
 pub trait Network: Send + Sync {
     /// Length of the parameter vector.
     fn parameter_count(&self) -> usize;
@@ -300,6 +334,9 @@ pub trait Network: Send + Sync {
         weight: f64,
         grads: &mut [f64],
     ) -> f64;
+    /// Multiply-adds of one sample's forward and backward passes ([`MultiplyAdds`]) for a
+    /// trajectory of `input` values.
+    fn multiply_adds(&self, input: usize) -> MultiplyAdds;
     /// Samples one thread takes at a time in training ([`train::train`]): each part of a
     /// batch, and its gradient, is computed on its own and the parts are added in order, so
     /// this, not the thread count, fixes the numbers. 8 unless a network says otherwise.
@@ -325,110 +362,6 @@ pub trait Network: Send + Sync {
         grads: &mut [f64],
     ) -> f64 {
         self.gradient_batch(p, &[input], &[target], weight, grads)
-    }
-}
-
-/// A network computed one sample at a time: a forward pass into a trace that holds the
-/// latent code, the reconstruction and whatever the backward pass needs. Implementing it
-/// gives [`Network`]: the forward pass is the trace's latent and output, and the gradient is
-/// the trace, the squared error's gradient and the backward pass, sample after sample.
-pub trait TracedNetwork: Send + Sync {
-    /// What the forward pass records.
-    type Trace;
-    /// Length of the parameter vector.
-    fn parameter_count(&self) -> usize;
-    /// Latent dimension.
-    fn latent_dim(&self) -> usize;
-    /// Freshly initialised parameters.
-    fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64>;
-    /// As [`Network::prepare`].
-    fn prepare(&self, _p: &[f64], trajectories: &[&[f64]]) -> Vec<Vec<f64>> {
-        trajectories.iter().map(|t| t.to_vec()).collect()
-    }
-    /// The forward pass of one prepared input.
-    fn trace(&self, p: &[f64], input: &[f64]) -> Self::Trace;
-    /// The latent code a trace holds.
-    fn latent<'t>(&self, trace: &'t Self::Trace) -> &'t [f64];
-    /// The reconstruction a trace holds.
-    fn output<'t>(&self, trace: &'t Self::Trace) -> &'t [f64];
-    /// Back-propagates `d_output` (∂loss/∂output) of the traced sample: adds the parameters'
-    /// gradient to `grads` and, if given, the input's to `d_input` (for a network that feeds
-    /// this one).
-    fn backward(
-        &self,
-        p: &[f64],
-        trace: &Self::Trace,
-        d_output: &[f64],
-        grads: &mut [f64],
-        d_input: Option<&mut [f64]>,
-    );
-    /// The latent code alone (a network may skip its decoder here).
-    fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        self.latent(&self.trace(p, input)).to_vec()
-    }
-    /// One sample's squared error against its target: the trace, then the backward pass,
-    /// which adds `weight ·` the parameter gradient into `grads` and, when given,
-    /// dL/d(input) into `d_input`.
-    fn sample_gradient(
-        &self,
-        p: &[f64],
-        [input, target]: [&[f64]; 2],
-        weight: f64,
-        grads: &mut [f64],
-        d_input: Option<&mut [f64]>,
-    ) -> f64 {
-        let trace = self.trace(p, input);
-        let output = self.output(&trace);
-        let d_output = network::squared_error_gradient(output, target, weight);
-        self.backward(p, &trace, &d_output, grads, d_input);
-        network::squared_error(output, target)
-    }
-}
-
-impl<N: TracedNetwork> Network for N {
-    fn parameter_count(&self) -> usize {
-        TracedNetwork::parameter_count(self)
-    }
-
-    fn latent_dim(&self) -> usize {
-        TracedNetwork::latent_dim(self)
-    }
-
-    fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64> {
-        TracedNetwork::initial_parameters(self, rng)
-    }
-
-    fn prepare(&self, p: &[f64], trajectories: &[&[f64]]) -> Vec<Vec<f64>> {
-        TracedNetwork::prepare(self, p, trajectories)
-    }
-
-    fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
-        inputs
-            .iter()
-            .map(|x| {
-                let trace = self.trace(p, x);
-                (self.latent(&trace).to_vec(), self.output(&trace).to_vec())
-            })
-            .collect()
-    }
-
-    fn gradient_batch(
-        &self,
-        p: &[f64],
-        inputs: &[&[f64]],
-        targets: &[&[f64]],
-        weight: f64,
-        grads: &mut [f64],
-    ) -> f64 {
-        inputs
-            .iter()
-            .zip(targets)
-            .map(|(x, t)| self.sample_gradient(p, [x, t], weight, grads, None))
-            .sum()
-    }
-
-    fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        TracedNetwork::encode(self, p, input)
     }
 }
 

@@ -16,6 +16,9 @@
 
 use rand::Rng;
 
+use super::isa::Isa;
+use super::MultiplyAdds;
+
 /// Latent (descriptor) dimension.
 pub const LATENT: usize = 2;
 const HIDDEN: usize = 5;
@@ -94,17 +97,6 @@ impl Dims {
         o[t]..o[t + 1]
     }
 
-    /// View of one parameter tensor.
-    fn tensor<'p>(&self, p: &'p [f64], t: usize) -> &'p [f64] {
-        &p[self.range(t)]
-    }
-
-    /// The gradient slices of a layer's kernel `t` and its bias `t + 1` (stored next to it).
-    fn layer_grads<'g>(&self, g: &'g mut [f64], t: usize) -> (&'g mut [f64], &'g mut [f64]) {
-        let (o, _) = self.offsets();
-        g[o[t]..o[t + 2]].split_at_mut(o[t + 1] - o[t])
-    }
-
     fn encoder_conv(&self) -> Conv<1, CHANNELS, false> {
         Conv {
             h: self.rows,
@@ -124,6 +116,25 @@ impl Dims {
             h: self.cols,
             w: self.rows,
         }
+    }
+
+    /// Multiply-adds of one sample ([`MultiplyAdds`]); `input_gradient`: whether the
+    /// trajectory's gradient is computed (under `lstm` and `gru`, whose front end feeds it).
+    pub fn multiply_adds(&self, input_gradient: bool) -> MultiplyAdds {
+        let conv = |taps: usize, input_gradient: bool| MultiplyAdds {
+            forward: taps as u64,
+            backward: taps as u64 * (1 + u64::from(input_gradient)),
+        };
+        let (input, pooled) = (self.input(), self.pooled());
+        let dense = MultiplyAdds::dense;
+        conv(self.encoder_conv().multiply_adds(), input_gradient)
+            + dense(pooled, HIDDEN, true)
+            + dense(HIDDEN, LATENT, true)
+            + dense(LATENT, HIDDEN, true)
+            + dense(HIDDEN, input, true)
+            + conv(self.deconv1().multiply_adds(), true)
+            + conv(self.deconv2().multiply_adds(), true)
+            + dense(input, input, true)
     }
 
     /// Initial parameters: kernels uniform in ±√(1/Σshape), biases 0 (spec section 9).
@@ -152,46 +163,55 @@ struct Conv<const CI: usize, const CO: usize, const TRANSPOSED: bool> {
 }
 
 impl<const CI: usize, const CO: usize, const TRANSPOSED: bool> Conv<CI, CO, TRANSPOSED> {
-    /// Calls `f(output pixel, input pixel, kernel tap)` for every tap that lands inside the
-    /// image: output (i, j) reads input (i + di − pt, j + dj − pl), or for the transpose
-    /// (i − di + pt, j − dj + pl), with pt = (KH − 1)/2 and pl = (KW − 1)/2. The valid taps
-    /// of a row or column form one range, so the loops carry no bounds tests.
+    /// Along one axis of `n` pixels with a kernel of `k` and "same" padding `(k − 1)/2`
+    /// before: the shift from an output index to the input index that kernel offset `d`
+    /// reads (d − pad, or for the transpose pad − d), and the output indices for which
+    /// that lands inside the image.
     #[inline(always)]
-    fn for_each_tap(&self, mut f: impl FnMut(usize, usize, usize)) {
-        let (pt, pl) = ((KH - 1) / 2, (KW - 1) / 2);
-        let (h, w) = (self.h, self.w);
-        for i in 0..h {
-            for di in self.taps(i, KH, pt, h) {
-                let si = self.source(i, di, pt);
-                for j in 0..w {
-                    for dj in self.taps(j, KW, pl, w) {
-                        let sj = self.source(j, dj, pl);
-                        f(i * w + j, si * w + sj, di * KW + dj);
-                    }
-                }
-            }
-        }
+    fn axis(d: usize, k: usize, n: usize) -> (isize, std::ops::Range<usize>) {
+        let pad = ((k - 1) / 2) as isize;
+        let shift = if TRANSPOSED {
+            pad - d as isize
+        } else {
+            d as isize - pad
+        };
+        let n = n as isize;
+        let (lo, hi) = ((-shift).max(0), (n - shift).min(n));
+        (shift, lo as usize..hi.max(lo) as usize)
     }
 
-    /// The kernel offsets along one axis whose source index lies in `0..n`.
+    /// The output pixels one tap reaches, as runs of consecutive pixels in raster order:
+    /// [first output pixel, the input pixel it reads, length]. A tap that reaches every
+    /// column reaches one run of whole rows (on the 50×2 transpose, that keeps the inner
+    /// loops long); otherwise each row is a run.
     #[inline(always)]
-    fn taps(&self, at: usize, k: usize, pad: usize, n: usize) -> std::ops::Range<usize> {
-        if TRANSPOSED {
-            // source = at + pad − d ∈ [0, n)
-            (at + pad + 1).saturating_sub(n)..(at + pad + 1).min(k)
+    fn runs(
+        rows: std::ops::Range<usize>,
+        cols: std::ops::Range<usize>,
+        row_shift: isize,
+        shift: isize,
+        w: usize,
+    ) -> impl Iterator<Item = [usize; 3]> {
+        let whole = cols.len() == w;
+        let (count, len) = if whole {
+            (usize::from(!rows.is_empty()), rows.len() * w)
         } else {
-            // source = at + d − pad ∈ [0, n)
-            pad.saturating_sub(at)..(n + pad - at).min(k)
-        }
+            (rows.len(), cols.len())
+        };
+        (0..count).map(move |r| {
+            let i = rows.start + r;
+            let at = i * w + cols.start;
+            let from = (at as isize + row_shift * w as isize + shift) as usize;
+            [at, from, len]
+        })
     }
 
-    #[inline(always)]
-    fn source(&self, at: usize, d: usize, pad: usize) -> usize {
-        if TRANSPOSED {
-            at + pad - d
-        } else {
-            at + d - pad
-        }
+    /// Multiply-adds of one pass: the taps that land inside the image, over every output
+    /// pixel, times the channels (rows and columns are independent, so the count factors).
+    fn multiply_adds(&self) -> usize {
+        let rows: usize = (0..KH).map(|d| Self::axis(d, KH, self.h).1.len()).sum();
+        let cols: usize = (0..KW).map(|d| Self::axis(d, KW, self.w).1.len()).sum();
+        rows * cols * CI * CO
     }
 
     /// Kernel strides of an input channel and of an output channel within one tap: the
@@ -205,30 +225,66 @@ impl<const CI: usize, const CO: usize, const TRANSPOSED: bool> Conv<CI, CO, TRAN
         }
     }
 
-    /// The layer's output (h×w×co) for an input `x` (h×w×ci).
-    fn forward(&self, x: &[f64], k: &[f64], b: &[f64]) -> Vec<f64> {
-        let (ci, co) = (CI, CO);
-        let mut out: Vec<f64> = b
-            .iter()
-            .copied()
-            .cycle()
-            .take(self.h * self.w * co)
-            .collect();
+    /// One tap's kernel values, `[input channel][output channel]`.
+    #[inline(always)]
+    fn tap(&self, k: &[f64], tap: usize) -> [[f64; CO]; CI] {
         let (sm, sc) = self.strides();
-        self.for_each_tap(|o, s, tap| {
-            let kb = tap * ci * co;
-            for m in 0..ci {
-                let xv = x[s * ci + m];
-                for c in 0..co {
-                    out[o * co + c] += xv * k[kb + m * sm + c * sc];
+        let kb = tap * CI * CO;
+        std::array::from_fn(|m| std::array::from_fn(|c| k[kb + m * sm + c * sc]))
+    }
+
+    /// The layer's output (h×w×co) for an input `x` (h×w×ci), into `out`. Each output
+    /// starts at its bias and adds its taps in kernel order (row, column, input channel),
+    /// as TensorFlow's definition reads. The loops take one tap at a time over the whole
+    /// image, which leaves every output's order of additions as it is and keeps the inner
+    /// loops long on a 2×50 image and on its 50×2 transpose alike.
+    #[inline(always)]
+    fn forward_into(&self, x: &[f64], k: &[f64], b: &[f64], out: &mut [f64]) {
+        let w = self.w;
+        let x = &x[..self.h * w * CI];
+        let out = &mut out[..self.h * w * CO];
+        for px in out.chunks_exact_mut(CO) {
+            px.copy_from_slice(&b[..CO]);
+        }
+        for di in 0..KH {
+            let (row_shift, rows) = Self::axis(di, KH, self.h);
+            for dj in 0..KW {
+                let (shift, cols) = Self::axis(dj, KW, w);
+                if rows.is_empty() || cols.is_empty() {
+                    continue;
+                }
+                let kt = self.tap(k, di * KW + dj);
+                for [at, from, len] in Self::runs(rows.clone(), cols, row_shift, shift, w) {
+                    let o = &mut out[at * CO..][..len * CO];
+                    let s = &x[from * CI..][..len * CI];
+                    for t in 0..len {
+                        for m in 0..CI {
+                            for c in 0..CO {
+                                o[t * CO + c] += s[t * CI + m] * kt[m][c];
+                            }
+                        }
+                    }
                 }
             }
-        });
+        }
+    }
+
+    /// The layer's output as a new vector.
+    #[cfg(test)]
+    fn forward(&self, x: &[f64], k: &[f64], b: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; self.h * self.w * CO];
+        self.forward_into(x, k, b, &mut out);
         out
     }
 
-    /// Backward pass: accumulates into `dx` (if given), `dk` and `db`.
-    fn backward(
+    /// Backward pass: accumulates into `dx` (if given), `dk` and `db`. Every sum adds its
+    /// terms in the order of the output pixels, row by row: a kernel value's gradient over
+    /// the pixels, and an input's over the outputs that read it. One tap at a time, as the
+    /// forward pass; the taps go backwards for a correlation (output (i, j) reads input
+    /// (i + di − pt, j + dj − pl), so for one input the later outputs are the earlier
+    /// taps) and forwards for its transpose, which puts each input's terms in that order.
+    #[inline(always)]
+    fn backward_into(
         &self,
         x: &[f64],
         k: &[f64],
@@ -237,64 +293,133 @@ impl<const CI: usize, const CO: usize, const TRANSPOSED: bool> Conv<CI, CO, TRAN
         dk: &mut [f64],
         db: &mut [f64],
     ) {
-        let (ci, co) = (CI, CO);
-        for d in dout.chunks_exact(co) {
-            for (dbv, dv) in db.iter_mut().zip(d) {
+        let w = self.w;
+        let (x, dout) = (&x[..self.h * w * CI], &dout[..self.h * w * CO]);
+        for d in dout.chunks_exact(CO) {
+            for (dbv, dv) in db[..CO].iter_mut().zip(d) {
                 *dbv += dv;
             }
         }
         let (sm, sc) = self.strides();
-        self.for_each_tap(|o, s, tap| {
-            let kb = tap * ci * co;
-            for m in 0..ci {
-                let xi = s * ci + m;
-                let mut acc = 0.0;
-                for c in 0..co {
-                    let ki = kb + m * sm + c * sc;
-                    let d = dout[o * co + c];
-                    dk[ki] += x[xi] * d;
-                    acc += k[ki] * d;
+        let dk = &mut dk[..KH * KW * CI * CO];
+        let order = |step: usize, k: usize| if TRANSPOSED { step } else { k - 1 - step };
+        for row_step in 0..KH {
+            let di = order(row_step, KH);
+            let (row_shift, rows) = Self::axis(di, KH, self.h);
+            for col_step in 0..KW {
+                let dj = order(col_step, KW);
+                let (shift, cols) = Self::axis(dj, KW, w);
+                if rows.is_empty() || cols.is_empty() {
+                    continue;
                 }
-                if let Some(dx) = dx.as_deref_mut() {
-                    dx[xi] += acc;
+                let tap = di * KW + dj;
+                let kt = self.tap(k, tap);
+                let mut dkt = [[0.0; CO]; CI];
+                for m in 0..CI {
+                    for c in 0..CO {
+                        dkt[m][c] = dk[tap * CI * CO + m * sm + c * sc];
+                    }
+                }
+                for [at, from, len] in Self::runs(rows.clone(), cols, row_shift, shift, w) {
+                    let d = &dout[at * CO..][..len * CO];
+                    let s = &x[from * CI..][..len * CI];
+                    match dx.as_deref_mut() {
+                        Some(dx) => {
+                            let dxs = &mut dx[from * CI..][..len * CI];
+                            for t in 0..len {
+                                for m in 0..CI {
+                                    let mut acc = 0.0;
+                                    for c in 0..CO {
+                                        let dv = d[t * CO + c];
+                                        dkt[m][c] += s[t * CI + m] * dv;
+                                        acc += kt[m][c] * dv;
+                                    }
+                                    dxs[t * CI + m] += acc;
+                                }
+                            }
+                        }
+                        None => {
+                            for t in 0..len {
+                                for m in 0..CI {
+                                    for c in 0..CO {
+                                        dkt[m][c] += s[t * CI + m] * d[t * CO + c];
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                for m in 0..CI {
+                    for c in 0..CO {
+                        dk[tap * CI * CO + m * sm + c * sc] = dkt[m][c];
+                    }
                 }
             }
-        });
+        }
     }
 }
 
 /// Dot product with four running sums, so the additions pipeline (a single running sum is
-/// one long dependency chain); the order is fixed, so the result is reproducible.
+/// one long dependency chain); the order is fixed, so the result is reproducible: lane l
+/// sums the products at 4c + l from 0, the values past the last whole four are summed
+/// from −0 (as `Iterator::sum`), and the result is (lane 0 + lane 1) + (lane 2 + lane 3)
+/// + that tail.
+#[inline(always)]
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0; 4];
     let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
+    let mut tail = -0.0;
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        tail += x * y;
+    }
+    let mut acc = [0.0; 4];
     for (x, y) in ca.zip(cb) {
         for l in 0..4 {
             acc[l] += x[l] * y[l];
         }
     }
+    // Without the hint the compiler pairs the sums as the last line adds them, (0, 2) and
+    // (1, 3), and pays two shuffles per four products; through it, they stay in the lanes
+    // they are loaded in. The value is the same either way.
+    let acc = std::hint::black_box(acc);
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
-/// `x · W + b` for a kernel [n_in, n_out].
-pub(crate) fn dense(x: &[f64], k: &[f64], b: &[f64]) -> Vec<f64> {
-    let mut out = b.to_vec();
-    for (i, &xv) in x.iter().enumerate() {
-        let row = &k[i * b.len()..(i + 1) * b.len()];
-        for (o, kv) in out.iter_mut().zip(row) {
-            *o += xv * kv;
+/// Outputs a dense layer sums at once, in registers.
+const BLOCK: usize = 16;
+
+/// `out = x · W + b` for a kernel [n_in, n_out]: each output starts at its bias and adds
+/// x_i·W_ij in the order of i. [`BLOCK`] outputs are summed together, so that their sums
+/// stay in registers while the rows stream past; that leaves each output's order as it is.
+#[inline(always)]
+pub(crate) fn dense_into(x: &[f64], k: &[f64], b: &[f64], out: &mut [f64]) {
+    let n = b.len();
+    let (k, out) = (&k[..x.len() * n], &mut out[..n]);
+    let mut j = 0;
+    while j + BLOCK <= n {
+        let mut acc: [f64; BLOCK] = b[j..j + BLOCK].try_into().expect("a block");
+        for (row, &xv) in k.chunks_exact(n).zip(x) {
+            let row = &row[j..j + BLOCK];
+            for t in 0..BLOCK {
+                acc[t] += xv * row[t];
+            }
+        }
+        out[j..j + BLOCK].copy_from_slice(&acc);
+        j += BLOCK;
+    }
+    if j < n {
+        let out = &mut out[j..];
+        out.copy_from_slice(&b[j..]);
+        for (row, &xv) in k.chunks_exact(n).zip(x) {
+            for (o, kv) in out.iter_mut().zip(&row[j..]) {
+                *o += xv * kv;
+            }
         }
     }
-    out
 }
 
-/// Backward of [`dense`]: accumulates `dk`, `db` and (if given) `dx`.
+/// Backward of [`dense_into`]: accumulates `dk`, `db` and (if given) `dx`, row by row of the
+/// kernel (each gradient's order of additions is the same whatever the loop order).
+#[inline(always)]
 pub(crate) fn dense_backward(
     x: &[f64],
     k: &[f64],
@@ -304,54 +429,179 @@ pub(crate) fn dense_backward(
     db: &mut [f64],
 ) {
     let n = dout.len();
-    for (dbv, dv) in db.iter_mut().zip(dout) {
+    for (dbv, dv) in db[..n].iter_mut().zip(dout) {
         *dbv += dv;
     }
-    for (i, &xv) in x.iter().enumerate() {
-        for (dkv, dv) in dk[i * n..(i + 1) * n].iter_mut().zip(dout) {
-            *dkv += xv * dv;
+    let dk = &mut dk[..x.len() * n];
+    match dx {
+        Some(dx) => {
+            let k = &k[..x.len() * n];
+            for (((dk, k), &xv), dxv) in dk
+                .chunks_exact_mut(n)
+                .zip(k.chunks_exact(n))
+                .zip(x)
+                .zip(&mut dx[..x.len()])
+            {
+                for (dkv, dv) in dk.iter_mut().zip(dout) {
+                    *dkv += xv * dv;
+                }
+                *dxv += dot(k, dout);
+            }
         }
-    }
-    if let Some(dx) = dx {
-        for (i, dxv) in dx.iter_mut().enumerate() {
-            *dxv += dot(&k[i * n..(i + 1) * n], dout);
+        None => {
+            for (dk, &xv) in dk.chunks_exact_mut(n).zip(x) {
+                for (dkv, dv) in dk.iter_mut().zip(dout) {
+                    *dkv += xv * dv;
+                }
+            }
         }
     }
 }
 
-/// Everything the backward pass needs from a forward pass.
-#[derive(Clone, Debug, Default)]
-pub struct Trace {
-    input: Vec<f64>,
+/// One sample's activations and gradients: a thread's buffers, kept from one sample to
+/// the next so that no pass allocates (a forward and backward pass of the section-9
+/// network is a few tens of microseconds; a dozen allocations were a tenth of that).
+#[derive(Clone, Debug)]
+struct Work {
+    dims: Dims,
     conv: Vec<f64>,
     activated: Vec<f64>,
     /// Index (into `activated`) of each pooled value's maximum.
     argmax: Vec<usize>,
     pooled: Vec<f64>,
-    hidden: Vec<f64>,
-    pub latent: Vec<f64>,
-    dec_hidden: Vec<f64>,
+    hidden: [f64; HIDDEN],
+    latent: [f64; LATENT],
+    dec_hidden: [f64; HIDDEN],
     expanded: Vec<f64>,
     deconv1: Vec<f64>,
     deconv2: Vec<f64>,
-    pub output: Vec<f64>,
+    output: Vec<f64>,
+    d_output: Vec<f64>,
+    d_deconv2: Vec<f64>,
+    d_deconv1: Vec<f64>,
+    d_expanded: Vec<f64>,
+    d_pooled: Vec<f64>,
+    d_conv: Vec<f64>,
+}
+
+impl Work {
+    fn new(dims: Dims) -> Self {
+        let (input, pooled) = (dims.input(), dims.pooled());
+        Self {
+            dims,
+            conv: vec![0.0; pooled],
+            activated: vec![0.0; pooled],
+            argmax: vec![0; pooled],
+            pooled: vec![0.0; pooled],
+            hidden: [0.0; HIDDEN],
+            latent: [0.0; LATENT],
+            dec_hidden: [0.0; HIDDEN],
+            expanded: vec![0.0; input],
+            deconv1: vec![0.0; pooled],
+            deconv2: vec![0.0; input],
+            output: vec![0.0; input],
+            d_output: vec![0.0; input],
+            d_deconv2: vec![0.0; input],
+            d_deconv1: vec![0.0; pooled],
+            d_expanded: vec![0.0; input],
+            d_pooled: vec![0.0; pooled],
+            d_conv: vec![0.0; pooled],
+        }
+    }
+}
+
+thread_local! {
+    /// This thread's [`Work`], for the dims it last served.
+    static WORK: std::cell::RefCell<Option<Box<Work>>> = const { std::cell::RefCell::new(None) };
+}
+
+/// The passes of one sample, each compiled for the built-in tasks' 2×50 as a constant
+/// (with and without AVX2) and for any shape ([`crate::encoder::isa::shaped`]).
+mod shaped {
+    use super::{backward, encode_into, forward_into, squared_error, Dims, Tensors, Work};
+    use crate::encoder::isa::shaped;
+
+    shaped! {
+        Dims = Dims::POINTS;
+        /// The squared error of one sample, its gradient added into `grads` (and its input's
+        /// into `d_input`, if given).
+        fn gradient(
+            t: &Tensors,
+            sample: [&[f64]; 2],
+            weight: f64,
+            w: &mut Work,
+            grads: &mut [f64],
+            d_input: Option<&mut [f64]>
+        ) -> f64 = gradient_pass
+    }
+    shaped! {
+        Dims = Dims::POINTS;
+        /// The forward pass of one sample into `w`.
+        fn forward(t: &Tensors, input: &[f64], w: &mut Work) -> () = forward_into
+    }
+    shaped! {
+        Dims = Dims::POINTS;
+        /// The encoder half of one sample into `w`.
+        fn encode(t: &Tensors, input: &[f64], w: &mut Work) -> () = encode_into
+    }
+
+    #[inline(always)]
+    pub(super) fn gradient_pass(
+        d: Dims,
+        t: &Tensors,
+        [input, target]: [&[f64]; 2],
+        weight: f64,
+        w: &mut Work,
+        grads: &mut [f64],
+        d_input: Option<&mut [f64]>,
+    ) -> f64 {
+        forward_into(d, t, input, w);
+        for ((g, o), t) in w.d_output.iter_mut().zip(&w.output).zip(target) {
+            *g = 2.0 * weight * (o - t);
+        }
+        backward(d, t, input, w, grads, d_input);
+        squared_error(&w.output, target)
+    }
+}
+
+/// Runs `pass` on this thread's [`Work`] for `dims`.
+fn with_work<R>(dims: Dims, pass: impl FnOnce(&mut Work) -> R) -> R {
+    WORK.with(|cell| {
+        let mut work = cell.borrow_mut();
+        if work.as_ref().is_none_or(|w| w.dims != dims) {
+            *work = Some(Box::new(Work::new(dims)));
+        }
+        pass(work.as_mut().expect("made above"))
+    })
+}
+
+/// `tanh` of each value in place.
+#[inline(always)]
+fn tanh_all(v: &mut [f64]) {
+    v.iter_mut().for_each(|v| *v = v.tanh());
+}
+
+/// The parameters split into their tensors.
+struct Tensors<'p>([&'p [f64]; TENSORS]);
+
+impl<'p> Tensors<'p> {
+    fn new(d: Dims, p: &'p [f64]) -> Self {
+        let (o, _) = d.offsets();
+        Self(std::array::from_fn(|t| &p[o[t]..o[t + 1]]))
+    }
 }
 
 /// The encoder half: scaled trajectory → latent code, recording what backward needs.
-fn encode_into(d: Dims, p: &[f64], input: &[f64], tr: &mut Trace) {
-    let tensor = |t| d.tensor(p, t);
-    let (eh, ew, pooled) = (d.rows, d.cols, d.pooled());
-    tr.input = input.to_vec();
-    tr.conv = d.encoder_conv().forward(input, tensor(0), tensor(1));
-    tr.activated = tr
-        .conv
-        .iter()
-        .map(|&v| if v > 0.0 { v } else { LEAK * v })
-        .collect();
+#[inline(always)]
+fn encode_into(d: Dims, t: &Tensors, input: &[f64], w: &mut Work) {
+    let (eh, ew) = (d.rows, d.cols);
+    d.encoder_conv()
+        .forward_into(input, t.0[0], t.0[1], &mut w.conv);
+    for (a, &v) in w.activated.iter_mut().zip(&w.conv) {
+        *a = if v > 0.0 { v } else { LEAK * v };
+    }
     // Max-pool 2×2, stride 1, "same": the window at (i, j) covers rows i..=i+1 and columns
     // j..=j+1 where they exist (TensorFlow pads after with -∞).
-    tr.pooled = vec![0.0; pooled];
-    tr.argmax = vec![0; pooled];
     for i in 0..eh {
         for j in 0..ew {
             for c in 0..CHANNELS {
@@ -359,40 +609,36 @@ fn encode_into(d: Dims, p: &[f64], input: &[f64], tr: &mut Trace) {
                 for si in i..(i + 2).min(eh) {
                     for sj in j..(j + 2).min(ew) {
                         let at = (si * ew + sj) * CHANNELS + c;
-                        if tr.activated[at] > best.0 {
-                            best = (tr.activated[at], at);
+                        if w.activated[at] > best.0 {
+                            best = (w.activated[at], at);
                         }
                     }
                 }
                 let o = (i * ew + j) * CHANNELS + c;
-                (tr.pooled[o], tr.argmax[o]) = best;
+                (w.pooled[o], w.argmax[o]) = best;
             }
         }
     }
-    tr.hidden = dense(&tr.pooled, tensor(2), tensor(3))
-        .into_iter()
-        .map(f64::tanh)
-        .collect();
-    tr.latent = dense(&tr.hidden, tensor(4), tensor(5));
+    dense_into(&w.pooled, t.0[2], t.0[3], &mut w.hidden);
+    tanh_all(&mut w.hidden);
+    dense_into(&w.hidden, t.0[4], t.0[5], &mut w.latent);
 }
 
 /// The whole autoencoder on one scaled trajectory.
-pub fn forward(d: Dims, p: &[f64], input: &[f64], tr: &mut Trace) {
-    let tensor = |t| d.tensor(p, t);
-    encode_into(d, p, input, tr);
-    tr.dec_hidden = dense(&tr.latent, tensor(6), tensor(7))
-        .into_iter()
-        .map(f64::tanh)
-        .collect();
-    tr.expanded = dense(&tr.dec_hidden, tensor(8), tensor(9))
-        .into_iter()
-        .map(f64::tanh)
-        .collect();
+#[inline(always)]
+fn forward_into(d: Dims, t: &Tensors, input: &[f64], w: &mut Work) {
+    encode_into(d, t, input, w);
+    dense_into(&w.latent, t.0[6], t.0[7], &mut w.dec_hidden);
+    tanh_all(&mut w.dec_hidden);
+    dense_into(&w.dec_hidden, t.0[8], t.0[9], &mut w.expanded);
+    tanh_all(&mut w.expanded);
     // Reshaped to a 1-channel cols×rows image (50×2): element (i, j) is
     // expanded[i·rows + j].
-    tr.deconv1 = d.deconv1().forward(&tr.expanded, tensor(10), tensor(11));
-    tr.deconv2 = d.deconv2().forward(&tr.deconv1, tensor(12), tensor(13));
-    tr.output = dense(&tr.deconv2, tensor(14), tensor(15));
+    d.deconv1()
+        .forward_into(&w.expanded, t.0[10], t.0[11], &mut w.deconv1);
+    d.deconv2()
+        .forward_into(&w.deconv1, t.0[12], t.0[13], &mut w.deconv2);
+    dense_into(&w.deconv2, t.0[14], t.0[15], &mut w.output);
 }
 
 /// The section-9 autoencoder as a [`super::Network`], over trajectories of `dims`.
@@ -401,11 +647,41 @@ pub struct Autoencoder {
     pub dims: Dims,
 }
 
-impl super::TracedNetwork for Autoencoder {
-    type Trace = Trace;
+impl Autoencoder {
+    /// One sample's squared error against `target`: the forward pass, then the backward
+    /// pass, which adds `weight ·` the parameter gradient into `grads` and, when given,
+    /// dL/d(input) into `d_input` (for a network that feeds this one).
+    pub fn sample_gradient(
+        &self,
+        p: &[f64],
+        [input, target]: [&[f64]; 2],
+        weight: f64,
+        grads: &mut [f64],
+        d_input: Option<&mut [f64]>,
+    ) -> f64 {
+        let t = Tensors::new(self.dims, p);
+        with_work(self.dims, |w| {
+            shaped::gradient(
+                Isa::best(),
+                self.dims,
+                &t,
+                [input, target],
+                weight,
+                w,
+                grads,
+                d_input,
+            )
+        })
+    }
+}
 
+impl super::Network for Autoencoder {
     fn parameter_count(&self) -> usize {
         self.dims.parameter_count()
+    }
+
+    fn multiply_adds(&self, _input: usize) -> MultiplyAdds {
+        self.dims.multiply_adds(false)
     }
 
     fn latent_dim(&self) -> usize {
@@ -416,29 +692,32 @@ impl super::TracedNetwork for Autoencoder {
         self.dims.initial_parameters(&mut rng)
     }
 
-    fn trace(&self, p: &[f64], input: &[f64]) -> Trace {
-        let mut tr = Trace::default();
-        forward(self.dims, p, input, &mut tr);
-        tr
+    fn forward_batch(&self, p: &[f64], inputs: &[&[f64]]) -> Vec<(Vec<f64>, Vec<f64>)> {
+        let t = Tensors::new(self.dims, p);
+        with_work(self.dims, |w| {
+            inputs
+                .iter()
+                .map(|x| {
+                    shaped::forward(Isa::best(), self.dims, &t, x, w);
+                    (w.latent.to_vec(), w.output.clone())
+                })
+                .collect()
+        })
     }
 
-    fn latent<'t>(&self, trace: &'t Trace) -> &'t [f64] {
-        &trace.latent
-    }
-
-    fn output<'t>(&self, trace: &'t Trace) -> &'t [f64] {
-        &trace.output
-    }
-
-    fn backward(
+    fn gradient_batch(
         &self,
         p: &[f64],
-        trace: &Trace,
-        d_output: &[f64],
+        inputs: &[&[f64]],
+        targets: &[&[f64]],
+        weight: f64,
         grads: &mut [f64],
-        d_input: Option<&mut [f64]>,
-    ) {
-        backward_output(self.dims, p, trace, d_output, grads, d_input);
+    ) -> f64 {
+        inputs
+            .iter()
+            .zip(targets)
+            .map(|(x, t)| self.sample_gradient(p, [x, t], weight, grads, None))
+            .sum()
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
@@ -448,12 +727,15 @@ impl super::TracedNetwork for Autoencoder {
 
 /// The latent code of one scaled trajectory.
 pub fn encode(d: Dims, p: &[f64], input: &[f64]) -> [f64; LATENT] {
-    let mut tr = Trace::default();
-    encode_into(d, p, input, &mut tr);
-    [tr.latent[0], tr.latent[1]]
+    let t = Tensors::new(d, p);
+    with_work(d, |w| {
+        shaped::encode(Isa::best(), d, &t, input, w);
+        w.latent
+    })
 }
 
 /// Squared error summed over the outputs.
+#[inline(always)]
 pub fn squared_error(output: &[f64], target: &[f64]) -> f64 {
     output
         .iter()
@@ -462,9 +744,12 @@ pub fn squared_error(output: &[f64], target: &[f64]) -> f64 {
         .sum()
 }
 
-/// `dy ⊙ (1 − y²)`: back through a tanh whose output was `y`.
-fn tanh_backward(dy: &[f64], y: &[f64]) -> Vec<f64> {
-    dy.iter().zip(y).map(|(d, y)| d * (1.0 - y * y)).collect()
+/// `dy ← dy ⊙ (1 − y²)`: back through a tanh whose output was `y`.
+#[inline(always)]
+fn tanh_backward(dy: &mut [f64], y: &[f64]) {
+    for (d, y) in dy.iter_mut().zip(y) {
+        *d *= 1.0 - y * y;
+    }
 }
 
 /// `weight · ∂/∂output` of the squared error summed over the outputs.
@@ -476,101 +761,118 @@ pub fn squared_error_gradient(output: &[f64], target: &[f64], weight: f64) -> Ve
         .collect()
 }
 
-/// Back-propagates `d_out` (∂loss/∂output) of the traced sample: adds the parameters'
-/// gradient to `grads` and, if given, the input's to `d_input` (for a network that feeds
-/// this autoencoder).
-pub fn backward_output(
+/// Back-propagates `w.d_output` (∂loss/∂output) of the sample whose forward pass `w`
+/// holds: adds the parameters' gradient to `grads` and, if given, the input's to
+/// `d_input`.
+#[inline(always)]
+fn backward(
     dims: Dims,
-    p: &[f64],
-    tr: &Trace,
-    d_out: &[f64],
+    t: &Tensors,
+    input: &[f64],
+    w: &mut Work,
     grads: &mut [f64],
     d_input: Option<&mut [f64]>,
 ) {
-    let tensor = |t| dims.tensor(p, t);
-    let (input, pooled) = (dims.input(), dims.pooled());
-    let mut d_deconv2 = vec![0.0; input];
-    let (dk, db) = dims.layer_grads(grads, 14);
-    dense_backward(&tr.deconv2, tensor(14), d_out, Some(&mut d_deconv2), dk, db);
-    let mut d_deconv1 = vec![0.0; pooled];
-    let (dk, db) = dims.layer_grads(grads, 12);
-    dims.deconv2().backward(
-        &tr.deconv1,
-        tensor(12),
-        &d_deconv2,
-        Some(&mut d_deconv1),
-        dk,
-        db,
-    );
-    let mut d_expanded = vec![0.0; input];
-    let (dk, db) = dims.layer_grads(grads, 10);
-    dims.deconv1().backward(
-        &tr.expanded,
-        tensor(10),
-        &d_deconv1,
-        Some(&mut d_expanded),
-        dk,
-        db,
-    );
-    let mut d_dec_hidden = vec![0.0; HIDDEN];
-    let (dk, db) = dims.layer_grads(grads, 8);
+    let mut g = Gradients::new(dims, grads);
+    w.d_deconv2.fill(0.0);
+    let (dk, db) = g.layer(14);
     dense_backward(
-        &tr.dec_hidden,
-        tensor(8),
-        &tanh_backward(&d_expanded, &tr.expanded),
+        &w.deconv2,
+        t.0[14],
+        &w.d_output,
+        Some(&mut w.d_deconv2),
+        dk,
+        db,
+    );
+    w.d_deconv1.fill(0.0);
+    let (dk, db) = g.layer(12);
+    dims.deconv2().backward_into(
+        &w.deconv1,
+        t.0[12],
+        &w.d_deconv2,
+        Some(&mut w.d_deconv1),
+        dk,
+        db,
+    );
+    w.d_expanded.fill(0.0);
+    let (dk, db) = g.layer(10);
+    dims.deconv1().backward_into(
+        &w.expanded,
+        t.0[10],
+        &w.d_deconv1,
+        Some(&mut w.d_expanded),
+        dk,
+        db,
+    );
+    tanh_backward(&mut w.d_expanded, &w.expanded);
+    let mut d_dec_hidden = [0.0; HIDDEN];
+    let (dk, db) = g.layer(8);
+    dense_backward(
+        &w.dec_hidden,
+        t.0[8],
+        &w.d_expanded,
         Some(&mut d_dec_hidden),
         dk,
         db,
     );
-    let mut d_latent = vec![0.0; LATENT];
-    let (dk, db) = dims.layer_grads(grads, 6);
+    tanh_backward(&mut d_dec_hidden, &w.dec_hidden);
+    let mut d_latent = [0.0; LATENT];
+    let (dk, db) = g.layer(6);
     dense_backward(
-        &tr.latent,
-        tensor(6),
-        &tanh_backward(&d_dec_hidden, &tr.dec_hidden),
+        &w.latent,
+        t.0[6],
+        &d_dec_hidden,
         Some(&mut d_latent),
         dk,
         db,
     );
-    let mut d_hidden = vec![0.0; HIDDEN];
-    let (dk, db) = dims.layer_grads(grads, 4);
-    dense_backward(
-        &tr.hidden,
-        tensor(4),
-        &d_latent,
-        Some(&mut d_hidden),
-        dk,
-        db,
-    );
-    let mut d_pooled = vec![0.0; pooled];
-    let (dk, db) = dims.layer_grads(grads, 2);
-    dense_backward(
-        &tr.pooled,
-        tensor(2),
-        &tanh_backward(&d_hidden, &tr.hidden),
-        Some(&mut d_pooled),
-        dk,
-        db,
-    );
+    let mut d_hidden = [0.0; HIDDEN];
+    let (dk, db) = g.layer(4);
+    dense_backward(&w.hidden, t.0[4], &d_latent, Some(&mut d_hidden), dk, db);
+    tanh_backward(&mut d_hidden, &w.hidden);
+    w.d_pooled.fill(0.0);
+    let (dk, db) = g.layer(2);
+    dense_backward(&w.pooled, t.0[2], &d_hidden, Some(&mut w.d_pooled), dk, db);
     // Max-pool routes each gradient to its window's maximum; leaky ReLU scales negatives.
-    let mut d_conv = vec![0.0; pooled];
-    for (o, &at) in tr.argmax.iter().enumerate() {
-        d_conv[at] += d_pooled[o];
+    w.d_conv.fill(0.0);
+    for (&at, &dp) in w.argmax.iter().zip(&w.d_pooled) {
+        w.d_conv[at] += dp;
     }
-    for (d, &z) in d_conv.iter_mut().zip(&tr.conv) {
+    for (d, &z) in w.d_conv.iter_mut().zip(&w.conv) {
         if z <= 0.0 {
             *d *= LEAK;
         }
     }
-    let (dk, db) = dims.layer_grads(grads, 0);
+    let (dk, db) = g.layer(0);
     dims.encoder_conv()
-        .backward(&tr.input, tensor(0), &d_conv, d_input, dk, db);
+        .backward_into(input, t.0[0], &w.d_conv, d_input, dk, db);
+}
+
+/// The gradient vector split into its tensors.
+struct Gradients<'g> {
+    grads: &'g mut [f64],
+    offsets: [usize; TENSORS + 1],
+}
+
+impl<'g> Gradients<'g> {
+    fn new(d: Dims, grads: &'g mut [f64]) -> Self {
+        Self {
+            grads,
+            offsets: d.offsets().0,
+        }
+    }
+
+    /// The gradient slices of a layer's kernel `t` and its bias `t + 1` (stored next to it).
+    fn layer(&mut self, t: usize) -> (&mut [f64], &mut [f64]) {
+        let o = &self.offsets;
+        self.grads[o[t]..o[t + 2]].split_at_mut(o[t + 1] - o[t])
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::encoder::{Network, TracedNetwork};
+    use crate::encoder::Network;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -602,24 +904,18 @@ mod tests {
         assert_eq!(three.parameter_count(), by_hand);
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let p = d.initial_parameters(&mut rng);
-        let mut tr = Trace::default();
-        forward(d, &p, &vec![0.1; 100], &mut tr);
+        let w = Work::new(d);
         assert_eq!(
-            (
-                tr.conv.len(),
-                tr.pooled.len(),
-                tr.hidden.len(),
-                tr.latent.len()
-            ),
+            (w.conv.len(), w.pooled.len(), w.hidden.len(), w.latent.len()),
             (200, 200, 5, 2)
         );
         assert_eq!(
             (
-                tr.dec_hidden.len(),
-                tr.expanded.len(),
-                tr.deconv1.len(),
-                tr.deconv2.len(),
-                tr.output.len()
+                w.dec_hidden.len(),
+                w.expanded.len(),
+                w.deconv1.len(),
+                w.deconv2.len(),
+                w.output.len()
             ),
             (5, 100, 200, 100, 100)
         );
@@ -667,6 +963,76 @@ mod tests {
         let lhs: f64 = cx.iter().zip(&z).map(|(a, b)| a * b).sum();
         let rhs: f64 = x.iter().zip(&dz).map(|(a, b)| a * b).sum();
         assert!((lhs - rhs).abs() < 1e-12, "{lhs} vs {rhs}");
+    }
+
+    /// Bits of a result, so that −0 and +0 differ.
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    #[test]
+    fn every_compiled_path_gives_the_same_bits() {
+        // The 2×50 passes compiled for each instruction set the CPU has, against the same
+        // passes sized at run time (`black_box` hides the shape from the compiler).
+        let d = Dims::POINTS;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let p = crate::encoder::testing::perturbed(&Autoencoder { dims: d }, &mut rng);
+        let x: Vec<f64> = (0..100).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let y: Vec<f64> = (0..100).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let t = Tensors::new(d, &p);
+        let run = |isa: Option<Isa>| {
+            let mut w = Work::new(d);
+            let (mut grads, mut d_input) = (vec![0.0; p.len()], vec![0.0; 100]);
+            let sample = [x.as_slice(), y.as_slice()];
+            let loss = match isa {
+                Some(isa) => shaped::gradient(
+                    isa,
+                    d,
+                    &t,
+                    sample,
+                    0.7,
+                    &mut w,
+                    &mut grads,
+                    Some(&mut d_input),
+                ),
+                None => shaped::gradient_pass(
+                    std::hint::black_box(d),
+                    &t,
+                    sample,
+                    0.7,
+                    &mut w,
+                    &mut grads,
+                    Some(&mut d_input),
+                ),
+            };
+            let mut e = Work::new(d);
+            match isa {
+                Some(isa) => shaped::encode(isa, d, &t, &y, &mut e),
+                None => encode_into(std::hint::black_box(d), &t, &y, &mut e),
+            }
+            let outputs = [&grads, &d_input, &w.output, &e.latent[..]];
+            (loss.to_bits(), outputs.map(|v| bits(v)))
+        };
+        let sized = run(None);
+        assert!(sized.1[0].iter().filter(|&&g| g != 0).count() > 11_000);
+        for isa in Isa::available() {
+            assert_eq!(run(Some(isa)), sized, "{isa:?}");
+        }
+    }
+
+    #[test]
+    fn multiply_adds_by_hand() {
+        // The encoder's convolution: rows 0 and 1 reach 2 and 1 kernel rows, the 50 columns
+        // 48 + 49 + 50 + 49 + 48 + 47 taps; each transposed one, rows 1 + 49·2 and columns
+        // 1 + 2 + 1 (the 2-wide image), times the two channels.
+        let (conv, deconv) = (3 * 291 * 2, 99 * 4 * 2);
+        let dense = 200 * 5 + 5 * 2 + 2 * 5 + 5 * 100 + 100 * 100;
+        let m = Dims::POINTS.multiply_adds(false);
+        assert_eq!(m.forward, (conv + 2 * deconv + dense) as u64);
+        // Backward: every kernel's gradient, and every input's but the trajectory's.
+        assert_eq!(m.backward, (conv + 2 * (2 * deconv + dense)) as u64);
+        let fed = Dims::POINTS.multiply_adds(true);
+        assert_eq!(fed.backward, m.backward + conv as u64);
     }
 
     #[test]

@@ -21,7 +21,7 @@ use rand::RngCore;
 use super::network::{self, squared_error, squared_error_gradient, Dims, LATENT};
 use super::recurrent::{Frontend, Real, Seq2seq};
 use super::thesis_code::{Frozen, ThesisCode};
-use super::{Network, Precision, TracedNetwork};
+use super::{MultiplyAdds, Network, Precision};
 
 /// A recurrent front end under the section-9 autoencoder (`lstm`, `gru`), for trajectories
 /// of `dims` (channels × steps; the front end's channels are `dims.rows`). The front end
@@ -124,6 +124,10 @@ impl Network for RecurrentAe {
         self.frontend.parameter_count() + self.dims.parameter_count()
     }
 
+    fn multiply_adds(&self, _input: usize) -> MultiplyAdds {
+        self.frontend.multiply_adds(self.dims.cols) + self.dims.multiply_adds(true)
+    }
+
     fn latent_dim(&self) -> usize {
         LATENT
     }
@@ -217,6 +221,10 @@ impl Network for Seq2seqAe {
         self.net.parameter_count()
     }
 
+    fn multiply_adds(&self, input: usize) -> MultiplyAdds {
+        self.net.multiply_adds(input / self.net.channels.max(1))
+    }
+
     fn latent_dim(&self) -> usize {
         self.net.latent
     }
@@ -289,12 +297,17 @@ impl Network for ThesisCodeAe {
         THESIS_CODE_AE.dims.parameter_count()
     }
 
+    /// The autoencoder's: the frozen front end runs once per training ([`Network::prepare`]).
+    fn multiply_adds(&self, input: usize) -> MultiplyAdds {
+        Network::multiply_adds(&THESIS_CODE_AE, input)
+    }
+
     fn latent_dim(&self) -> usize {
         LATENT
     }
 
     fn initial_parameters(&self, rng: &mut dyn RngCore) -> Vec<f64> {
-        TracedNetwork::initial_parameters(&THESIS_CODE_AE, rng)
+        Network::initial_parameters(&THESIS_CODE_AE, rng)
     }
 
     /// The argmax-decoded trajectories: the autoencoder's input.
@@ -307,7 +320,7 @@ impl Network for ThesisCodeAe {
     }
 
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
-        TracedNetwork::encode(&THESIS_CODE_AE, p, input)
+        Network::encode(&THESIS_CODE_AE, p, input)
     }
 
     fn gradient_batch(

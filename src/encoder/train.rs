@@ -102,12 +102,22 @@ pub struct TrainingReport {
 }
 
 /// Adagrad state for one training.
-struct Adagrad {
+pub(crate) struct Adagrad {
     accumulators: Vec<f64>,
 }
 
+/// Operations per parameter of an optimiser step: the gradient's squared norm (a
+/// multiply-add), then Adagrad's scaling, square, accumulation, product with the learning
+/// rate, square root, division and subtraction. What `aurora bench` counts besides the
+/// networks' [`super::MultiplyAdds`].
+pub(crate) const STEP_OPERATIONS: u64 = 9;
+
+/// The smallest piece of the parameter vector a thread updates on its own: below it, handing
+/// a piece to another thread costs more than the piece.
+const STEP_PIECE: usize = 2048;
+
 impl Adagrad {
-    fn new(initial: f64, parameters: usize) -> Self {
+    pub(crate) fn new(initial: f64, parameters: usize) -> Self {
         Self {
             accumulators: vec![initial; parameters],
         }
@@ -115,17 +125,23 @@ impl Adagrad {
 
     /// Clips `grads` to the global norm `clip` and takes one step (TensorFlow's Adagrad: no
     /// ε), on the caller's rayon pool. Returns false, changing nothing, when the gradient is
-    /// not finite.
-    fn step(&mut self, params: &mut [f64], grads: &[f64], lr: f64, clip: f64) -> bool {
+    /// not finite. The update is element by element, so its pieces (one per thread, even
+    /// for the section-9 network's 11 809 parameters: each parameter costs a square root
+    /// and a division, the slowest of the step's arithmetic) change no bit.
+    pub(crate) fn step(&mut self, params: &mut [f64], grads: &[f64], lr: f64, clip: f64) -> bool {
         let norm = dot(grads, grads).sqrt();
         if !norm.is_finite() {
             return false;
         }
         let scale = if norm > clip { clip / norm } else { 1.0 };
+        let piece = params
+            .len()
+            .div_ceil(rayon::current_num_threads())
+            .clamp(STEP_PIECE, PARAMETER_CHUNK);
         params
-            .par_chunks_mut(PARAMETER_CHUNK)
-            .zip(self.accumulators.par_chunks_mut(PARAMETER_CHUNK))
-            .zip(grads.par_chunks(PARAMETER_CHUNK))
+            .par_chunks_mut(piece)
+            .zip(self.accumulators.par_chunks_mut(piece))
+            .zip(grads.par_chunks(piece))
             .for_each(|((params, accumulators), grads)| {
                 for ((p, a), &g) in params.iter_mut().zip(accumulators).zip(grads) {
                     let g = g * scale;
@@ -174,8 +190,14 @@ fn batch_gradient(
         network.gradient_batch(params, &inputs, &targets, w, grads)
     };
     let chunk = network.chunk();
+    if let [i] = *batch {
+        // The thesis's batch of one, every step of its trainings: nothing to collect.
+        grads.fill(0.0);
+        let one = [data.inputs[i].as_slice(), data.targets[i].as_slice()];
+        return network.gradient_batch(params, &one[..1], &one[1..], w, grads) * w;
+    }
     if batch.len() <= chunk {
-        grads.iter_mut().for_each(|g| *g = 0.0);
+        grads.fill(0.0);
         return chunk_gradient(batch, grads) * w;
     }
     let n = batch.len().div_ceil(chunk);

@@ -22,6 +22,10 @@ use crate::task::Task;
 pub enum Suite {
     /// Whole hand-coded and genotype runs, and the neighbour index.
     Core,
+    /// The machine's peak (multiply-add loops in `f64` and `f32`, and the optimiser's
+    /// square root and division per parameter), and every encoder's training step against it:
+    /// time per sample, operations per sample, GFLOP/s.
+    Steps,
     /// Autoencoder training epochs and descriptor batches.
     Encoder,
     /// One whole incremental run at the configured budget (minutes).
@@ -129,6 +133,7 @@ pub fn bench(options: &BenchOptions) -> Result<()> {
     for suite in &options.suites {
         match suite {
             Suite::Core => core(options)?,
+            Suite::Steps => steps(options)?,
             Suite::Encoder => encoder(options),
             Suite::LearnedRun => learned_run(options)?,
             Suite::Phases => phases(options)?,
@@ -138,12 +143,10 @@ pub fn bench(options: &BenchOptions) -> Result<()> {
     Ok(())
 }
 
-/// Epoch and inference timings of every encoder on ballistic trajectories.
-fn encoder(options: &BenchOptions) {
-    use crate::encoder::{EncoderKind, Precision, Shape};
+/// The sensory data of `n` live random throws of the thesis's ballistic task.
+fn ballistic_trajectories(n: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
     let task = Config::preset(Preset::Thesis, Variant::Handcoded).ballistic;
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let trajectories: Vec<Vec<f64>> = std::iter::repeat_with(|| {
+    std::iter::repeat_with(|| {
         let genes = [
             rng.random_range(0.001..0.999),
             rng.random_range(0.001..0.999),
@@ -151,9 +154,131 @@ fn encoder(options: &BenchOptions) {
         task.evaluate(&genes)
     })
     .flatten()
-    .take(5000)
+    .take(n)
     .map(|e| e.sensory)
-    .collect();
+    .collect()
+}
+
+/// The best of a few timings of `measure` (which returns its work and takes its time):
+/// work per second. The best, not the median: a peak on a shared machine is its least
+/// disturbed run.
+fn best_rate(mut measure: impl FnMut() -> f64) -> f64 {
+    (0..5)
+        .map(|_| {
+            let t = Instant::now();
+            let work = measure();
+            work / t.elapsed().as_secs_f64()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The machine's peak and every encoder's training step against it ([`Suite::Steps`]).
+fn steps(options: &BenchOptions) -> Result<()> {
+    use crate::encoder::isa::{Isa, Width};
+    use crate::encoder::train::{Adagrad, STEP_OPERATIONS};
+    use crate::encoder::{EncoderKind, Precision, Shape};
+    let pool = crate::search::worker_pool(options.threads)?;
+    let threads = pool.current_num_threads();
+    let isa = Isa::best();
+    const ROUNDS: usize = 1 << 21;
+    let peak = |width| {
+        let one = best_rate(|| isa.multiply_adds(width, ROUNDS) as f64);
+        let all = best_rate(|| {
+            pool.broadcast(|_| isa.multiply_adds(width, ROUNDS))
+                .iter()
+                .sum::<usize>() as f64
+        });
+        (one, all)
+    };
+    let (peak64, peak32) = (peak(Width::F64), peak(Width::F32));
+    // The optimiser alone on one thread, for the section-9 network's parameter count.
+    let single = crate::search::worker_pool(1)?;
+    let parameters = crate::encoder::network::Dims::POINTS.parameter_count();
+    let (mut params, grads) = (vec![0.5; parameters], vec![1e-3; parameters]);
+    let mut adagrad = Adagrad::new(0.1, parameters);
+    let updates = best_rate(|| {
+        single.install(|| {
+            for _ in 0..200 {
+                adagrad.step(&mut params, &grads, 0.1, 5.0);
+            }
+        });
+        (200 * parameters) as f64
+    });
+    println!(
+        "peak ({isa:?}, multiply-add chains): f64 {:.1} GFLOP/s on one core, {:.1} on {threads} threads; f32 {:.1} and {:.1}. Adagrad (square root and division per parameter): {:.2} ns per parameter on one core",
+        peak64.0 * 1e-9,
+        peak64.1 * 1e-9,
+        peak32.0 * 1e-9,
+        peak32.1 * 1e-9,
+        1e9 / updates
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let trajectories = ballistic_trajectories(2048, &mut rng);
+    let data: Vec<&[f64]> = trajectories.iter().map(|t| t.as_slice()).collect();
+    let layout = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
+    println!(
+        "training steps at each encoder's default batch ({threads} threads), one epoch, median of {}; operations per sample = 2 x multiply-adds forward and backward + {STEP_OPERATIONS} x parameters / batch:",
+        options.repeats
+    );
+    let cases = [
+        (EncoderKind::Ae, Precision::F64, 2048),
+        (EncoderKind::Mlp, Precision::F64, 2048),
+        (EncoderKind::Lstm, Precision::F64, 256),
+        (EncoderKind::Lstm, Precision::F32, 512),
+        (EncoderKind::Gru, Precision::F64, 256),
+        (EncoderKind::Gru, Precision::F32, 512),
+        (EncoderKind::Seq2seq, Precision::F64, 256),
+        (EncoderKind::Seq2seq, Precision::F32, 512),
+    ];
+    for (kind, precision, n) in cases {
+        let shape = Shape {
+            precision,
+            ..Shape::default()
+        };
+        let batch = kind.default_batch_size();
+        let mut model = Model::initial(kind, &shape, layout, &mut rng, data.iter().copied());
+        let network = model.network();
+        let config = TrainingConfig {
+            epochs: 1,
+            batch_size: batch,
+            ..TrainingConfig::preset(Procedure::Thesis)
+        };
+        let times: Vec<f64> = (0..options.repeats)
+            .map(|_| {
+                let t = Instant::now();
+                pool.install(|| train(&mut model, &data[..n], &config, false, &mut rng));
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        let per_sample = median(times) / n as f64;
+        let m = network.multiply_adds(data[0].len());
+        let p = network.parameter_count() as u64;
+        let operations = 2 * (m.forward + m.backward) + STEP_OPERATIONS * p / batch as u64;
+        let gflops = operations as f64 / per_sample * 1e-9;
+        let (one, all) = match precision {
+            Precision::F64 => peak64,
+            Precision::F32 => peak32,
+        };
+        println!(
+            "  {:8} {} batch {batch:>2}: {:8.2} µs per sample, {operations:>9} operations ({} + {} multiply-adds, {p} parameters): {gflops:5.2} GFLOP/s, {:4.1} % of one core's peak, {:4.1} % of {threads}; Adagrad alone {:.2} µs per sample on one core",
+            crate::files::enum_name(&kind),
+            crate::files::enum_name(&precision),
+            per_sample * 1e6,
+            m.forward,
+            m.backward,
+            100.0 * gflops * 1e9 / one,
+            100.0 * gflops * 1e9 / all,
+            p as f64 / batch as f64 / updates * 1e6,
+        );
+    }
+    Ok(())
+}
+
+/// Epoch and inference timings of every encoder on ballistic trajectories.
+fn encoder(options: &BenchOptions) {
+    use crate::encoder::{EncoderKind, Precision, Shape};
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let trajectories = ballistic_trajectories(5000, &mut rng);
     let data: Vec<&[f64]> = trajectories.iter().map(|t| t.as_slice()).collect();
     let pool = match crate::search::worker_pool(options.threads) {
         Ok(pool) => pool,

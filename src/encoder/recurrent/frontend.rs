@@ -3,6 +3,8 @@
 
 use rand::RngCore;
 
+use crate::encoder::MultiplyAdds;
+
 use super::buffers::{buffer, recycle};
 use super::products::add_product;
 use super::{
@@ -190,6 +192,14 @@ impl Frontend {
         shapes.push(("output_kernel".into(), vec![self.hidden, self.channels]));
         shapes.push(("output_bias".into(), vec![self.channels]));
         layout(shapes)
+    }
+
+    /// Multiply-adds of one sample of `steps` steps: the cell over C one-hot tokens per
+    /// step and the Dense(H→C) of every step (no gradient for the tokens).
+    pub fn multiply_adds(&self, steps: usize) -> MultiplyAdds {
+        let c = self.channels;
+        self.layer().multiply_adds(steps, c, false)
+            + MultiplyAdds::dense(steps * self.hidden, c, true)
     }
 
     /// (C·levels + H + 1)·G·H + C·H + C (C = 2 channels for the built-in tasks).

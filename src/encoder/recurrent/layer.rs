@@ -3,6 +3,7 @@
 //! best instruction set the CPU has.
 
 use crate::encoder::isa::{Isa, Kind};
+use crate::encoder::MultiplyAdds;
 
 use super::buffers::recycle;
 use super::kernels::Portable;
@@ -123,6 +124,19 @@ impl<T: Real> Drop for Trace<T> {
 }
 
 impl Layer {
+    /// Multiply-adds of one sample of `steps` steps ([`MultiplyAdds`]): per step the input
+    /// product (`inputs` values, or one-hot tokens, each one kernel row of G·H) and the
+    /// recurrent one (H·G·H); backward the kernels' gradients as many again, the state's
+    /// another H·G·H, and the inputs' another input product if `input_gradient`.
+    pub fn multiply_adds(&self, steps: usize, inputs: usize, input_gradient: bool) -> MultiplyAdds {
+        let per_step = |n: usize| (steps * n * self.width()) as u64;
+        let (input, recurrent) = (per_step(inputs), per_step(self.hidden));
+        MultiplyAdds {
+            forward: input + recurrent,
+            backward: input * (1 + u64::from(input_gradient)) + 2 * recurrent,
+        }
+    }
+
     /// G·H: the width of the fused kernels.
     pub(super) fn width(&self) -> usize {
         self.cell.gates() * self.hidden

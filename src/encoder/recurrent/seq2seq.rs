@@ -4,6 +4,7 @@
 use rand::RngCore;
 
 use crate::encoder::isa::Isa;
+use crate::encoder::MultiplyAdds;
 
 use super::buffers::{recycle, zeroed};
 use super::frontend::{project, project_backward};
@@ -99,6 +100,17 @@ impl Seq2seq {
         shapes.push(("output_kernel".into(), vec![h, self.channels]));
         shapes.push(("output_bias".into(), vec![self.channels]));
         layout(shapes)
+    }
+
+    /// Multiply-adds of one sample of `steps` steps: the encoder (no gradient for the
+    /// trajectory), the latent Dense of c_T, the decoder fed the latent at every step, and
+    /// the Dense(H→C) of every step.
+    pub fn multiply_adds(&self, steps: usize) -> MultiplyAdds {
+        let (h, c) = (self.hidden, self.channels);
+        self.encoder().multiply_adds(steps, c, false)
+            + MultiplyAdds::dense(h, self.latent, true)
+            + self.decoder().multiply_adds(steps, self.latent, true)
+            + MultiplyAdds::dense(steps * h, c, true)
     }
 
     /// (C + H + 1)·4H + (H + 1)·latent + (latent + H + 1)·4H + C·H + C (C = 2 for the
