@@ -25,9 +25,18 @@ const RECURRENT: &[&str] = &[
     "network.hidden=6",
 ];
 
-/// The recurrent encoders run as [`RECURRENT`]: folder and encoder.
-const RECURRENT_CASES: &[(&str, &str)] =
-    &[("incremental-lstm", "lstm"), ("incremental-gru", "gru")];
+/// The recurrent encoders run as [`RECURRENT`]: folder, encoder and any more flags. The
+/// `f64` runs are the files of 66c449f (`f64` was the only precision, then the default);
+/// the others pin the default since `f32` became it.
+const RECURRENT_CASES: &[(&str, &str, &[&str])] = &[
+    ("incremental-lstm", "lstm", DOUBLE),
+    ("incremental-gru", "gru", DOUBLE),
+    ("incremental-lstm-f32", "lstm", &[]),
+    ("incremental-gru-f32", "gru", &[]),
+];
+
+/// `network.precision = "f64"`.
+const DOUBLE: &[&str] = &["--set", "network.precision=f64"];
 
 /// Each case: its folder under `tests/golden/` and the flags of `aurora run`.
 const CASES: &[(&str, &[&str])] = &[
@@ -114,6 +123,27 @@ const CASES: &[(&str, &[&str])] = &[
             "network.hidden=6",
             "--set",
             "network.latent=3",
+            "--set",
+            "network.precision=f64",
+        ],
+    ),
+    (
+        "pretrained-seq2seq-f32",
+        &[
+            "--variant",
+            "pretrained",
+            "--encoder",
+            "seq2seq",
+            "--generations",
+            "10",
+            "--epochs",
+            "3",
+            "--set",
+            "pretrain_grid=12",
+            "--set",
+            "network.hidden=6",
+            "--set",
+            "network.latent=3",
         ],
     ),
     (
@@ -185,9 +215,10 @@ fn metrics_without_seconds(dir: &Path) -> String {
 fn every_variant_and_encoder_matches_its_golden_run() {
     let bless = std::env::var_os("AURORA_BLESS").is_some();
     let t = tempfile::tempdir().unwrap();
-    let recurrent = RECURRENT_CASES.iter().map(|(case, encoder)| {
+    let recurrent = RECURRENT_CASES.iter().map(|(case, encoder, more)| {
         let mut flags = RECURRENT.to_vec();
         flags.extend(["--encoder", encoder]);
+        flags.extend_from_slice(more);
         (*case, flags)
     });
     let cases = CASES.iter().map(|(c, f)| (*c, f.to_vec())).chain(recurrent);

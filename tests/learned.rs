@@ -264,20 +264,20 @@ fn recurrent(dir: &Path, encoder: &str, extra: &[&str]) {
     run_ok(&args);
 }
 
-/// `network.precision = "f32"`.
-const SINGLE: &[&str] = &["--set", "network.precision=f32"];
+/// `network.precision = "f64"` (`lstm`, `gru` and `seq2seq` compute in `f32` unless told).
+const DOUBLE: &[&str] = &["--set", "network.precision=f64"];
 
 #[test]
 fn recurrent_encoders_repeat_exactly_and_encode_their_archives() {
     let t = tempfile::tempdir().unwrap();
     let cases = [
-        ("lstm", &[][..]),
+        ("lstm", DOUBLE),
+        ("gru", DOUBLE),
+        ("seq2seq", DOUBLE),
+        ("lstm-thesis-code", &[]),
+        ("lstm", &[]),
         ("gru", &[]),
         ("seq2seq", &[]),
-        ("lstm-thesis-code", &[]),
-        ("lstm", SINGLE),
-        ("gru", SINGLE),
-        ("seq2seq", SINGLE),
     ];
     for (encoder, precision) in cases {
         let name = format!("{encoder}-{}", precision.len());
@@ -301,10 +301,12 @@ fn recurrent_encoders_repeat_exactly_and_encode_their_archives() {
         // The epoch cap of the recurrent encoders is 100 unless set (here 3).
         assert!(read(&one, "config.toml").contains("epochs = 3"));
         check_encode(&one, "model-6.json", t.path());
-        if !precision.is_empty() {
-            // Single precision is another computation: another model from the same seed.
-            let wide = t.path().join(format!("{encoder}-0-1"));
+        if precision.is_empty() && encoder != "lstm-thesis-code" {
+            // Single precision, the default, is another computation: another model from
+            // the same seed.
+            let wide = t.path().join(format!("{encoder}-2-1"));
             assert!(read(&one, "config.toml").contains("precision = \"f32\""));
+            assert!(read(&wide, "config.toml").contains("precision = \"f64\""));
             assert_ne!(read(&one, "model-6.json"), read(&wide, "model-6.json"));
         }
     }
@@ -313,7 +315,7 @@ fn recurrent_encoders_repeat_exactly_and_encode_their_archives() {
 #[test]
 fn a_diverging_recurrent_training_is_abandoned() {
     let t = tempfile::tempdir().unwrap();
-    for precision in [&[][..], SINGLE] {
+    for precision in [DOUBLE, &[]] {
         let dir = t.path().join(format!("lstm-nan-{}", precision.len()));
         recurrent(&dir, "lstm", &[DIVERGING, precision].concat());
         let log = read(&dir, "log.txt");
@@ -385,7 +387,12 @@ fn a_diverging_training_is_abandoned_and_the_run_goes_on() {
 #[test]
 fn a_killed_learned_run_resumes_to_identical_files() {
     let lstm: &[&str] = &["--encoder", "lstm", "--set", "network.hidden=6"];
-    for (name, encoder) in [("ae", &[][..]), ("lstm-f32", &[lstm, SINGLE].concat())] {
+    let cases = [
+        ("ae", &[][..]),
+        ("lstm-f64", &[lstm, DOUBLE].concat()),
+        ("lstm-f32", lstm),
+    ];
+    for (name, encoder) in cases {
         killed_and_resumed(name, encoder);
     }
 }

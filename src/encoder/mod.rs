@@ -86,13 +86,15 @@ impl EncoderKind {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Precision {
-    /// Double precision: bit-reproducible against every earlier build (the default).
+    /// Double precision: bit-reproducible against every earlier build. What a model file
+    /// or a configuration without the key means (see [`Shape::for_encoder`]).
     #[default]
     F64,
     /// Single precision, as TensorFlow (the thesis's) trains: the recurrent products run
     /// twice the lanes and move half the bytes. Parameters are still stored and optimised in
     /// `f64`; the autoencoder under `lstm` and `gru` stays `f64`. Deterministic like `f64`,
     /// but not the same numbers (the README's speed section has the effect on whole runs).
+    /// The default of `lstm`, `gru` and `seq2seq`.
     F32,
 }
 
@@ -129,6 +131,23 @@ impl Default for Shape {
 }
 
 impl Shape {
+    /// The default sizes for a learned variant's encoder (`None`: no encoder): `lstm`,
+    /// `gru` and `seq2seq` compute in `f32`, as TensorFlow trains (about twice as fast;
+    /// another run than `f64`'s, not a rounding of it), every other encoder in `f64`. A
+    /// configuration written before `f32` was the default names its precision, or (written
+    /// before the key existed) is read as `f64` (`Config::resolve_tables`).
+    pub fn for_encoder(kind: Option<EncoderKind>) -> Self {
+        let recurrent = kind.is_some_and(EncoderKind::trains_recurrent);
+        Self {
+            precision: if recurrent {
+                Precision::F32
+            } else {
+                Precision::F64
+            },
+            ..Self::default()
+        }
+    }
+
     /// Checks the shape for `kind`, naming what to change.
     pub fn validate(&self, kind: EncoderKind) -> Result<(), String> {
         if self.latent < 1 {

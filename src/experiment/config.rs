@@ -148,6 +148,9 @@ impl Config {
         let mut table = defaults.clone();
         merge(&mut table, file_table.clone());
         merge(&mut table, flags.clone());
+        if written_before_precision(&file_table) && !names_precision(&flags) {
+            insert_precision(&mut table, "f64");
+        }
         // Counts are unsigned: name a negative one plainly rather than as a type error.
         for key in COUNT_KEYS {
             if let Some(v) = table
@@ -329,6 +332,36 @@ impl Config {
             "# aurora run configuration; `aurora run --config <this file>` repeats the run.\n{}",
             toml::to_string(self).expect("a config serialises")
         )
+    }
+}
+
+/// Whether `file` is a `config.toml` written before `network.precision` existed (its
+/// `[network]` table lists the sizes but no precision). Such a run computed in `f64`, the
+/// only precision then, and keeps doing so now that `lstm`, `gru` and `seq2seq` default to
+/// `f32`; every `config.toml` written since names its precision.
+fn written_before_precision(file: &toml::Table) -> bool {
+    file.get("network")
+        .and_then(toml::Value::as_table)
+        .is_some_and(|n| {
+            ["latent", "hidden", "quantisation"]
+                .iter()
+                .all(|k| n.contains_key(*k))
+                && !n.contains_key("precision")
+        })
+}
+
+/// Whether `table` sets `network.precision`.
+fn names_precision(table: &toml::Table) -> bool {
+    table
+        .get("network")
+        .and_then(toml::Value::as_table)
+        .is_some_and(|n| n.contains_key("precision"))
+}
+
+/// Sets `network.precision` in a whole configuration's table.
+fn insert_precision(table: &mut toml::Table, precision: &str) {
+    if let Some(network) = table.get_mut("network").and_then(toml::Value::as_table_mut) {
+        network.insert("precision".into(), precision.into());
     }
 }
 
@@ -551,6 +584,50 @@ mod tests {
         // The written config resolves back to itself.
         std::fs::write(&path, c.to_toml()).unwrap();
         assert_eq!(Config::resolve(Some(&path), toml::Table::new()).unwrap(), c);
+    }
+
+    #[test]
+    fn recurrent_encoders_default_to_f32_and_older_configs_keep_f64() {
+        use crate::encoder::Precision;
+        let text = |pairs: &str| format!("variant = \"incremental\"\n{pairs}");
+        let precision = |file: &str| Config::parse(&text(file)).unwrap().search.network.precision;
+        // The defaults: f32 for the recurrent encoders, f64 for the others.
+        for (encoder, expected) in [
+            ("lstm", Precision::F32),
+            ("gru", Precision::F32),
+            ("seq2seq", Precision::F32),
+            ("ae", Precision::F64),
+            ("mlp", Precision::F64),
+            ("lstm-thesis-code", Precision::F64),
+        ] {
+            assert_eq!(precision(&format!("encoder = \"{encoder}\"")), expected);
+        }
+        // A config.toml written before the key existed: its [network] table lists the
+        // sizes but no precision, and it ran in f64.
+        let before =
+            "encoder = \"lstm\"\n[network]\nlatent = 2\nhidden = 128\nquantisation = 0.0075\n";
+        assert_eq!(precision(before), Precision::F64);
+        // A flag still chooses.
+        let flagged = Config::resolve_tables(
+            text(before).parse().unwrap(),
+            flags(&[(
+                "network",
+                toml::Table::from_iter([("precision".to_string(), "f32".into())]).into(),
+            )]),
+        )
+        .unwrap();
+        assert_eq!(flagged.search.network.precision, Precision::F32);
+        // A file that sets some sizes, or names its precision, is read as it says.
+        assert_eq!(
+            precision("encoder = \"gru\"\n[network]\nhidden = 32\n"),
+            Precision::F32
+        );
+        let named = format!("{before}precision = \"f32\"\n");
+        assert_eq!(precision(&named), Precision::F32);
+        // Every config.toml written now names its precision, so it reads back as itself.
+        let c = Config::parse(&text("encoder = \"seq2seq\"")).unwrap();
+        assert!(c.to_toml().contains("precision = \"f32\""));
+        assert_eq!(Config::parse(&c.to_toml()).unwrap(), c);
     }
 
     #[test]

@@ -199,7 +199,7 @@ impl Settings {
                 vec![1, 51, 151, 351, 751, 1551, 3151]
             },
             pretrain_grid: budget.pretrain_design,
-            network: Shape::default(),
+            network: Shape::for_encoder(encoder),
             training,
         }
     }
