@@ -17,6 +17,7 @@
 use rand::Rng;
 
 use super::isa::Isa;
+use super::recurrent::add_row_dots;
 use super::MultiplyAdds;
 
 /// Latent (descriptor) dimension.
@@ -432,29 +433,14 @@ pub(crate) fn dense_backward(
     for (dbv, dv) in db[..n].iter_mut().zip(dout) {
         *dbv += dv;
     }
-    let dk = &mut dk[..x.len() * n];
-    match dx {
-        Some(dx) => {
-            let k = &k[..x.len() * n];
-            for (((dk, k), &xv), dxv) in dk
-                .chunks_exact_mut(n)
-                .zip(k.chunks_exact(n))
-                .zip(x)
-                .zip(&mut dx[..x.len()])
-            {
-                for (dkv, dv) in dk.iter_mut().zip(dout) {
-                    *dkv += xv * dv;
-                }
-                *dxv += dot(k, dout);
-            }
+    for (dk, &xv) in dk[..x.len() * n].chunks_exact_mut(n).zip(x) {
+        for (dkv, dv) in dk.iter_mut().zip(dout) {
+            *dkv += xv * dv;
         }
-        None => {
-            for (dk, &xv) in dk.chunks_exact_mut(n).zip(x) {
-                for (dkv, dv) in dk.iter_mut().zip(dout) {
-                    *dkv += xv * dv;
-                }
-            }
-        }
+    }
+    if let Some(dx) = dx {
+        // dx_i += W_i · dout, each in `dot`'s order, four rows at a time.
+        add_row_dots(&mut dx[..x.len()], k, n, dout);
     }
 }
 

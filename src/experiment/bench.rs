@@ -217,17 +217,17 @@ fn steps(options: &BenchOptions) -> Result<()> {
     let data: Vec<&[f64]> = trajectories.iter().map(|t| t.as_slice()).collect();
     let layout = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
     println!(
-        "training steps at each encoder's default batch ({threads} threads), one epoch, median of {}; operations per sample = 2 x multiply-adds forward and backward + {STEP_OPERATIONS} x parameters / batch:",
+        "training steps at each encoder's default batch ({threads} threads; an epoch: the medians of {} trainings of 3 and of 1 epochs, their difference halved); operations per sample = 2 x multiply-adds forward and backward + {STEP_OPERATIONS} x parameters / batch:",
         options.repeats
     );
     let cases = [
         (EncoderKind::Ae, Precision::F64, 2048),
         (EncoderKind::Mlp, Precision::F64, 2048),
-        (EncoderKind::Lstm, Precision::F64, 256),
+        (EncoderKind::Lstm, Precision::F64, 512),
         (EncoderKind::Lstm, Precision::F32, 512),
-        (EncoderKind::Gru, Precision::F64, 256),
+        (EncoderKind::Gru, Precision::F64, 512),
         (EncoderKind::Gru, Precision::F32, 512),
-        (EncoderKind::Seq2seq, Precision::F64, 256),
+        (EncoderKind::Seq2seq, Precision::F64, 512),
         (EncoderKind::Seq2seq, Precision::F32, 512),
     ];
     for (kind, precision, n) in cases {
@@ -238,19 +238,25 @@ fn steps(options: &BenchOptions) -> Result<()> {
         let batch = kind.default_batch_size();
         let mut model = Model::initial(kind, &shape, layout, &mut rng, data.iter().copied());
         let network = model.network();
-        let config = TrainingConfig {
-            epochs: 1,
-            batch_size: batch,
-            ..TrainingConfig::preset(Procedure::Thesis)
+        // A training's fixed costs (scaling, buffers, the optimiser's state) are not a
+        // step's: time trainings of one and of three epochs and take the difference.
+        let mut time = |epochs| {
+            let config = TrainingConfig {
+                epochs,
+                batch_size: batch,
+                ..TrainingConfig::preset(Procedure::Thesis)
+            };
+            let times = (0..options.repeats)
+                .map(|_| {
+                    let t = Instant::now();
+                    pool.install(|| train(&mut model, &data[..n], &config, false, &mut rng));
+                    t.elapsed().as_secs_f64()
+                })
+                .collect();
+            median(times)
         };
-        let times: Vec<f64> = (0..options.repeats)
-            .map(|_| {
-                let t = Instant::now();
-                pool.install(|| train(&mut model, &data[..n], &config, false, &mut rng));
-                t.elapsed().as_secs_f64()
-            })
-            .collect();
-        let per_sample = median(times) / n as f64;
+        let (one, three) = (time(1), time(3));
+        let per_sample = (three - one).max(0.0) / (2 * n) as f64;
         let m = network.multiply_adds(data[0].len());
         let p = network.parameter_count() as u64;
         let operations = 2 * (m.forward + m.backward) + STEP_OPERATIONS * p / batch as u64;

@@ -75,6 +75,7 @@ mod testing;
 
 pub use frontend::{Frontend, FrontendTrace};
 pub use layer::{Input, InputGradients, Layer, State, Trace};
+pub(crate) use products::add_row_dots;
 pub use real::Real;
 pub use seq2seq::{Seq2seq, Seq2seqTrace};
 

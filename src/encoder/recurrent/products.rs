@@ -77,8 +77,10 @@ pub(super) fn product_backward<T: Real>(
 }
 
 /// `dx[k] += M_k · d` for every row k of M (`m[k·stride..][..d.len()]`): the gradient of
-/// x in `acc += x·M` for a gradient `d` of `acc`. Four rows at a time through [`dot4`].
-pub(super) fn add_row_dots<T: Real>(dx: &mut [T], m: &[T], stride: usize, d: &[T]) {
+/// x in `acc += x·M` for a gradient `d` of `acc`. Four rows at a time through [`dot4`]
+/// (also the input gradient of the autoencoders' dense layers, `crate::encoder::network`).
+#[inline(always)]
+pub(crate) fn add_row_dots<T: Real>(dx: &mut [T], m: &[T], stride: usize, d: &[T]) {
     let n = d.len();
     let row = |k: usize| &m[k * stride..k * stride + n];
     let (blocks, tail) = dx.as_chunks_mut::<4>();
@@ -98,6 +100,7 @@ pub(super) fn add_row_dots<T: Real>(dx: &mut [T], m: &[T], stride: usize, d: &[T
 /// Four dot products with one vector, each summed in [`dot`]'s order (so the results are
 /// the same), sharing the loads of `d` and running 16 independent sums instead of 4: a
 /// single dot product waits on its own additions.
+#[inline(always)]
 fn dot4<T: Real>(rows: [&[T]; 4], d: &[T]) -> [T; 4] {
     let mut acc = [[T::ZERO; 4]; 4];
     let (chunks, tail) = d.as_chunks::<4>();
