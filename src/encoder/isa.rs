@@ -112,7 +112,7 @@ macro_rules! shaped {
 }
 pub(crate) use shaped;
 
-/// The element types a [`Peak`] is measured in.
+/// The element types the peak loop ([`Isa::multiply_adds`]) is measured in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Width {
     F64,
@@ -219,16 +219,20 @@ impl Isa {
     /// multiply-add is two): the machine's peak, for `aurora bench`, which no real kernel
     /// beats.
     pub fn multiply_adds(self, width: Width, rounds: usize) -> usize {
+        // The proofs `Avx512` and `Avx2` are only made where the CPU has the features these
+        // loops are compiled for.
         let (sum, lanes) = match (self.kind(), width) {
-            // SAFETY (every call below): the proofs `Avx512` and `Avx2` are only made where
-            // the CPU has the features these loops are compiled for.
             #[cfg(target_arch = "x86_64")]
+            // SAFETY: this is an `Avx512` proof (above).
             (Kind::Avx512(_), Width::F64) => (unsafe { avx512_f64(rounds) }, 8),
             #[cfg(target_arch = "x86_64")]
+            // SAFETY: this is an `Avx512` proof (above).
             (Kind::Avx512(_), Width::F32) => (unsafe { avx512_f32(rounds) }, 16),
             #[cfg(target_arch = "x86_64")]
+            // SAFETY: this is an `Avx2` proof (above).
             (Kind::Avx2(_), Width::F64) => (unsafe { avx2_f64(rounds) }, 4),
             #[cfg(target_arch = "x86_64")]
+            // SAFETY: this is an `Avx2` proof (above).
             (Kind::Avx2(_), Width::F32) => (unsafe { avx2_f32(rounds) }, 8),
             (_, Width::F64) => (portable::<f64, 16>(rounds), 16 / CHAINS),
             (_, Width::F32) => (portable::<f32, 32>(rounds), 32 / CHAINS),

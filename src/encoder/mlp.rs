@@ -326,9 +326,10 @@ mod tests {
 
     #[test]
     fn gradients_match_finite_differences() {
+        // The built-in tasks' network (its own compiled passes) and two others.
         let mut rng = ChaCha8Rng::seed_from_u64(2);
-        for input in [100, 21] {
-            let net = Mlp { input, latent: 3 };
+        for (input, latent) in [(100, 2), (100, 3), (21, 3)] {
+            let net = Mlp { input, latent };
             let p = crate::encoder::testing::perturbed(&net, &mut rng);
             let input: Vec<f64> = (0..input).map(|_| rng.random_range(-1.0..1.0)).collect();
             crate::encoder::testing::check_gradient(&net, &p, &input, 200);

@@ -509,12 +509,11 @@ mod shaped {
 
     shaped! {
         Dims = Dims::POINTS;
-        /// The squared error of one sample, its gradient added into `grads` (and its input's
-        /// into `d_input`, if given).
+        /// The squared error of one sample (input and target) with its weight, `weight ·`
+        /// its gradient added into `grads` (and its input's into `d_input`, if given).
         fn gradient(
             t: &Tensors,
-            sample: [&[f64]; 2],
-            weight: f64,
+            sample: ([&[f64]; 2], f64),
             w: &mut Work,
             grads: &mut [f64],
             d_input: Option<&mut [f64]>
@@ -535,8 +534,7 @@ mod shaped {
     pub(super) fn gradient_pass(
         d: Dims,
         t: &Tensors,
-        [input, target]: [&[f64]; 2],
-        weight: f64,
+        ([input, target], weight): ([&[f64]; 2], f64),
         w: &mut Work,
         grads: &mut [f64],
         d_input: Option<&mut [f64]>,
@@ -651,8 +649,7 @@ impl Autoencoder {
                 Isa::best(),
                 self.dims,
                 &t,
-                [input, target],
-                weight,
+                ([input, target], weight),
                 w,
                 grads,
                 d_input,
@@ -975,8 +972,7 @@ mod tests {
                     isa,
                     d,
                     &t,
-                    sample,
-                    0.7,
+                    (sample, 0.7),
                     &mut w,
                     &mut grads,
                     Some(&mut d_input),
@@ -984,8 +980,7 @@ mod tests {
                 None => shaped::gradient_pass(
                     std::hint::black_box(d),
                     &t,
-                    sample,
-                    0.7,
+                    (sample, 0.7),
                     &mut w,
                     &mut grads,
                     Some(&mut d_input),
@@ -997,7 +992,7 @@ mod tests {
                 None => encode_into(std::hint::black_box(d), &t, &y, &mut e),
             }
             let outputs = [&grads, &d_input, &w.output, &e.latent[..]];
-            (loss.to_bits(), outputs.map(|v| bits(v)))
+            (loss.to_bits(), outputs.map(bits))
         };
         let sized = run(None);
         assert!(sized.1[0].iter().filter(|&&g| g != 0).count() > 11_000);
