@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 mod common;
 use common::{command, read, run_ok, without_seconds};
 
-const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped,min_curiosity";
+const METRICS_HEADER: &str = "generation,size,threshold,klc_x,klc_y,klc_mean,klc_joint,coverage,offspring_evaluated,added,replaced,rejected,seconds,rmse,dropped,min_curiosity,grid_coverage,entropy,uniformity";
 
 /// metrics.csv without its wall-clock `seconds` column, the one that varies between runs.
 fn metrics_without_seconds(dir: &Path) -> String {
@@ -45,7 +45,7 @@ fn a_run_writes_its_directory() {
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 40);
     for (g, row) in rows.iter().enumerate() {
-        assert_eq!(row.len(), 16);
+        assert_eq!(row.len(), 19);
         assert_eq!(row[0], g.to_string());
         let n = |i: usize| row[i].parse::<f64>().unwrap();
         // evaluated = added + replaced + rejected
@@ -53,6 +53,9 @@ fn a_run_writes_its_directory() {
         assert_eq!(n(2), 0.01); // handcoded: l fixed
         assert!((0.0..=1.0).contains(&n(7)));
         assert!((n(5) - (n(3) + n(4)) / 2.0).abs() < 1e-12);
+        // Grid coverage, entropy and uniformity are shares (uniformity ≥ 1 − √ln 2).
+        assert!((0.0..=1.0).contains(&n(16)) && (0.0..=1.0).contains(&n(17)));
+        assert!((1.0 - 2f64.ln().sqrt()..=1.0).contains(&n(18)));
     }
     let archive = read(&dir, "archive.csv");
     let mut lines = archive.lines();
@@ -249,6 +252,35 @@ fn bad_input_gets_one_line_and_exit_code_2() {
             vec!["run", "--set", "ballistic.gene_mn=0.05"],
             "unknown setting `ballistic.gene_mn`",
         ),
+        // Gene ranges whose width or throws overflow.
+        (
+            vec![
+                "run",
+                "--set",
+                "ballistic.gene_min=-1e308",
+                "--set",
+                "ballistic.gene_max=1e308",
+            ],
+            "ballistic.gene_max − ballistic.gene_min is not a finite number (got [-1e308, 1e308])",
+        ),
+        (
+            vec!["run", "--set", "ballistic.gene_scale=1e308"],
+            "N beyond the 1e100 N any throw can be computed with",
+        ),
+        (
+            vec!["run", "--threshold-rule", "csc", "--set", "csc_alpha=1e308"],
+            "csc_alpha × csc_target must be below 1",
+        ),
+        (
+            vec![
+                "run",
+                "--variant",
+                "incremental",
+                "--set",
+                "network.hidden=2000000",
+            ],
+            "network.hidden must be at most 1048576 (got 2000000)",
+        ),
     ];
     for (args, expect) in cases {
         let out = command(&args).output().unwrap();
@@ -422,10 +454,31 @@ fn a_missing_or_damaged_input_exits_2_like_every_other_mistake() {
 #[test]
 fn settings_that_cannot_fit_in_memory_are_refused_with_the_estimate() {
     let t = tmp();
-    let cases: [&[&str]; 3] = [
+    let cases: [&[&str]; 5] = [
         &["--offspring", "100000000000"],
         &["--variant", "pretrained", "--set", "pretrain_grid=100000"],
         &["--set", "reference_grid=100000"],
+        // The encoder's sizes: an LSTM of 10⁶ units has 4·10¹² weights.
+        &[
+            "--variant",
+            "incremental",
+            "--encoder",
+            "lstm",
+            "--generations",
+            "2",
+            "--epochs",
+            "2",
+            "--set",
+            "network.hidden=1000000",
+        ],
+        &[
+            "--variant",
+            "incremental",
+            "--encoder",
+            "seq2seq",
+            "--set",
+            "network.hidden=300000",
+        ],
     ];
     for flags in cases {
         let dir = path(t.path(), "big");

@@ -20,6 +20,8 @@ raises ``ValueError`` (or ``FileNotFoundError``) with the message ``aurora`` pri
 from __future__ import annotations
 
 import json
+import math
+import operator
 import os
 import sys
 from pathlib import Path
@@ -58,6 +60,11 @@ def _settings(settings: Optional[Mapping[str, Any]], keywords: Mapping[str, Any]
     return out
 
 
+# JSON has no NaN or infinity: such a float crosses as {_NON_FINITE: "nan" | "inf" | "-inf"},
+# so that the core refuses it with the message `aurora` gives (the native half reads it back).
+_NON_FINITE = "$non-finite-float"
+
+
 def _json(table: Mapping[str, Any]) -> str:
     def plain(v: Any) -> Any:
         if isinstance(v, Mapping):
@@ -65,12 +72,27 @@ def _json(table: Mapping[str, Any]) -> str:
         if isinstance(v, (list, tuple, np.ndarray)):
             return [plain(x) for x in v]
         if isinstance(v, np.generic):
-            return v.item()
+            return plain(v.item())
         if isinstance(v, os.PathLike):
             return os.fspath(v)
+        if isinstance(v, float) and not math.isfinite(v):
+            return {_NON_FINITE: repr(v)}
         return v
 
-    return json.dumps(plain(table))
+    return json.dumps(plain(table), allow_nan=False)
+
+
+def _count(name: str, value: Any, least: int) -> int:
+    """A non-negative integer argument for the core: ``ValueError`` below ``least`` (rather
+    than an ``OverflowError`` on its way in); sizes beyond any machine's reach the core as
+    the largest it takes, which it refuses with its own message."""
+    try:
+        n = operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name} must be an integer, not {type(value).__name__}") from None
+    if n < least:
+        raise ValueError(f"{name} must be at least {least} (got {n})")
+    return min(n, sys.maxsize)
 
 
 def _floats(array: Any, shape: tuple, what: str) -> bytes:
@@ -113,8 +135,8 @@ def run(
     table.update({"variant": variant, "task": task, "preset": preset, "seed": seed})
     if encoder is not None:
         table["encoder"] = encoder
-    _core.run_dir(os.fspath(out), _json(table), quiet=quiet, threads=threads, force=force,
-                  figures=figures)
+    _core.run_dir(os.fspath(out), _json(table), quiet=quiet,
+                  threads=_count("threads", threads, 0), force=force, figures=figures)
     return Run.open(out)
 
 
@@ -122,7 +144,8 @@ def resume(out: "str | os.PathLike", *, quiet: bool = True, threads: int = 0,
            figures: bool = True) -> "Run":
     """Continue the run in ``out`` from its newest checkpoint (``aurora resume``); a complete
     run is left as it is. Returns the opened :class:`Run`."""
-    _core.run_dir(os.fspath(out), None, quiet=quiet, threads=threads, figures=figures)
+    _core.run_dir(os.fspath(out), None, quiet=quiet, threads=_count("threads", threads, 0),
+                  figures=figures)
     return Run.open(out)
 
 
@@ -250,7 +273,10 @@ class Search:
     ``step()``; otherwise describe your own task with ``genotype_len``, ``gene_bounds``
     (every gene's interval) and ``sensory_shape=(steps, channels)``, and evaluate what
     ``ask()`` gives yourself. ``reference`` (an (m, 2) array of ground truths) turns on the
-    KLC and coverage metrics, binned over ``ground_truth_bounds``. Other settings are the
+    KLC and coverage metrics, binned over ``ground_truth_bounds``. A task with a fitness
+    (higher is better) declares ``fitness_bounds=(f_min, f_max)`` and tells each
+    evaluation's fitness; it is recorded (QD-score, grid mean fitness, ...) and, with
+    ``use_fitness=True``, read by the archive's rules. Other settings are the
     ``config.toml`` keys, as for :func:`run`.
     """
 
@@ -262,6 +288,7 @@ class Search:
         gene_bounds: Optional[tuple] = None,
         sensory_shape: Optional[tuple] = None,
         ground_truth_bounds: tuple = ((-1.0, 1.0), (-1.0, 1.0)),
+        fitness_bounds: Optional[tuple] = None,
         variant: str = "incremental",
         encoder: Optional[str] = "lstm",
         preset: str = "thesis",
@@ -283,15 +310,26 @@ class Search:
                     "(or name a built-in task: task='ballistic' or 'air-hockey')")
             steps, channels = sensory_shape
             (g0, g1), (h0, h1) = ground_truth_bounds
-            declared = (int(genotype_len), (float(gene_bounds[0]), float(gene_bounds[1])),
-                        int(steps), int(channels), ((float(g0), float(g1)), (float(h0), float(h1))))
+            fit = None
+            if fitness_bounds is not None:
+                fit = (float(fitness_bounds[0]), float(fitness_bounds[1]))
+            declared = (_count("genotype_len", genotype_len, 1),
+                        (float(gene_bounds[0]), float(gene_bounds[1])),
+                        _count("the steps of sensory_shape", steps, 1),
+                        _count("the channels of sensory_shape", channels, 1),
+                        ((float(g0), float(g1)), (float(h0), float(h1))),
+                        fit)
         else:
+            if fitness_bounds is not None:
+                raise ValueError(
+                    f"fitness_bounds is for a task of your own; the built-in task {task!r} "
+                    "declares its own")
             table["task"] = task
         ref = None
         if reference is not None:
             r = np.ascontiguousarray(reference, dtype=np.float64)
             ref = _floats(r, (r.shape[0], 2), "reference")
-        self._core = _core.Search(_json(table), declared, ref, threads)
+        self._core = _core.Search(_json(table), declared, ref, _count("threads", threads, 0))
 
     @classmethod
     def _wrap(cls, core: "_core.Search") -> "Search":
@@ -311,11 +349,15 @@ class Search:
         raw, n, g = self._core.ask()
         return _array(raw, (n, g))
 
-    def tell(self, sensory: Any, *, ground_truth: Any = None, alive: Any = None) -> Optional[dict]:
+    def tell(self, sensory: Any, *, ground_truth: Any = None, alive: Any = None,
+             fitness: Any = None) -> Optional[dict]:
         """The evaluations of the last ``ask()``: ``sensory`` of shape (n, steps, channels),
         ``ground_truth`` (n, 2) or None, ``alive`` a boolean mask of length n (dead rows are
-        not read). Returns the generation's metrics row, or None for the batches before
-        the first generation (the pretraining dataset, the initial population)."""
+        not read), ``fitness`` a float64 array of shape (n,) (higher is better; required
+        when the task declares ``fitness_bounds``, refused otherwise; each live value must be
+        finite and inside the bounds). Returns the generation's metrics row, or None for the
+        batches before the first generation (the pretraining dataset, the initial
+        population)."""
         n = self._core.asked
         if n is None:
             raise ValueError("tell was called without an ask; ask for the genotypes to evaluate first")
@@ -325,7 +367,8 @@ class Search:
         if alive is not None:
             mask = [bool(v) for v in np.asarray(alive, dtype=bool).reshape(-1)]
         gt = None if ground_truth is None else _floats(ground_truth, (n, 2), "ground_truth")
-        return self._core.tell(raw, n, gt, mask)
+        fit = None if fitness is None else _floats(fitness, (n,), "fitness")
+        return self._core.tell(raw, n, gt, mask, fit)
 
     def step(self) -> Optional[dict]:
         """One ask, evaluation with the built-in task's simulator (in parallel), and tell."""
@@ -346,9 +389,9 @@ class Search:
         return len(self._core)
 
     def data(self, return_type: str = "dict"):
-        """Every member's genes, ground truth, descriptor and curiosity, as a dict of arrays
-        (``return_type="dict"``) or a pandas DataFrame (``"pandas"``, columns as in
-        ``archive.csv``)."""
+        """Every member's genes, ground truth, descriptor, curiosity and (a task with a
+        fitness) fitness, as a dict of arrays (``return_type="dict"``) or a pandas DataFrame
+        (``"pandas"``, columns as in ``archive.csv``)."""
         d = self._core.data()
         n, g, k = d["n"], d["genotype_len"], d["descriptor_dim"]
         out = {
@@ -357,6 +400,8 @@ class Search:
             "descriptor": _array(d["descriptor"], (n, k)),
             "curiosity": _array(d["curiosity"], (n,)),
         }
+        if "fitness" in d:
+            out["fitness"] = _array(d["fitness"], (n,))
         if return_type == "dict":
             return out
         if return_type == "pandas":
@@ -366,6 +411,8 @@ class Search:
             columns.update({f"gt{i}": out["ground_truth"][:, i] for i in range(2)})
             columns.update({f"bd{i}": out["descriptor"][:, i] for i in range(k)})
             columns["curiosity"] = out["curiosity"]
+            if "fitness" in out:
+                columns["fitness"] = out["fitness"]
             return pd.DataFrame(columns)
         raise ValueError(f"return_type must be 'dict' or 'pandas', not {return_type!r}")
 
@@ -381,11 +428,13 @@ class Search:
         codes = np.frombuffer(self._core.encode(raw, a.shape[0]), dtype=np.float64)
         return codes.reshape(a.shape[0], -1).copy()
 
-    def save(self, path: "str | os.PathLike") -> None:
-        """Save the search (aurora's checkpoint format), between generations."""
-        self._core.save(os.fspath(path))
+    def save(self, path: "str | os.PathLike", *, overwrite: bool = False) -> None:
+        """Save the search (aurora's checkpoint format), between generations. An existing
+        file is replaced only when it is an aurora checkpoint (an earlier save), or when
+        ``overwrite`` is true; otherwise ``FileExistsError``."""
+        self._core.save(os.fspath(path), bool(overwrite))
 
     @classmethod
     def load(cls, path: "str | os.PathLike", *, threads: int = 0) -> "Search":
         """A search saved by :meth:`save`; it continues bit for bit."""
-        return cls._wrap(_core.Search.load(os.fspath(path), threads))
+        return cls._wrap(_core.Search.load(os.fspath(path), _count("threads", threads, 0)))

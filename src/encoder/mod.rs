@@ -130,6 +130,11 @@ impl Default for Shape {
     }
 }
 
+/// The most units [`Shape::validate`] accepts in a latent code or a recurrent layer: far
+/// beyond what trains in memory, and small enough that no parameter count overflows (the
+/// memory estimate, `search::memory`, refuses what does not fit).
+pub const MAX_UNITS: usize = 1 << 20;
+
 impl Shape {
     /// The default sizes for a learned variant's encoder (`None`: no encoder): `lstm`,
     /// `gru` and `seq2seq` compute in `f32`, as TensorFlow trains (about twice as fast;
@@ -152,6 +157,13 @@ impl Shape {
     pub fn validate(&self, kind: EncoderKind) -> Result<(), String> {
         if self.latent < 1 {
             return Err("network.latent must be at least 1".into());
+        }
+        for (key, v) in [("latent", self.latent), ("hidden", self.hidden)] {
+            if v > MAX_UNITS {
+                return Err(format!(
+                    "network.{key} must be at most {MAX_UNITS} (got {v})"
+                ));
+            }
         }
         self.check_precision(kind)?;
         let on_ae = matches!(

@@ -124,6 +124,18 @@ impl Config {
 
     /// [`Config::resolve`] from tables already read.
     pub fn resolve_tables(file_table: toml::Table, flags: toml::Table) -> Result<Self, UsageError> {
+        let config = Self::resolve_settings(file_table, flags)?;
+        config.check_task()?;
+        Ok(config)
+    }
+
+    /// [`Config::resolve_tables`] for settings that will search another task than the
+    /// configuration's (a caller's own, from Python): every check but those of the task the
+    /// settings serve, which [`crate::search::Search::new`] makes.
+    pub fn resolve_settings(
+        file_table: toml::Table,
+        flags: toml::Table,
+    ) -> Result<Self, UsageError> {
         let pick = |key: &str| flags.get(key).or_else(|| file_table.get(key)).cloned();
         let preset: Preset = match pick("preset") {
             Some(v) => parse_value("preset", v)?,
@@ -206,6 +218,13 @@ impl Config {
             return fail(format!(
                 "csc_alpha must be a number ≥ 0 (got {})",
                 self.search.csc_alpha
+            ));
+        }
+        let csc = self.search.threshold_rule == crate::archive::threshold::ThresholdRule::Csc;
+        if csc && self.search.csc_alpha * self.search.csc_target as f64 >= 1.0 {
+            return fail(format!(
+                "csc_alpha × csc_target must be below 1 (got {} × {}), or a container-size step from a small archive makes the threshold 0 or negative; lower csc_alpha",
+                self.search.csc_alpha, self.search.csc_target
             ));
         }
         if !(self.search.mutation_eta >= 0.0 && self.search.mutation_eta.is_finite()) {
@@ -293,7 +312,16 @@ impl Config {
                 b.gene_min, b.gene_max
             ));
         }
+        b.validate().map_err(UsageError)?;
         Ok(())
+    }
+
+    /// Checks the search settings against the configured task (fitness used where it has
+    /// one, and the like: [`Settings::check`]).
+    pub fn check_task(&self) -> Result<(), UsageError> {
+        self.search
+            .check(self.task().as_ref())
+            .map_err(|e| UsageError(e.to_string()))
     }
 
     /// The configured task.

@@ -20,12 +20,12 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::files::{atomic_write, enum_name};
 use crate::metrics::reference;
-use crate::search::{GenerationStats, Search, SearchState, TrainingEvent};
+use crate::search::{memory, GenerationStats, Search, SearchState, TrainingEvent};
 use crate::UsageError;
 use checkpoint::Checkpoint;
 use config::Config;
 use lock::{RunLock, LOCK_FILE};
-use output::{archive_csv, metrics_csv, training_csv, GenerationRecord};
+use output::{metrics_csv, search_archive_csv, training_csv, GenerationRecord};
 
 /// How a run is carried out (none of it changes the results).
 #[derive(Clone, Debug)]
@@ -163,6 +163,46 @@ fn holds_a_run(dir: &Path) -> bool {
     std::fs::read_to_string(dir.join("config.toml")).is_ok_and(|t| Config::parse(&t).is_ok())
 }
 
+/// The run directory `path` lies in, itself or a folder above it (resolved, so that a
+/// relative path or `..` cannot hide one), if any: outputs go outside runs, which only
+/// their own run writes into.
+pub fn enclosing_run(path: &Path) -> Option<PathBuf> {
+    let path = if path.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        path
+    };
+    let target = crate::files::resolved(path);
+    target
+        .ancestors()
+        .find(|a| holds_a_run(a))
+        .map(Path::to_path_buf)
+}
+
+/// Refuses an output folder that is a file or lies inside a run directory (the rule of
+/// every command's `--out`; a run's own directory is checked by its parent).
+pub fn check_output_folder(out: &Path) -> Result<(), UsageError> {
+    if out.exists() && !out.is_dir() {
+        return Err(UsageError(format!(
+            "--out {} is a file, not a folder; choose another --out",
+            out.display()
+        )));
+    }
+    refuse_inside_run(out, out)
+}
+
+/// Refuses `path` when `from` (itself or a folder above it) lies inside a run directory.
+fn refuse_inside_run(path: &Path, from: &Path) -> Result<(), UsageError> {
+    match enclosing_run(from) {
+        Some(run) => Err(UsageError(format!(
+            "{} is inside the run directory {}; choose a folder outside any run directory",
+            path.display(),
+            run.display()
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// Whether an entry of a run directory is one a run writes (so `--force` may remove it):
 /// the files and folders of the README's run-directory layout, and the temporary files of
 /// their atomic writes.
@@ -177,21 +217,40 @@ fn written_by_a_run(name: &str) -> bool {
         "archives",
         "checkpoints",
     ];
-    let numbered = |prefix: &str, suffix: &str| {
-        name.strip_prefix(prefix)
-            .and_then(|n| n.strip_suffix(suffix))
-            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
-    };
+    let numbered = |prefix: &str, suffix: &str| crate::files::is_numbered(name, prefix, suffix);
     NAMES.contains(&name)
         || numbered("training-", ".csv")
         || numbered("model-", ".json")
-        || (name.starts_with('.') && name.contains(".tmp-"))
+        || crate::files::is_temporary(name)
+}
+
+/// Removes a run's folder `name` with what a run wrote into it (checkpoints, archive
+/// snapshots, the figures its index lists) and keeps anything else a user put there.
+fn remove_run_folder(dir: &Path, name: &str) -> Result<()> {
+    let folder = dir.join(name);
+    match name {
+        "checkpoints" => crate::files::remove_ours(&folder, &checkpoint::is_checkpoint_name),
+        "archives" => {
+            crate::files::remove_ours(&folder, &|n| crate::files::is_numbered(n, "g", ".csv"))
+        }
+        _ => {
+            let index = folder.join(crate::plot::FIGURE_INDEX);
+            let listed = std::fs::read_to_string(&index).unwrap_or_default();
+            let listed: Vec<&str> = listed.lines().collect();
+            crate::files::remove_ours(&folder, &|n| {
+                n == crate::plot::FIGURE_INDEX || listed.contains(&n)
+            })
+        }
+    }
 }
 
 /// Makes `dir` ready to hold a new run and locks it, refusing to touch existing results
 /// unless `force` is given, and even then only a directory that holds a run and that no live
 /// process is writing; `force` removes only what a run writes, never a user's own files.
 fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
+    if let Some(parent) = dir.parent() {
+        refuse_inside_run(dir, parent)?;
+    }
     let mut holds_files = false;
     if dir.exists() {
         anyhow::ensure!(dir.is_dir(), RunError::NotADirectory(dir.into()));
@@ -217,11 +276,12 @@ fn prepare_run_dir(dir: &Path, force: bool) -> Result<RunLock> {
             let path = entry.path();
             // A link is removed, never followed.
             if entry.file_type().is_ok_and(|t| t.is_dir()) {
-                std::fs::remove_dir_all(&path)
+                let name = entry.file_name();
+                remove_run_folder(dir, &name.to_string_lossy())?;
             } else {
                 std::fs::remove_file(&path)
+                    .with_context(|| format!("cannot clear {}", path.display()))?;
             }
-            .with_context(|| format!("cannot clear {}", path.display()))?;
         }
     }
     Ok(lock)
@@ -263,6 +323,8 @@ fn record(stats: &GenerationStats, seconds: f64) -> GenerationRecord {
         rmse: stats.rmse,
         dropped: stats.dropped,
         min_curiosity: stats.min_curiosity,
+        diversity: stats.diversity,
+        quality: stats.quality,
     }
 }
 
@@ -293,62 +355,24 @@ fn write_reference(dir: &Path, points: &[[f64; 2]]) -> Result<()> {
     )
 }
 
-/// Bytes a run of `config` holds at once before its archive grows, and the setting that
-/// sets it: the largest of a generation's offspring (each child and its evaluated
-/// individual), the initial population, the pretraining dataset and the reference design,
-/// each genotype with its evaluation.
-pub fn memory_estimate(config: &Config) -> (u128, &'static str, usize) {
+/// The allocations a run of `config` makes at once before its archive grows: the search's
+/// ([`crate::search::memory::parts`]) and the reference design's genotypes.
+pub fn memory_parts(config: &Config) -> Vec<memory::Part> {
     let task = config.task();
-    let s = &config.search;
-    let values = task.genotype_len() + task.sensory_shape().len() + s.network.latent.max(2);
-    // The values, and the headers and bookkeeping of an individual's vectors.
-    let per_genotype = 8 * values as u128 + 160;
-    let pretrain = if s.variant == crate::descriptor::Variant::Pretrained {
-        task.design_len(s.pretrain_grid)
-    } else {
-        0
-    };
-    let parts = [
-        ("offspring", s.offspring.saturating_mul(2)),
-        (
-            "initial_population",
-            s.initial_population.saturating_mul(s.initial_batches),
-        ),
-        ("pretrain_grid", pretrain),
-        ("reference_grid", task.design_len(config.reference_grid)),
-    ];
-    let (key, count) = parts
-        .into_iter()
-        .max_by_key(|&(_, n)| n)
-        .expect("four parts");
-    (per_genotype * count as u128, key, count)
-}
-
-/// This machine's memory in bytes (Linux's `MemTotal`), when it can be read.
-fn total_memory() -> Option<u128> {
-    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = info.lines().find(|l| l.starts_with("MemTotal:"))?;
-    let kib: u128 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
+    let mut parts = memory::parts(&config.search, task.as_ref());
+    parts.push(memory::genotypes(
+        "reference_grid",
+        task.design_len(config.reference_grid) as u128,
+        &config.search,
+        task.as_ref(),
+    ));
+    parts
 }
 
 /// Refuses settings whose data cannot fit in this machine's memory, before anything is
 /// computed or written.
 fn check_memory(config: &Config) -> Result<()> {
-    let (need, key, count) = memory_estimate(config);
-    let Some(total) = total_memory() else {
-        return Ok(());
-    };
-    if need > total {
-        let gib = |b: u128| b as f64 / (1u128 << 30) as f64;
-        return Err(UsageError(format!(
-            "these settings need at least {:.1} GiB of memory at once ({count} genotypes and their evaluations, set by {key}), more than this machine's {:.1} GiB; lower {key}",
-            gib(need),
-            gib(total)
-        ))
-        .into());
-    }
-    Ok(())
+    memory::check(memory_parts(config)).map_err(|e| UsageError(e).into())
 }
 
 /// The reference distribution of a configuration, refusing one under which no controller of
@@ -390,6 +414,8 @@ fn search(
 pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
     let start = Instant::now();
     let reference = live_reference(config)?;
+    // Built before the directory is made: whatever it refuses leaves nothing behind.
+    let search = search(config, &reference, options.threads, None)?;
     let dir = options
         .out
         .clone()
@@ -397,7 +423,6 @@ pub fn run(config: &Config, options: &RunOptions) -> Result<RunSummary> {
     let _lock = prepare_run_dir(&dir, options.force)?;
     atomic_write(&dir.join("config.toml"), config.to_toml().as_bytes())?;
     write_reference(&dir, &reference)?;
-    let search = search(config, &reference, options.threads, None)?;
     drive(&dir, config, search, Progress::default(), start, options)
 }
 
@@ -506,6 +531,7 @@ fn drive(
         mut log,
     } = progress;
     let config_toml = config.to_toml();
+    let fitness = search.task().fitness_bounds().is_some();
     let mut writer = checkpoint::Writer::default();
     let mut save = |search: &Search, records: &[GenerationRecord], log: &[String]| -> Result<()> {
         if options.checkpoint_every == 0 {
@@ -562,12 +588,15 @@ fn drive(
                 record_training(dir, event, &mut log, &bar)?;
             }
             if stats.generation == 0 || !trainings.is_empty() {
-                write_snapshot(dir, config, &search, stats.generation)?;
+                write_snapshot(dir, &search, stats.generation)?;
             }
             let done = search.generation;
             let stop = STOP.load(Ordering::SeqCst);
             if stop || done.is_multiple_of(METRICS_FLUSH_EVERY) {
-                atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
+                atomic_write(
+                    &dir.join("metrics.csv"),
+                    metrics_csv(&records, fitness).as_bytes(),
+                )?;
             }
             let periodic =
                 options.checkpoint_every > 0 && done.is_multiple_of(options.checkpoint_every);
@@ -600,10 +629,13 @@ fn drive(
             })
         }
     })?;
-    atomic_write(&dir.join("metrics.csv"), metrics_csv(&records).as_bytes())?;
+    atomic_write(
+        &dir.join("metrics.csv"),
+        metrics_csv(&records, fitness).as_bytes(),
+    )?;
     atomic_write(
         &dir.join("archive.csv"),
-        archive_text(config, &search).as_bytes(),
+        search_archive_csv(&search).as_bytes(),
     )?;
     if !options.keep_checkpoints {
         checkpoint::remove_all(dir)?;
@@ -663,21 +695,12 @@ fn record_training(
     atomic_write(&dir.join("log.txt"), text.as_bytes())
 }
 
-/// The archive as it stands, as `archive.csv`.
-fn archive_text(config: &Config, search: &Search) -> String {
-    archive_csv(
-        search.archive.members(),
-        config.task().genotype_len(),
-        search.archive.descriptor_dim(),
-    )
-}
-
 /// Saves the archive as it stands into `archives/g<generation>.csv` (for the figures).
-fn write_snapshot(dir: &Path, config: &Config, search: &Search, generation: u64) -> Result<()> {
+fn write_snapshot(dir: &Path, search: &Search, generation: u64) -> Result<()> {
     let folder = dir.join("archives");
     std::fs::create_dir_all(&folder)
         .with_context(|| format!("cannot create {}", folder.display()))?;
-    let csv = archive_text(config, search);
+    let csv = search_archive_csv(search);
     atomic_write(&folder.join(format!("g{generation}.csv")), csv.as_bytes())
 }
 
@@ -689,20 +712,35 @@ mod tests {
 
     #[test]
     fn the_memory_estimate_counts_the_largest_batch_of_genotypes() {
+        let largest = |c: &Config| {
+            let p = memory_parts(c).into_iter().max_by_key(|p| p.bytes).unwrap();
+            (p.bytes, p.key)
+        };
         // Thesis defaults: the 300 × 300 reference grid is the largest, each genotype 2 genes,
         // 100 sensory values and a 2-D descriptor: 8·104 + 160 = 992 bytes.
         let c = Config::preset(Preset::Thesis, Variant::Handcoded);
-        assert_eq!(
-            memory_estimate(&c),
-            (90_000 * 992, "reference_grid", 90_000)
-        );
+        assert_eq!(largest(&c), (90_000 * 992, "reference_grid"));
         let mut c = Config::preset(Preset::Thesis, Variant::Pretrained);
         c.search.pretrain_grid = 1000;
-        assert_eq!(
-            memory_estimate(&c),
-            (1_000_000 * 992, "pretrain_grid", 1_000_000)
-        );
+        assert_eq!(largest(&c), (1_000_000 * 992, "pretrain_grid"));
         c.search.offspring = 10_000_000;
-        assert_eq!(memory_estimate(&c).1, "offspring");
+        assert_eq!(largest(&c).1, "offspring");
+        // The encoder's parameters, four copies of 8 bytes: an LSTM of H = 10⁶ over 2 × 267
+        // one-hot tokens has 4·H·(534 + H + 1) weights; its Dense(H → 2) and the section-9
+        // network add about 2·H.
+        let mut c = Config::preset(Preset::Thesis, Variant::Incremental);
+        c.search.encoder = Some(crate::encoder::EncoderKind::Lstm);
+        c.search.network.hidden = 1_000_000;
+        let lstm = 4 * 1_000_000 * (534 + 1_000_000 + 1);
+        let p = memory_parts(&c)
+            .into_iter()
+            .max_by_key(|p| p.bytes)
+            .unwrap();
+        assert_eq!(p.key, "network.hidden");
+        assert!(
+            p.bytes >= 32 * lstm && p.bytes < 32 * (lstm + 3_000_000),
+            "{}",
+            p.bytes
+        );
     }
 }
