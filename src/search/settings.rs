@@ -293,7 +293,7 @@ impl Settings {
                     Some(EncoderKind::Mlp | EncoderKind::Seq2seq) if paper => 10,
                     _ => Shape::default().latent,
                 },
-                ..Shape::default()
+                ..Shape::for_encoder(encoder)
             },
             training,
             metrics: if paper {
