@@ -269,7 +269,7 @@ class Encoder:
 class Search:
     """The AURORA search as an ask/tell loop.
 
-    With ``task="ballistic"`` or ``"air-hockey"`` the built-in simulator is available to
+    With ``task="ballistic"``, ``"air-hockey"`` or ``"maze"`` the built-in simulator is available to
     ``step()``; otherwise describe your own task with ``genotype_len``, ``gene_bounds``
     (every gene's interval) and ``sensory_shape=(steps, channels)``, and evaluate what
     ``ask()`` gives yourself. ``reference`` (an (m, 2) array of ground truths) turns on the

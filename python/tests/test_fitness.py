@@ -107,3 +107,19 @@ def test_wrong_fitness_is_refused_with_its_row():
     for bounds in [(0.0, 0.0), (1.0, -1.0), (float("nan"), 0.0), (-float("inf"), 0.0)]:
         with pytest.raises(ValueError, match="fitness bounds must be finite"):
             search(fitness_bounds=bounds)
+
+
+def test_the_maze_is_a_built_in_task_with_its_fitness():
+    """`task="maze"` steps in Rust; its fitness, minus the summed squared wheel outputs of
+    2000 steps (each output in [-1, 1]), lies in its declared [-4000, 0]."""
+    s = aurora_qd.Search(task="maze", variant="handcoded", offspring=10,
+                         initial_population=10, threads=1)
+    rows = [s.step() for _ in range(3)]
+    row = rows[-1]
+    assert row["generation"] == 1 and row["size"] == len(s)
+    data = s.data()
+    assert np.all((-4000.0 <= data["fitness"]) & (data["fitness"] <= 0.0))
+    assert row["max_fitness"] == data["fitness"].max()
+    # Its ground truth is the robot's final position, inside the world, [0, 600]².
+    gt = data["ground_truth"]
+    assert np.all((0 <= gt) & (gt <= 600)) and 0 < row["grid_coverage"] <= 1
