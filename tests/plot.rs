@@ -305,7 +305,17 @@ fn a_synthetic_encoder_run_gets_rmse_snapshot_and_loss_figures() {
     assert!(latent.contains("dimensions 1-2 of 3"));
     let truth = std::fs::read_to_string(dir.join("figures/ground-truth-g50.svg")).unwrap();
     assert!(truth.contains("X position at max height") && truth.contains("Max height achieved"));
+    assert!(truth.contains("(normalised, [-1, 1])"));
     assert!(truth.contains("generation 50"));
+    // Both scatters key their rank colouring, nearest the origin to farthest.
+    for svg in [&truth, &latent] {
+        assert!(
+            svg.contains("nearest the origin")
+                && svg.contains("50 % by distance")
+                && svg.contains("farthest"),
+            "the rank colours' key"
+        );
+    }
     let rmse = std::fs::read_to_string(dir.join("figures/rmse.svg")).unwrap();
     assert!(rmse.contains("mean of the last 50 generations"));
 }

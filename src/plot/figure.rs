@@ -116,6 +116,26 @@ pub(crate) fn rank_colours(ground_truth: &[[f64; 2]]) -> Vec<RGBColor> {
     colours
 }
 
+/// The legend entries that key [`rank_colours`]: the Turbo map at five shares of the ranks,
+/// from the point nearest the origin to the farthest.
+pub(crate) fn rank_key() -> Vec<(String, Swatch)> {
+    (0..5)
+        .map(|i| {
+            let t = i as f64 / 4.0;
+            let c = colorous::TURBO.eval_continuous(t);
+            let label = match i {
+                0 => "nearest the origin".to_string(),
+                4 => "farthest".to_string(),
+                _ => format!("{} % by distance", 25 * i),
+            };
+            (
+                label,
+                Swatch::Marker(Marker::Dot(5), RGBColor(c.r, c.g, c.b)),
+            )
+        })
+        .collect()
+}
+
 /// Colour of each point by its value on the Viridis map, lowest to highest, and the legend
 /// entries that key it (five values from the lowest to the highest). Non-finite values are
 /// grey.

@@ -5,7 +5,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use super::figure::{line_colour, rank_colours, save, value_colours, Curves, Line, Scatter};
+use super::figure::{
+    line_colour, rank_colours, rank_key, save, value_colours, Curves, Line, Scatter,
+};
 use super::run_dir::{numbered_files, Archive, Metric, Metrics, RunIdentity, TrainingLog};
 use super::stats::{trailing_mean, MOVING_AVERAGE_GENERATIONS};
 use crate::metrics::reference;
@@ -95,7 +97,7 @@ fn archive_figures(
         String::new()
     };
     // Coloured by ground-truth rank, and by fitness where the archive has one (with its key).
-    let mut colourings = vec![("", rank_colours(&archive.ground_truth), Vec::new())];
+    let mut colourings = vec![("", rank_colours(&archive.ground_truth), rank_key())];
     if let Some(fitness) = &archive.fitness {
         let (colours, key) = value_colours(fitness, "fitness");
         colourings.push(("-fitness", colours, key));

@@ -229,9 +229,10 @@ impl Task for Ballistic {
     /// scatters' limits are the thesis figures'.
     fn ground_truth(&self) -> Option<GroundTruth> {
         Some(GroundTruth {
+            // The spec's labels, with the scale said (ours: the spec leaves it unsaid).
             labels: [
-                "X position at max height".into(),
-                "Max height achieved".into(),
+                "X position at max height (normalised, [-1, 1])".into(),
+                "Max height achieved (normalised, [-1, 1])".into(),
             ],
             bounds: [(-1.0, 1.0); 2],
             view: [(-1.25, 1.15), (-1.15, 1.0)],
