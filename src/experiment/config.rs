@@ -543,18 +543,14 @@ fn check_keys_under(
     prefix: &str,
 ) -> Result<(), UsageError> {
     for (key, value) in given {
-        let path = if prefix.is_empty() {
-            key.clone()
-        } else {
-            format!("{prefix}.{key}")
-        };
+        let path = dotted(prefix, key);
         match (known.get(key), value) {
             (Some(toml::Value::Table(k)), toml::Value::Table(g)) => {
                 check_keys_under(root, k, g, &path)?
             }
             (Some(_), _) => {}
             (None, _) if prefix.is_empty() && key == "encoder" => {}
-            (None, _) => return Err(UsageError(unknown_key(root, known, key, prefix))),
+            (None, _) => return Err(UsageError(unknown_key(root, known, key, prefix, &path))),
         }
     }
     Ok(())
@@ -563,12 +559,13 @@ fn check_keys_under(
 /// The message for `key`, unknown in the table at `prefix`: where it belongs if another
 /// table has it, else the closest name if one is near (Jaro-Winkler similarity 0.8 or
 /// more), then the table's names.
-fn unknown_key(root: &toml::Table, known: &toml::Table, key: &str, prefix: &str) -> String {
-    let path = if prefix.is_empty() {
-        key.to_string()
-    } else {
-        format!("{prefix}.{key}")
-    };
+fn unknown_key(
+    root: &toml::Table,
+    known: &toml::Table,
+    key: &str,
+    prefix: &str,
+    path: &str,
+) -> String {
     let place = if prefix.is_empty() {
         "at the top level".to_string()
     } else {
@@ -576,7 +573,7 @@ fn unknown_key(root: &toml::Table, known: &toml::Table, key: &str, prefix: &str)
     };
     let mut homes = Vec::new();
     find_key(root, key, "", &mut homes);
-    homes.retain(|h| h != &path);
+    homes.retain(|h| h != path);
     if let Some(home) = homes.first() {
         let table = home.rsplit_once('.').map_or("the top level", |(t, _)| t);
         return format!(
@@ -596,14 +593,19 @@ fn unknown_key(root: &toml::Table, known: &toml::Table, key: &str, prefix: &str)
     )
 }
 
+/// `key` inside the table at the dotted path `prefix` (the top level when empty).
+fn dotted(prefix: &str, key: &str) -> String {
+    if prefix.is_empty() {
+        key.to_string()
+    } else {
+        format!("{prefix}.{key}")
+    }
+}
+
 /// Every dotted path under `table` whose last part is `key`, tables first found first.
 fn find_key(table: &toml::Table, key: &str, prefix: &str, out: &mut Vec<String>) {
     for (name, value) in table {
-        let path = if prefix.is_empty() {
-            name.clone()
-        } else {
-            format!("{prefix}.{name}")
-        };
+        let path = dotted(prefix, name);
         if name == key {
             out.push(path.clone());
         }
