@@ -35,7 +35,7 @@ use aurora::UsageError;
                   config.toml, metrics.csv, archive.csv, reference.csv, figures/ and, for the \
                   learned variants, each training's log and model."
 )]
-struct Cli {
+pub(crate) struct Cli {
     #[command(subcommand)]
     command: Command,
 }

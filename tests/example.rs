@@ -6,12 +6,36 @@
 #[path = "../examples/planar_arm.rs"]
 mod planar_arm;
 
+#[path = "../examples/ask_tell.rs"]
+mod ask_tell;
+
 mod common;
 
 use aurora::descriptor::Variant;
 use aurora::encoder::EncoderKind;
 use aurora::task::Task;
 use planar_arm::ArmRun;
+
+/// `examples/ask_tell.rs`, the crate page's and `docs/library.md`'s example, as it stands.
+#[test]
+fn the_documented_example_runs() {
+    let search = ask_tell::search(5).unwrap();
+    assert_eq!(search.generation, 5);
+    assert!(search.archive.len() > 1);
+    let task = ask_tell::Point;
+    for m in search.archive.members() {
+        assert_eq!(m.descriptor.len(), 2, "the ae's latent is 2-D");
+        // The point's end, summed by hand: five velocities held 5 steps, over 25.
+        let end = |axis: usize| (0..5).map(|k| m.genes[2 * k + axis] * 5.0).sum::<f64>() / 25.0;
+        for axis in 0..2 {
+            assert!((m.evaluation.ground_truth[axis] - end(axis)).abs() < 1e-12);
+        }
+        assert_eq!(
+            task.evaluate(&m.genes).unwrap().ground_truth,
+            m.evaluation.ground_truth
+        );
+    }
+}
 
 #[test]
 fn a_task_of_its_own_runs_incremental_aurora_through_ask_and_tell() {

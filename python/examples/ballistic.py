@@ -3,14 +3,19 @@ the same floats as aurora's own (``tests/test_aurora_qd.py`` checks that ask/tel
 reproduces ``aurora run``'s archive byte for byte). A model for bringing your own simulator.
 """
 
+from __future__ import annotations
+
 import math
+from typing import Optional, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 GRAVITY, MAX_FORCE, RESTITUTION, STEPS = 9.81, 200.0, 0.6, 50
 
 
-def ballistic(genes, offset, scale):
+def ballistic(genes: Sequence[float], offset: float,
+              scale: float) -> Optional[tuple[list[list[float]], list[float]]]:
     """Spec section 1 in its order of operations: (sensory (50, 2), ground truth) or None."""
     p0 = offset + scale * genes[0]
     p1 = offset + scale * genes[1]
@@ -40,7 +45,9 @@ def ballistic(genes, offset, scale):
     return path, truth
 
 
-def evaluate(genotypes, offset, scale):
+def evaluate(genotypes: npt.NDArray[np.float64], offset: float, scale: float
+             ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """Every genotype's (sensory, ground truth, alive), as ``Search.tell`` takes them."""
     n = len(genotypes)
     sensory, truth, alive = np.zeros((n, STEPS, 2)), np.zeros((n, 2)), np.zeros(n, bool)
     for i, g in enumerate(genotypes):

@@ -19,7 +19,7 @@ from ballistic import evaluate
 GENERATIONS = 300
 
 
-def main():
+def main() -> None:
     stepped = aurora_qd.Search(task="ballistic", variant="handcoded", threads=1)
     while stepped.step() is None:  # the initial population, then generation 0
         pass

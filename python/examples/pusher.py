@@ -28,10 +28,19 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import numpy.typing as npt
 
 import aurora_qd
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+    from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+#: Float64 (and float32) numpy arrays.
+Floats = npt.NDArray[np.float64]
 
 EPISODE_STEPS = 50
 RECORD_EVERY = 2
@@ -49,13 +58,13 @@ SCALE, KP, KD = 0.3, 10.0, 1.0
 REACH = 0.15
 
 
-def start_pose(env) -> np.ndarray:
+def start_pose(env: "gym.Env[Any, Any]") -> Floats:
     """The 7 joint angles that put the fingertip (body ``tips_arm``) at the object's start
     plus ``BESIDE``: damped least squares from 20 fixed random poses, kept inside the joint
     ranges; the closest. Deterministic (its own seed)."""
     import mujoco
 
-    u = env.unwrapped
+    u = cast("MujocoEnv", env.unwrapped)
     m, d = u.model, u.data
     obs, _ = env.reset(seed=0)
     target = obs[OBJECT] + BESIDE
@@ -64,12 +73,14 @@ def start_pose(env) -> np.ndarray:
     qpos, jac = d.qpos.copy(), np.zeros((3, m.nv))
     rng = np.random.default_rng(0)
 
-    def fingertip(q):
+    def fingertip(q: Floats) -> Floats:
         d.qpos[:] = np.concatenate([q, qpos[7:]])
         mujoco.mj_forward(m, d)
-        return d.xpos[tip].copy()
+        position: Floats = d.xpos[tip].copy()
+        return position
 
-    best, best_error = None, np.inf
+    best: Floats | None = None
+    best_error = np.inf
     for _ in range(20):
         q = rng.uniform(lo, hi)
         for _ in range(300):
@@ -77,26 +88,29 @@ def start_pose(env) -> np.ndarray:
             mujoco.mj_jacBody(m, d, jac, None, tip)
             j = jac[:, :7]
             q = np.clip(q + 0.5 * j.T @ np.linalg.solve(j @ j.T + 1e-3 * np.eye(3), error), lo, hi)
-        error = np.linalg.norm(target - fingertip(q))
-        if error < best_error:
-            best, best_error = q, error
+        distance = float(np.linalg.norm(target - fingertip(q)))
+        if distance < best_error:
+            best, best_error = q, distance
     env.reset(seed=0)
+    assert best is not None, "inverse kinematics found no finite pose"
     return best
 
 
-def targets(start: np.ndarray, genes: np.ndarray) -> np.ndarray:
+def targets(start: Floats, genes: Floats) -> Floats:
     """The controller's joint targets, shape (50, 7): the start pose plus the genes' start
     and end offsets, interpolated."""
     w = np.linspace(0.0, 1.0, EPISODE_STEPS)[:, None]
-    return start + SCALE * ((1.0 - w) * genes[:7] + w * genes[7:])
+    out: Floats = start + SCALE * ((1.0 - w) * genes[:7] + w * genes[7:])
+    return out
 
 
-def episode(env, start: np.ndarray, genes: np.ndarray) -> tuple:
+def episode(env: "gym.Env[Any, Any]", start: Floats,
+            genes: Floats) -> tuple[Floats, Floats, float, npt.NDArray[np.float32]]:
     """The object's path (25, 2), final position (2,), fitness (minus the control cost) and
     the torques applied (50, 7) under one controller. Every episode starts from the same
     state (reset seed 0, then the arm at ``start`` at rest), so a genotype's behaviour is a
     function of its genes."""
-    u = env.unwrapped
+    u = cast("MujocoEnv", env.unwrapped)
     env.reset(seed=0)
     qpos = u.data.qpos.copy()
     qpos[:7] = start
@@ -109,7 +123,7 @@ def episode(env, start: np.ndarray, genes: np.ndarray) -> tuple:
         q, qd = u.data.qpos[:7], u.data.qvel[:7]
         applied[t] = np.clip(KP * (np.clip(target, lo, hi) - q) - KD * qd, -2.0, 2.0)
         obs, _, _, _, info = env.step(applied[t])
-        fitness += info["reward_ctrl"]
+        fitness += float(info["reward_ctrl"])
         if t % RECORD_EVERY == RECORD_EVERY - 1:
             path[t // RECORD_EVERY] = obs[OBJECT][:2]
     return path, path[-1], fitness, applied
@@ -118,7 +132,7 @@ def episode(env, start: np.ndarray, genes: np.ndarray) -> tuple:
 def main(generations: int = 20, offspring: int = 200, initial_population: int = 200,
          seed: int = 1, out: "str | Path" = "pusher", quiet: bool = False,
          use_fitness: bool = False, variant: str = "incremental", encoder: str = "ae",
-         draw_figure: bool = True) -> dict:
+         draw_figure: bool = True) -> dict[str, Any]:
     """Runs the search and returns its figures: generations, archive size, the last metrics
     row, the share of the archive that moved the object more than 1 cm, and seconds spent
     simulating and searching."""
@@ -128,13 +142,13 @@ def main(generations: int = 20, offspring: int = 200, initial_population: int = 
     start = start_pose(env)
     obs, _ = env.reset(seed=0)
     origin = obs[OBJECT][:2]
-    learned = {"encoder": encoder} if variant != "handcoded" else {}
+    (x, y) = (float(c) for c in origin)
     search = aurora_qd.Search(
         genotype_len=14, gene_bounds=(-1.0, 1.0), sensory_shape=(RECORDS, 2),
-        ground_truth_bounds=tuple((c - REACH, c + REACH) for c in origin),
+        ground_truth_bounds=((x - REACH, x + REACH), (y - REACH, y + REACH)),
         fitness_bounds=FITNESS_BOUNDS, use_fitness=use_fitness, variant=variant,
-        generations=generations, offspring=offspring,
-        initial_population=initial_population, seed=seed, **learned)
+        encoder=encoder, generations=generations, offspring=offspring,
+        initial_population=initial_population, seed=seed)
     simulated = searched = 0.0
     episodes = 0
     last = None
@@ -161,7 +175,7 @@ def main(generations: int = 20, offspring: int = 200, initial_population: int = 
                       f"{row['grid_coverage']:.3f}, max fitness {row['max_fitness']:.2f}, "
                       f"QD-score {row['qd_score']:.0f}")
     moved = np.linalg.norm(search.data()["ground_truth"] - origin, axis=1) > 0.01
-    report = {
+    report: dict[str, Any] = {
         "generations": generations,
         "archive": len(search),
         "metrics": last,
@@ -173,9 +187,9 @@ def main(generations: int = 20, offspring: int = 200, initial_population: int = 
         "figure": None,
     }
     if draw_figure:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        report["figure"] = draw(search, origin, out / "pusher-archive.png")
+        folder = Path(out)
+        folder.mkdir(parents=True, exist_ok=True)
+        report["figure"] = draw(search, origin, folder / "pusher-archive.png")
     if not quiet:
         print(f"{episodes} episodes: {simulated:.1f} s simulating "
               f"({1000 * report['seconds_per_episode']:.2f} ms each), {searched:.1f} s "
@@ -185,7 +199,7 @@ def main(generations: int = 20, offspring: int = 200, initial_population: int = 
     return report
 
 
-def draw(search: "aurora_qd.Search", origin: np.ndarray, path: Path) -> Path:
+def draw(search: "aurora_qd.Search", origin: Floats, path: Path) -> Path:
     """The archive's final object positions, coloured by their first latent coordinate
     (or the descriptor's first coordinate), with the object's start marked."""
     import matplotlib
@@ -207,7 +221,7 @@ def draw(search: "aurora_qd.Search", origin: np.ndarray, path: Path) -> Path:
     return path
 
 
-def compare(generations: int, seeds: int, encoder: str) -> list:
+def compare(generations: int, seeds: int, encoder: str) -> list[tuple[int, float, float, float]]:
     """The learned descriptors' grid coverage against the ground truth's, per seed."""
     rows = []
     print(f"seed | handcoded grid coverage | incremental ({encoder}) grid coverage | ratio"

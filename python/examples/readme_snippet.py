@@ -12,22 +12,24 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+import numpy.typing as npt
 
 import aurora_qd
 
 
-def simulate(genes: np.ndarray) -> np.ndarray:
+def simulate(genes: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """The point's path, shape (25, 2): 5 velocities in [-1, 1]² held 5 steps each, from the
     origin; it ends within [-1, 1]²."""
-    return np.cumsum(np.repeat(genes.reshape(5, 2), 5, axis=0), axis=0) / 25
+    path: npt.NDArray[np.float64] = np.cumsum(np.repeat(genes.reshape(5, 2), 5, axis=0), axis=0)
+    return path / 25
 
 
 def search(variant: str, encoder: str, generations: int, seed: int) -> "aurora_qd.Search":
-    """The snippet's search, for ``variant`` (and ``encoder`` where learned)."""
-    learned = {"encoder": encoder} if variant != "handcoded" else {}
+    """The snippet's search, for ``variant`` (and ``encoder`` where learned: ``handcoded``
+    reads none)."""
     s = aurora_qd.Search(genotype_len=10, gene_bounds=(-1, 1), sensory_shape=(25, 2),
                          ground_truth_bounds=((-1, 1), (-1, 1)), variant=variant,
-                         generations=generations, seed=seed, **learned)
+                         encoder=encoder, generations=generations, seed=seed)
     while s.generation < generations:
         genotypes = s.ask()
         sensory = np.stack([simulate(g) for g in genotypes])
@@ -35,12 +37,13 @@ def search(variant: str, encoder: str, generations: int, seed: int) -> "aurora_q
     return s
 
 
-def main(generations: int = 100, encoder: str = "ae", seeds: int = 3) -> list:
+def main(generations: int = 100, encoder: str = "ae",
+         seeds: int = 3) -> list[tuple[int, float, float, float]]:
     """Rows of (seed, hand-coded coverage, learned coverage, ratio)."""
     rows = []
     print(f"seed | handcoded grid coverage | incremental ({encoder}) grid coverage | ratio")
     for seed in range(1, seeds + 1):
-        hand, learned = (search(v, encoder, generations, seed).metrics()["grid_coverage"].iloc[-1]
+        hand, learned = (float(search(v, encoder, generations, seed).metrics()["grid_coverage"].iloc[-1])
                          for v in ("handcoded", "incremental"))
         rows.append((seed, hand, learned, learned / hand))
         print(f"{seed} | {hand:.3f} | {learned:.3f} | {learned / hand:.2f}")

@@ -996,6 +996,9 @@ fn is_complete(dir: PathBuf) -> bool {
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // The workspace's one version (Cargo.toml's `[workspace.package]`), which the wheel's
+    // metadata also carries.
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<Search>()?;
     m.add_class::<Encoder>()?;
     m.add_function(wrap_pyfunction!(run_dir, m)?)?;

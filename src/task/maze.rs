@@ -1,5 +1,5 @@
 //! The hard maze (Lehman & Stanley 2011) as the original AURORA code runs it (Grillotti &
-//! Cully 2022; `../shared/research/maze-spec.md`, whose sources are cited below as \[A\] the
+//! Cully 2022; `docs/spec/maze-spec.md`, whose sources are cited below as \[A\] the
 //! AURORA code, \[F\] libfastsim, \[N\] nn2): a two-wheeled robot with three lasers and two
 //! bumpers, driven for 2000 steps by a small neural network, seen at the end through a
 //! top-view camera.
