@@ -108,11 +108,14 @@ def test_the_readme_snippet_runs_as_written(tmp_path, monkeypatch):
     simulator is the one readme_snippet.py measures."""
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
-    section = readme[readme.index("## From Python"):]
+    root = Path(__file__).resolve().parents[2]
+    readme = (root / "README.md").read_text()
+    section = readme[readme.index("## Python"):]
     code = section[section.index("```python\n") + 10:]
     code = code[:code.index("```")]
     assert code.count("100") == 2, "the snippet's budget appears twice"
+    # docs/python.md opens with the same snippet.
+    assert "```python\n" + code in (root / "docs" / "python.md").read_text()
     monkeypatch.chdir(tmp_path)
     scope = {}
     exec(compile(code.replace("100", "3"), "README.md", "exec"), scope)
