@@ -350,6 +350,26 @@ enum AnalyseCommand {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Does the latent space keep or invert the ground truth's density? Spearman's rho of
+    /// each member's mean distance to its 5 nearest neighbours in the two planes (thesis
+    /// claim C3).
+    Density {
+        /// The run directory (a learned variant, complete).
+        dir: PathBuf,
+    },
+    /// Is the latent archive a "donut"? The largest code-free disc around the codes'
+    /// centroid, over their extent, and how many of the shuffle test's time-shuffled
+    /// copies land inside it (thesis claims C16, C17, C35; draws the shuffle figure).
+    Donut {
+        /// The run directory (a learned variant).
+        dir: PathBuf,
+        /// Controllers sampled from the archive for the shuffled copies.
+        #[arg(long, default_value_t = aurora::plot::analyse::DEFAULT_SHUFFLE_SAMPLES)]
+        samples: usize,
+        /// Seed of the sampling and the shuffles.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
 }
 
 #[derive(Args)]
@@ -817,6 +837,15 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             println!(
                 "{}",
                 aurora::plot::analyse::shuffle_test(&dir, samples, seed)?
+            );
+        }
+        Command::Analyse(AnalyseCommand::Density { dir }) => {
+            println!("{}", aurora::plot::structure::density_of_run(&dir)?);
+        }
+        Command::Analyse(AnalyseCommand::Donut { dir, samples, seed }) => {
+            println!(
+                "{}",
+                aurora::plot::structure::donut_of_run(&dir, samples, seed)?
             );
         }
         Command::Encode(args) => {

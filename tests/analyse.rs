@@ -298,3 +298,40 @@ fn a_trained_lstm_separates_shuffled_trajectories() {
         );
     }
 }
+
+/// `analyse density` and `analyse donut` on the learned run, against brute force over its
+/// `archive.csv`: the empty disc's radius is the smallest distance from the codes' centroid
+/// and its extent the largest, and rho lies in [-1, 1].
+#[test]
+fn density_and_donut_read_the_archive() {
+    use aurora::plot::structure::{density_of_run, donut_of_run};
+    let dir = learned_run();
+    let members = archive(dir);
+    let codes: Vec<[f64; 2]> = members.iter().map(|m| m.1).collect();
+    let n = codes.len() as f64;
+    let c = [
+        codes.iter().map(|p| p[0]).sum::<f64>() / n,
+        codes.iter().map(|p| p[1]).sum::<f64>() / n,
+    ];
+    let d: Vec<f64> = codes
+        .iter()
+        .map(|p| (p[0] - c[0]).hypot(p[1] - c[1]))
+        .collect();
+    let donut = donut_of_run(dir, 5, 1).unwrap();
+    assert_eq!(
+        donut.centre.radius,
+        d.iter().cloned().fold(f64::INFINITY, f64::min)
+    );
+    assert_eq!(donut.centre.extent, d.iter().cloned().fold(0.0, f64::max));
+    assert_eq!(donut.shuffled, 5);
+    assert!(donut.shuffled_inside <= 5);
+    let density = density_of_run(dir).unwrap();
+    assert_eq!(density.members, members.len());
+    assert!((-1.0..=1.0).contains(&density.rho), "{density}");
+    // From the binary: one line each.
+    for what in ["density", "donut"] {
+        let out = run_ok(&["analyse", what, dir.to_str().unwrap()]);
+        let text = String::from_utf8(out.stdout).unwrap();
+        assert_eq!(text.lines().count(), 1, "{text}");
+    }
+}

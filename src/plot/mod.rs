@@ -34,6 +34,7 @@ mod glyphs;
 mod run;
 mod run_dir;
 mod stats;
+pub mod structure;
 mod table;
 
 use std::path::{Path, PathBuf};
