@@ -58,6 +58,10 @@ enum Command {
     /// The thesis's analyses of a learned run's encoder.
     #[command(subcommand)]
     Analyse(AnalyseCommand),
+    /// Write one self-contained HTML page of a run to look at it member by member: linked
+    /// ground-truth and latent scatters, a slider over the snapshots, the metric curves, and
+    /// a clicked member's trajectory with the encoder's reconstruction.
+    Explore(ExploreArgs),
     /// Describe trajectories with a saved model: rows of 100 values in, bd0,bd1 rows out.
     Encode(EncodeArgs),
     /// Write the reference distribution the metrics compare against, and print its size.
@@ -353,6 +357,19 @@ enum AnalyseCommand {
 }
 
 #[derive(Args)]
+struct ExploreArgs {
+    /// The run directory (complete or in progress).
+    dir: PathBuf,
+    /// The page to write [default: DIR/explore.html]; open it in any browser, from a copy
+    /// anywhere (it needs no network).
+    #[arg(long, short, value_name = "FILE.html")]
+    out: Option<PathBuf>,
+    /// Replace the page if it exists.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Args)]
 struct EncodeArgs {
     /// A model file of a run (`DIR/model-<generation>.json`).
     #[arg(long, value_name = "FILE")]
@@ -489,7 +506,11 @@ fn main() -> ExitCode {
     // that is no failure of the machine is a missing or damaged input.
     let reads_inputs = matches!(
         cli.command,
-        Command::Plot(_) | Command::Compare(_) | Command::Analyse(_) | Command::Encode(_)
+        Command::Plot(_)
+            | Command::Compare(_)
+            | Command::Analyse(_)
+            | Command::Encode(_)
+            | Command::Explore(_)
     );
     match dispatch(cli) {
         Ok(code) => code,
@@ -818,6 +839,13 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 "{}",
                 aurora::plot::analyse::shuffle_test(&dir, samples, seed)?
             );
+        }
+        Command::Explore(args) => {
+            let out = args.out.unwrap_or_else(|| args.dir.join("explore.html"));
+            check_output(&out, args.force, &[])?;
+            let page = aurora::plot::explore::explore(&args.dir)?;
+            atomic_write(&out, page.html.as_bytes())?;
+            println!("{} written: {}", out.display(), page.summary());
         }
         Command::Encode(args) => {
             if let Some(out) = &args.out {

@@ -102,6 +102,11 @@ impl Scaler {
     }
 }
 
+/// √(mean of (target − output)²): a reconstruction's error, in the scaled units.
+fn rmse(output: &[f64], target: &[f64]) -> f64 {
+    (super::network::squared_error(output, target) / target.len() as f64).sqrt()
+}
+
 /// Why a row's code or reconstruction is not finite ([`Model::encode_finite`]).
 pub const TOO_FAR: &str = "the values lie too far outside the range the model was trained on for its arithmetic; scale them into that range";
 
@@ -219,18 +224,24 @@ impl Model {
             .forward_batch(parameters, &inputs)
             .into_iter()
             .zip(&scaled)
-            .map(|((latent, output), target)| {
-                let mse = super::network::squared_error(&output, target) / target.len() as f64;
-                Encoding {
-                    latent,
-                    rmse: mse.sqrt(),
-                }
+            .map(|((latent, output), target)| Encoding {
+                latent,
+                rmse: rmse(&output, target),
             })
             .collect()
     }
 
     /// The reconstructions of raw trajectories, in their raw units and layout.
     pub fn reconstruct(&self, trajectories: &[&[f64]]) -> Vec<Vec<f64>> {
+        self.reconstruct_with_error(trajectories)
+            .into_iter()
+            .map(|(reconstruction, _)| reconstruction)
+            .collect()
+    }
+
+    /// [`Model::reconstruct`] with each reconstruction's error, [`Encoding::rmse`], from
+    /// the same forward pass.
+    pub fn reconstruct_with_error(&self, trajectories: &[&[f64]]) -> Vec<(Vec<f64>, f64)> {
         let network = self.network();
         let scaled: Vec<Vec<f64>> = trajectories.iter().map(|t| self.scaler.scale(t)).collect();
         let refs: Vec<&[f64]> = scaled.iter().map(Vec::as_slice).collect();
@@ -239,7 +250,11 @@ impl Model {
         network
             .forward_batch(&self.parameters, &inputs)
             .into_iter()
-            .map(|(_, output)| self.scaler.unscale(&output))
+            .zip(&scaled)
+            .map(|((_, output), target)| {
+                let error = rmse(&output, target);
+                (self.scaler.unscale(&output), error)
+            })
             .collect()
     }
 

@@ -399,7 +399,7 @@ pub fn shuffle_test(dir: &Path, samples: usize, seed: u64) -> Result<ShuffleTest
                 .collect::<Result<Vec<_>>>()?
         }
         None => {
-            let saved = saved_sensory(dir, archive.genes.len())?;
+            let saved = saved_sensory(&dir.join("sensory.csv"), archive.genes.len())?;
             drawn.iter().map(|m| (m, saved[m].clone())).collect()
         }
     };
@@ -550,10 +550,10 @@ pub fn time_shuffle(trajectory: &[f64], shape: SensoryShape, order: &[usize]) ->
     out
 }
 
-/// A caller's task's run's saved sensory data (`sensory.csv`), one row per member of its
-/// `members` archive rows.
-fn saved_sensory(dir: &Path, members: usize) -> Result<Vec<Vec<f64>>> {
-    let table = super::table::Table::read(&dir.join("sensory.csv"))?;
+/// A caller's task's run's saved sensory data in `path` (`sensory.csv`, or a snapshot's
+/// `archives/g<G>-sensory.csv`), one row per member of the `members` rows of its archive.
+pub(crate) fn saved_sensory(path: &Path, members: usize) -> Result<Vec<Vec<f64>>> {
+    let table = super::table::Table::read(path)?;
     let columns = (0..)
         .map(|i| format!("s{i}"))
         .take_while(|name| table.has(name))
@@ -561,8 +561,8 @@ fn saved_sensory(dir: &Path, members: usize) -> Result<Vec<Vec<f64>>> {
         .collect::<Result<Vec<_>>>()?;
     anyhow::ensure!(
         table.len() == members,
-        "{} has {} rows for the {members} members of archive.csv",
-        dir.join("sensory.csv").display(),
+        "{} has {} rows for the {members} members of its archive",
+        path.display(),
         table.len()
     );
     Ok((0..members)

@@ -28,6 +28,7 @@
 
 pub mod analyse;
 mod compare;
+pub mod explore;
 pub use compare::CompareError;
 mod figure;
 mod glyphs;

@@ -277,6 +277,11 @@ pub(crate) struct Archive {
     pub descriptor: Vec<[f64; 2]>,
     /// Number of `bd` columns (the latent scatter shows the first two).
     pub descriptor_dim: usize,
+    /// Every descriptor dimension, `descriptor_dim` per member; empty unless read with
+    /// `with_descriptor`.
+    pub latent: Vec<f64>,
+    /// Each member's curiosity score (empty when the file has no `curiosity` column).
+    pub curiosity: Vec<f64>,
     /// Each member's fitness, when the file has a `fitness` column.
     pub fitness: Option<Vec<f64>>,
 }
@@ -298,6 +303,15 @@ impl Archive {
         let genes = (0..table.len())
             .map(|row| gene_columns.iter().map(|column| column[row]).collect())
             .collect();
+        let mut latent = Vec::new();
+        if with_descriptor {
+            let columns = (0..descriptor_dim)
+                .map(|i| table.numbers(&format!("bd{i}")))
+                .collect::<Result<Vec<_>>>()?;
+            latent = (0..table.len())
+                .flat_map(|row| columns.iter().map(move |column| column[row]))
+                .collect();
+        }
         Ok(Self {
             genes,
             ground_truth: pairs("gt0", "gt1")?,
@@ -307,6 +321,12 @@ impl Archive {
                 Vec::new()
             },
             descriptor_dim,
+            latent,
+            curiosity: if table.has("curiosity") {
+                table.numbers("curiosity")?
+            } else {
+                Vec::new()
+            },
             fitness: if table.has("fitness") {
                 Some(table.numbers("fitness")?)
             } else {

@@ -1,0 +1,602 @@
+//! `aurora explore`: one self-contained HTML page of a run, to look at it member by member.
+//!
+//! The page ([`page`]) holds the run's data and a small program that draws it: the
+//! ground-truth and latent scatters side by side, linked (hover and box selection), coloured
+//! as the run's figures are (rank of the ground truth's distance from the origin) or by
+//! fitness or curiosity; a slider over the archive's snapshots (`archives/g<G>.csv`, then
+//! `archive.csv`); the curves of `metrics.csv` with the chosen generation marked; and, for a
+//! clicked member, its genes, ground truth, descriptor, curiosity and fitness, its
+//! trajectory (a built-in task's simulated again from the genes here, a caller's task's read
+//! from the sensory data its run saved) overlaid with the reconstruction by the model in
+//! force at that snapshot, and its nearest neighbours in the latent space.
+//!
+//! Everything is embedded: numbers as little-endian typed arrays in base64 (`f32` values,
+//! `u16` trajectories quantised per channel, `u32` indices), the script as a classic
+//! `<script>` with no library, no module and no request, so the file opens from `file://`.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use base64::Engine;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::figure::rank_colours;
+use super::run_dir::{numbered, numbered_files, Archive, Metric, Metrics, RunIdentity};
+use crate::encoder::model::Model;
+use crate::experiment::config::Config;
+use crate::task::{Layout, SensoryShape};
+use crate::UsageError;
+
+/// The page's template: styles, markup, and the places the script and the data go.
+const TEMPLATE: &str = include_str!("page.html");
+/// The page's program.
+const SCRIPT: &str = include_str!("page.js");
+
+/// A written page and what it holds, for the command's closing line.
+pub struct Page {
+    pub html: String,
+    /// Rows over all snapshots (a member kept across snapshots counts in each).
+    pub rows: usize,
+    /// Distinct genotypes, each with one trajectory.
+    pub genotypes: usize,
+    pub snapshots: usize,
+    /// The generation of the last snapshot, and whether the run is still going (no
+    /// `archive.csv` yet).
+    pub last_generation: u64,
+    pub in_progress: bool,
+}
+
+impl Page {
+    /// One line for the terminal: what the page shows and its size.
+    pub fn summary(&self) -> String {
+        let state = if self.in_progress {
+            format!(
+                "a run in progress, latest snapshot generation {}",
+                self.last_generation
+            )
+        } else {
+            format!("complete at generation {}", self.last_generation)
+        };
+        format!(
+            "{} snapshots ({state}), {} archive rows, {} distinct genotypes; {:.1} MB, {:.0} bytes per row",
+            self.snapshots,
+            self.rows,
+            self.genotypes,
+            self.html.len() as f64 / 1e6,
+            self.html.len() as f64 / self.rows.max(1) as f64
+        )
+    }
+}
+
+/// Builds the page of the run in `dir` (complete, or in progress: then its latest snapshot
+/// is the last). Reads `config.toml`, `metrics.csv`, `archives/g*.csv`, `archive.csv`,
+/// `model-*.json` and, for a caller's task, the saved sensory files; simulates a built-in
+/// task's members again for their trajectories. An error names the file and what is wrong.
+pub fn explore(dir: &Path) -> Result<Page> {
+    if !dir.exists() {
+        return Err(UsageError(format!("{} does not exist", dir.display())).into());
+    }
+    if !dir.is_dir() {
+        return Err(UsageError(format!(
+            "{} is a file; give the run directory that `aurora run --out` wrote",
+            dir.display()
+        ))
+        .into());
+    }
+    if !dir.join("config.toml").is_file() {
+        return Err(UsageError(format!(
+            "{} is not a run directory (no config.toml); give the directory that `aurora run --out` wrote",
+            dir.display()
+        ))
+        .into());
+    }
+    let id = RunIdentity::read(dir)?;
+    let metrics_path = dir.join("metrics.csv");
+    // A run writes metrics.csv every 100 generations: a young run may have none yet.
+    let metrics = match metrics_path.exists() {
+        true => Some(Metrics::read(dir)?),
+        false => None,
+    };
+    let mut files: Vec<(u64, bool, std::path::PathBuf)> =
+        numbered_files(&dir.join("archives"), "g")?
+            .into_iter()
+            .map(|(g, path)| (g, false, path))
+            .collect();
+    let final_archive = dir.join("archive.csv");
+    let in_progress = !final_archive.exists();
+    if !in_progress {
+        let generation = metrics
+            .as_ref()
+            .map(Metrics::last_generation)
+            .with_context(|| format!("cannot read {}", metrics_path.display()))?;
+        files.push((generation, true, final_archive));
+    }
+    if files.is_empty() {
+        return Err(UsageError(format!(
+            "{} holds no archive yet (no archive.csv, no archives/g*.csv); wait for the run's first generation",
+            dir.display()
+        ))
+        .into());
+    }
+    let snapshots: Vec<(u64, bool, Archive)> = files
+        .iter()
+        .map(|(g, last, path)| Ok((*g, *last, Archive::read(path, true)?)))
+        .collect::<Result<_>>()?;
+    let shape_and_trajectories = trajectories(dir, &id, &files, &snapshots)?;
+    let (shape, genotypes, uids, sensory) = shape_and_trajectories;
+    let models = numbered(dir, "model-", ".json")?;
+    let mut loaded: HashMap<u64, Model> = HashMap::new();
+    let mut views = Vec::with_capacity(snapshots.len());
+    for (((generation, last, archive), uid), path) in snapshots.iter().zip(&uids).zip(&files) {
+        let model = match models.iter().rev().find(|(g, _)| g <= generation) {
+            Some((g, path)) => {
+                if !loaded.contains_key(g) {
+                    loaded.insert(*g, Model::load(path)?);
+                }
+                Some((*g, &loaded[g]))
+            }
+            None => None,
+        };
+        if let Some((g, m)) = model {
+            anyhow::ensure!(
+                m.scaler.shape().len() == shape.len(),
+                "{}: model-{g}.json reads trajectories of {} values, the task's have {}",
+                dir.display(),
+                m.scaler.shape().len(),
+                shape.len()
+            );
+        }
+        views.push(SnapshotData::of(
+            *generation,
+            *last,
+            archive,
+            uid,
+            &sensory,
+            model,
+            shape,
+            &path.2,
+        )?);
+    }
+    let gene_count = snapshots[0].2.genes.first().map_or(0, Vec::len);
+    let axes = id.ground_truth_axes();
+    let (x_range, y_range) = widened(&axes, &snapshots);
+    let data = PageData {
+        run: RunData {
+            name: super::run::run_name(&id),
+            task: id.task.clone(),
+            variant: id.variant.clone(),
+            encoder: id.encoder.clone(),
+            seed: id.seed,
+            in_progress,
+            metrics_generation: metrics.as_ref().map(Metrics::last_generation),
+            own_task: id.own_task.is_some(),
+        },
+        ground_truth: AxesData {
+            labels: [axes.x_label.clone(), axes.y_label.clone()],
+            x: x_range,
+            y: y_range,
+        },
+        genes: Packed::f32(&genotypes.concat()),
+        gene_count,
+        sensory: SensoryData::of(shape),
+        trajectories: Quantised::of(&sensory, shape),
+        snapshots: views,
+        metrics: metrics.as_ref().map(MetricsData::of).unwrap_or_default(),
+        viridis: Packed(
+            (0..256)
+                .flat_map(|i| {
+                    let c = colorous::VIRIDIS.eval_continuous(i as f64 / 255.0);
+                    [c.r, c.g, c.b]
+                })
+                .collect(),
+        ),
+    };
+    // `</` inside the JSON would end its <script> element; `<\/` is the same JSON string.
+    let json = serde_json::to_string(&data)
+        .expect("the page's data serialises")
+        .replace("</", "<\\/");
+    let html = TEMPLATE
+        .replacen("/*SCRIPT*/", SCRIPT, 1)
+        .replacen("{\"DATA\":0}", &json, 1);
+    Ok(Page {
+        html,
+        rows: snapshots.iter().map(|s| s.2.genes.len()).sum(),
+        genotypes: genotypes.len(),
+        snapshots: snapshots.len(),
+        last_generation: snapshots.last().expect("at least one snapshot").0,
+        in_progress,
+    })
+}
+
+/// The ground-truth view: the task's declared limits, widened to every snapshot's points (as
+/// the figures widen them), so every member is drawn.
+fn widened(
+    axes: &super::figure::GroundTruthAxes,
+    snapshots: &[(u64, bool, Archive)],
+) -> ([f64; 2], [f64; 2]) {
+    let mut x = [axes.x_range.start, axes.x_range.end];
+    let mut y = [axes.y_range.start, axes.y_range.end];
+    for p in snapshots.iter().flat_map(|s| &s.2.ground_truth) {
+        if p[0].is_finite() && p[1].is_finite() {
+            x = [x[0].min(p[0]), x[1].max(p[0])];
+            y = [y[0].min(p[1]), y[1].max(p[1])];
+        }
+    }
+    (x, y)
+}
+
+/// The trajectories' shape, the distinct genotypes (in order of first appearance), each
+/// snapshot row's genotype index, and each genotype's trajectory: a built-in task's
+/// simulated again from the genes, a caller's task's read from the sensory data its run
+/// saved beside each archive.
+#[allow(clippy::type_complexity)]
+fn trajectories(
+    dir: &Path,
+    id: &RunIdentity,
+    files: &[(u64, bool, std::path::PathBuf)],
+    snapshots: &[(u64, bool, Archive)],
+) -> Result<(SensoryShape, Vec<Vec<f64>>, Vec<Vec<u32>>, Vec<Vec<f64>>)> {
+    let mut index: HashMap<Vec<u64>, u32> = HashMap::new();
+    let mut genotypes: Vec<Vec<f64>> = Vec::new();
+    // (snapshot, row) where each genotype first appears.
+    let mut first: Vec<(usize, usize)> = Vec::new();
+    let uids: Vec<Vec<u32>> = snapshots
+        .iter()
+        .enumerate()
+        .map(|(s, (_, _, archive))| {
+            archive
+                .genes
+                .iter()
+                .enumerate()
+                .map(|(row, genes)| {
+                    let key: Vec<u64> = genes.iter().map(|g| g.to_bits()).collect();
+                    *index.entry(key).or_insert_with(|| {
+                        genotypes.push(genes.clone());
+                        first.push((s, row));
+                        (genotypes.len() - 1) as u32
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    let (shape, sensory) = match &id.own_task {
+        Some(own) => {
+            let shape = SensoryShape {
+                steps: own.steps,
+                channels: own.channels,
+                layout: own.layout,
+            };
+            let saved: Vec<Vec<Vec<f64>>> = files
+                .iter()
+                .zip(snapshots)
+                .map(|((g, last, _), (_, _, archive))| {
+                    let path = match last {
+                        true => dir.join("sensory.csv"),
+                        false => dir.join("archives").join(format!("g{g}-sensory.csv")),
+                    };
+                    if !path.exists() {
+                        return Err(UsageError(format!(
+                            "{} is missing: a run of a caller's task saves its members' sensory data beside each archive, and the page shows it",
+                            path.display()
+                        ))
+                        .into());
+                    }
+                    let rows = super::analyse::saved_sensory(&path, archive.genes.len())?;
+                    if let Some(row) = rows.iter().find(|r| r.len() != shape.len()) {
+                        anyhow::bail!(
+                            "{}: rows of {} values, the task's [own_task] declares {}",
+                            path.display(),
+                            row.len(),
+                            shape.len()
+                        );
+                    }
+                    Ok(rows)
+                })
+                .collect::<Result<_>>()?;
+            let sensory = first
+                .iter()
+                .map(|&(s, row)| saved[s][row].clone())
+                .collect();
+            (shape, sensory)
+        }
+        None => {
+            let path = dir.join("config.toml");
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let config =
+                Config::parse(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?;
+            let task = config.task();
+            let sensory = genotypes
+                .par_iter()
+                .zip(&first)
+                .map(|(genes, &(s, row))| {
+                    let evaluation = task.evaluate(genes).with_context(|| {
+                        format!(
+                            "{}: line {} is a dead controller when simulated again; was this archive written with this config.toml?",
+                            files[s].2.display(),
+                            row + 2
+                        )
+                    })?;
+                    Ok(evaluation.sensory)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            (task.sensory_shape(), sensory)
+        }
+    };
+    Ok((shape, genotypes, uids, sensory))
+}
+
+/// Everything the page's program reads (`DATA` in `page.js`).
+#[derive(Serialize)]
+struct PageData {
+    run: RunData,
+    ground_truth: AxesData,
+    /// Distinct genotypes, `gene_count` genes each.
+    genes: Packed,
+    gene_count: usize,
+    sensory: SensoryData,
+    /// One trajectory per distinct genotype.
+    trajectories: Quantised,
+    snapshots: Vec<SnapshotData>,
+    metrics: Vec<MetricsData>,
+    /// 256 RGB colours of the Viridis map, which the figures' fitness colouring uses.
+    viridis: Packed,
+}
+
+#[derive(Serialize)]
+struct RunData {
+    name: String,
+    task: String,
+    variant: String,
+    encoder: Option<String>,
+    seed: i64,
+    in_progress: bool,
+    /// The last generation in `metrics.csv` (none before its first write).
+    metrics_generation: Option<u64>,
+    own_task: bool,
+}
+
+#[derive(Serialize)]
+struct AxesData {
+    labels: [String; 2],
+    x: [f64; 2],
+    y: [f64; 2],
+}
+
+#[derive(Serialize)]
+struct SensoryData {
+    steps: usize,
+    channels: usize,
+    /// `blocks`, `interleaved` or `image`.
+    layout: &'static str,
+    /// An image's size (0 otherwise).
+    height: usize,
+    width: usize,
+}
+
+impl SensoryData {
+    fn of(shape: SensoryShape) -> Self {
+        let (height, width) = shape.image_size().unwrap_or((0, 0));
+        Self {
+            steps: shape.steps,
+            channels: shape.channels,
+            layout: match shape.layout {
+                Layout::Blocks => "blocks",
+                Layout::Interleaved => "interleaved",
+                Layout::Image { .. } => "image",
+            },
+            height,
+            width,
+        }
+    }
+}
+
+/// One archive file: its members' values and colours, and the reconstructions of their
+/// trajectories by the model in force then.
+#[derive(Serialize)]
+struct SnapshotData {
+    generation: u64,
+    /// `archive.csv` (the run's end).
+    last: bool,
+    file: String,
+    size: usize,
+    /// Each row's genotype (an index into the page's genes and trajectories).
+    genotype: Packed,
+    ground_truth: Packed,
+    descriptor_dim: usize,
+    descriptor: Packed,
+    curiosity: Packed,
+    fitness: Option<Packed>,
+    /// The figures' rank colouring, RGB per row.
+    rank_colour: Packed,
+    /// The generation of the model in force (`model-<G>.json`, the latest at or before the
+    /// snapshot), none for a variant without an encoder.
+    model_generation: Option<u64>,
+    reconstruction: Option<Quantised>,
+    /// Each reconstruction's RMSE in the model's scaled units.
+    reconstruction_rmse: Option<Packed>,
+}
+
+impl SnapshotData {
+    #[allow(clippy::too_many_arguments)]
+    fn of(
+        generation: u64,
+        last: bool,
+        archive: &Archive,
+        genotype: &[u32],
+        sensory: &[Vec<f64>],
+        model: Option<(u64, &Model)>,
+        shape: SensoryShape,
+        path: &Path,
+    ) -> Result<Self> {
+        let (reconstruction, rmse) = match model {
+            Some((_, model)) => {
+                // Chunks in parallel; each result depends only on its own trajectory.
+                let passes: Vec<(Vec<f64>, f64)> = genotype
+                    .par_chunks(256)
+                    .flat_map_iter(|chunk| {
+                        let rows: Vec<&[f64]> = chunk
+                            .iter()
+                            .map(|&u| sensory[u as usize].as_slice())
+                            .collect();
+                        model.reconstruct_with_error(&rows)
+                    })
+                    .collect();
+                let (rebuilt, errors): (Vec<Vec<f64>>, Vec<f64>) = passes.into_iter().unzip();
+                (
+                    Some(Quantised::of(&rebuilt, shape)),
+                    Some(Packed::f32(&errors)),
+                )
+            }
+            None => (None, None),
+        };
+        let gt: Vec<f64> = archive.ground_truth.iter().flatten().copied().collect();
+        Ok(Self {
+            generation,
+            last,
+            file: path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            size: archive.genes.len(),
+            genotype: Packed::u32(genotype),
+            ground_truth: Packed::f32(&gt),
+            descriptor_dim: archive.descriptor_dim,
+            descriptor: Packed::f32(&archive.latent),
+            curiosity: Packed::f32(&archive.curiosity),
+            fitness: archive.fitness.as_deref().map(Packed::f32),
+            rank_colour: Packed(
+                rank_colours(&archive.ground_truth)
+                    .iter()
+                    .flat_map(|c| [c.0, c.1, c.2])
+                    .collect(),
+            ),
+            model_generation: model.map(|(g, _)| g),
+            reconstruction,
+            reconstruction_rmse: rmse,
+        })
+    }
+}
+
+/// One `metrics.csv` column: the generations that recorded it and its values.
+#[derive(Serialize)]
+struct MetricsData {
+    column: &'static str,
+    label: &'static str,
+    generation: Packed,
+    value: Packed,
+}
+
+impl MetricsData {
+    fn of(metrics: &Metrics) -> Vec<Self> {
+        Metric::ALL
+            .iter()
+            .filter_map(|&m| {
+                let series = metrics.series(m);
+                (!series.is_empty()).then(|| Self {
+                    column: m.column(),
+                    label: m.label(),
+                    generation: Packed::u32(
+                        &series.iter().map(|&(g, _)| g as u32).collect::<Vec<_>>(),
+                    ),
+                    value: Packed::f32(&series.iter().map(|&(_, v)| v).collect::<Vec<_>>()),
+                })
+            })
+            .collect()
+    }
+}
+
+/// Numbers packed as little-endian bytes (`f32`, `u32`, `u16` or `u8`, as the field says),
+/// serialised as one base64 string for the page to view as a typed array.
+struct Packed(Vec<u8>);
+
+impl Packed {
+    fn f32(values: &[f64]) -> Self {
+        Self(
+            values
+                .iter()
+                .flat_map(|&v| (v as f32).to_le_bytes())
+                .collect(),
+        )
+    }
+
+    fn u32(values: &[u32]) -> Self {
+        Self(values.iter().flat_map(|v| v.to_le_bytes()).collect())
+    }
+}
+
+impl Serialize for Packed {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&base64::engine::general_purpose::STANDARD.encode(&self.0))
+    }
+}
+
+/// Trajectories of one shape as `u16`, each channel mapped linearly from its own range over
+/// all of them (`lo`..`hi`) onto 0..=65535: a value is off by at most (hi − lo) / 131070,
+/// far below what a panel of a few hundred pixels shows. Packed small for the page: each
+/// trajectory's channels one after another, each as its steps' differences (mod 2^16) from
+/// the step before (the first from 0); all low bytes, then all high bytes; compressed with
+/// zlib (which the page's `DecompressionStream("deflate")` reads). Smooth trajectories
+/// compress about fivefold so.
+#[derive(Serialize)]
+struct Quantised {
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    /// Values in all (trajectories × channels × steps).
+    count: usize,
+    deltas: Packed,
+}
+
+impl Quantised {
+    fn of(trajectories: &[Vec<f64>], shape: SensoryShape) -> Self {
+        let mut lo = vec![f64::INFINITY; shape.channels];
+        let mut hi = vec![f64::NEG_INFINITY; shape.channels];
+        for t in trajectories {
+            for step in 0..shape.steps {
+                for c in 0..shape.channels {
+                    let v = t[shape.index(step, c)];
+                    if v.is_finite() {
+                        lo[c] = lo[c].min(v);
+                        hi[c] = hi[c].max(v);
+                    }
+                }
+            }
+        }
+        for c in 0..shape.channels {
+            if lo[c] > hi[c] {
+                (lo[c], hi[c]) = (0.0, 0.0);
+            }
+        }
+        let count = trajectories.len() * shape.len();
+        let mut planes = vec![0u8; 2 * count];
+        let mut at = 0;
+        for t in trajectories {
+            for c in 0..shape.channels {
+                let span = hi[c] - lo[c];
+                let mut previous = 0u16;
+                for step in 0..shape.steps {
+                    let v = t[shape.index(step, c)];
+                    let q = match span > 0.0 && v.is_finite() {
+                        true => (((v - lo[c]) / span) * 65535.0).round() as u16,
+                        false => 0,
+                    };
+                    let delta = q.wrapping_sub(previous);
+                    previous = q;
+                    planes[at] = delta as u8;
+                    planes[count + at] = (delta >> 8) as u8;
+                    at += 1;
+                }
+            }
+        }
+        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+        std::io::Write::write_all(&mut z, &planes).expect("writing to memory cannot fail");
+        Self {
+            lo,
+            hi,
+            count,
+            deltas: Packed(z.finish().expect("writing to memory cannot fail")),
+        }
+    }
+}
