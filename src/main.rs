@@ -18,7 +18,7 @@ use aurora::experiment::sweep::{self, RunState, Sweep};
 use aurora::experiment::{
     install_interrupt_handler, reference_points, resume, run, Interrupted, RunError, RunOptions,
 };
-use aurora::files::{atomic_write, enum_name, one_line};
+use aurora::files::{atomic_write, check_output, enum_name, one_line};
 use aurora::metrics::reference;
 use aurora::plot::CompareError;
 use aurora::search::curiosity::Weights;
@@ -588,31 +588,6 @@ fn thread_count(s: &str) -> Result<usize, String> {
     Ok(n)
 }
 
-/// Refuses an output file that is one of `inputs`, a directory, or (without `force`) an
-/// existing file: an output never replaces a file it did not write unasked.
-fn check_output(out: &Path, force: bool, inputs: &[&Path]) -> Result<(), UsageError> {
-    if let Some(input) = inputs.iter().find(|i| aurora::files::same_file(out, i)) {
-        return Err(UsageError(format!(
-            "--out {} is the same file as the input {}; choose another --out",
-            out.display(),
-            input.display()
-        )));
-    }
-    if out.is_dir() {
-        return Err(UsageError(format!(
-            "--out {} is a directory; give a file name",
-            out.display()
-        )));
-    }
-    if out.exists() && !force {
-        return Err(UsageError(format!(
-            "--out {} already exists; pass --force to replace it or choose another --out",
-            out.display()
-        )));
-    }
-    Ok(())
-}
-
 /// Clap's error without the usage block and the pointer to --help, on one line.
 fn clap_one_line(rendered: &str) -> String {
     let kept: Vec<&str> = rendered
@@ -841,10 +816,8 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             );
         }
         Command::Explore(args) => {
-            let out = args.out.unwrap_or_else(|| args.dir.join("explore.html"));
-            check_output(&out, args.force, &[])?;
-            let page = aurora::plot::explore::explore(&args.dir)?;
-            atomic_write(&out, page.html.as_bytes())?;
+            let (out, page) =
+                aurora::plot::explore::write(&args.dir, args.out.as_deref(), args.force)?;
             println!("{} written: {}", out.display(), page.summary());
         }
         Command::Encode(args) => {

@@ -110,17 +110,31 @@ fn the_page_holds_every_snapshot_and_each_members_trajectory_and_reconstruction(
     learned_run(&dir);
     let out = run_ok(&["explore", dir.to_str().unwrap()]);
     let said = String::from_utf8_lossy(&out.stdout);
-    assert!(said.contains("4 snapshots (complete at generation 9)"), "{said}");
+    assert!(
+        said.contains("4 snapshots (complete at generation 9)"),
+        "{said}"
+    );
     let html = std::fs::read_to_string(dir.join("explore.html")).unwrap();
     // Offline: no module, no request, no address to fetch.
-    for banned in ["type=\"module\"", "fetch(", "http://", "https://", "import "] {
+    for banned in [
+        "type=\"module\"",
+        "fetch(",
+        "http://",
+        "https://",
+        "import ",
+    ] {
         assert!(!html.contains(banned), "the page holds {banned}");
     }
     let data = page_data(&html);
     assert_eq!(data["run"]["variant"], "incremental");
     assert_eq!(data["run"]["in_progress"], false);
     let snapshots = data["snapshots"].as_array().unwrap();
-    let files = ["archives/g0.csv", "archives/g3.csv", "archives/g6.csv", "archive.csv"];
+    let files = [
+        "archives/g0.csv",
+        "archives/g3.csv",
+        "archives/g6.csv",
+        "archive.csv",
+    ];
     assert_eq!(snapshots.len(), files.len());
     let genes_all = f32s(&data["genes"]);
     let all_trajectories = trajectories(&data["trajectories"]);
@@ -168,7 +182,10 @@ fn the_page_holds_every_snapshot_and_each_members_trajectory_and_reconstruction(
                 q["hi"][c].as_f64().unwrap() - q["lo"][c].as_f64().unwrap()
             };
             for (i, (a, b)) in rebuilt[r].iter().zip(expected).enumerate() {
-                assert!((a - b).abs() <= span(i / 50) * 1e-4 + 1e-9, "{file} row {r} value {i}");
+                assert!(
+                    (a - b).abs() <= span(i / 50) * 1e-4 + 1e-9,
+                    "{file} row {r} value {i}"
+                );
             }
         }
     }
@@ -252,7 +269,10 @@ fn bad_input_gets_one_line_and_exit_2_and_a_page_is_replaced_only_when_forced() 
         (vec![p(&file)], "is a file"),
         (vec![p(&foreign)], "is not a run directory (no config.toml)"),
         (vec![p(&damaged)], "archive.csv: line 2 has 2 fields"),
-        (vec![p(&dir), "--out".into(), p(&page)], "already exists; pass --force"),
+        (
+            vec![p(&dir), "--out".into(), p(&page)],
+            "already exists; pass --force",
+        ),
     ];
     for (args, needle) in cases {
         let mut all = vec!["explore"];

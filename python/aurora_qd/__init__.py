@@ -227,6 +227,18 @@ class Run:
                 f"{self.path} has no model of generation {generation}; it has {sorted(models)}")
         return Encoder.load(models[generation])
 
+    def explore(self, out: "str | os.PathLike | None" = None, *, force: bool = False) -> Path:
+        """Write the run's explorer page, as ``aurora explore`` does: one self-contained HTML
+        file (``<run>/explore.html`` unless ``out``) with the linked ground-truth and latent
+        scatters, the snapshots, the metric curves and each member's trajectory and
+        reconstruction; it opens in any browser, offline. A run of a task of your own shows
+        the sensory data it saved. An existing file is replaced only with ``force``; returns
+        the page's path. In a notebook, ``IPython.display.IFrame(str(path), 1400, 900)``
+        shows it."""
+        path, _summary = _core.explore(os.fspath(self.path),
+                                       None if out is None else os.fspath(out), bool(force))
+        return Path(path)
+
     def __repr__(self) -> str:
         """``Run('<path>')``."""
         return f"Run({str(self.path)!r})"

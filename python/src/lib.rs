@@ -988,6 +988,24 @@ fn reference<'py>(py: Python<'py>, settings_json: &str) -> PyResult<Bound<'py, P
     })
 }
 
+/// Writes the explorer page of the run in `dir` (`aurora explore`) to `out` (`dir/explore.html`
+/// when `None`); returns its path and the command's closing line.
+#[pyfunction]
+#[pyo3(signature = (dir, out, force))]
+fn explore(
+    py: Python<'_>,
+    dir: PathBuf,
+    out: Option<PathBuf>,
+    force: bool,
+) -> PyResult<(PathBuf, String)> {
+    guarded(|| {
+        let (path, page) = py
+            .detach(|| aurora::plot::explore::write(&dir, out.as_deref(), force))
+            .map_err(to_py)?;
+        Ok((path, page.summary()))
+    })
+}
+
 /// Whether `dir` holds a complete run.
 #[pyfunction]
 fn is_complete(dir: PathBuf) -> bool {
@@ -1002,5 +1020,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_settings, m)?)?;
     m.add_function(wrap_pyfunction!(reference, m)?)?;
     m.add_function(wrap_pyfunction!(is_complete, m)?)?;
+    m.add_function(wrap_pyfunction!(explore, m)?)?;
     Ok(())
 }

@@ -15,7 +15,7 @@
 //! `<script>` with no library, no module and no request, so the file opens from `file://`.
 
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use base64::Engine;
@@ -70,6 +70,16 @@ impl Page {
     }
 }
 
+/// Writes the page of the run in `dir` to `out` (`DIR/explore.html` when `None`),
+/// atomically, refusing an existing file unless `force`; returns the path and the page.
+pub fn write(dir: &Path, out: Option<&Path>, force: bool) -> Result<(PathBuf, Page)> {
+    let out = out.map_or_else(|| dir.join("explore.html"), Path::to_path_buf);
+    crate::files::check_output(&out, force, &[])?;
+    let page = explore(dir)?;
+    crate::files::atomic_write(&out, page.html.as_bytes())?;
+    Ok((out, page))
+}
+
 /// Builds the page of the run in `dir` (complete, or in progress: then its latest snapshot
 /// is the last). Reads `config.toml`, `metrics.csv`, `archives/g*.csv`, `archive.csv`,
 /// `model-*.json` and, for a caller's task, the saved sensory files; simulates a built-in
@@ -99,11 +109,10 @@ pub fn explore(dir: &Path) -> Result<Page> {
         true => Some(Metrics::read(dir)?),
         false => None,
     };
-    let mut files: Vec<(u64, bool, std::path::PathBuf)> =
-        numbered_files(&dir.join("archives"), "g")?
-            .into_iter()
-            .map(|(g, path)| (g, false, path))
-            .collect();
+    let mut files: Vec<(u64, bool, PathBuf)> = numbered_files(&dir.join("archives"), "g")?
+        .into_iter()
+        .map(|(g, path)| (g, false, path))
+        .collect();
     let final_archive = dir.join("archive.csv");
     let in_progress = !final_archive.exists();
     if !in_progress {
@@ -235,7 +244,7 @@ fn widened(
 fn trajectories(
     dir: &Path,
     id: &RunIdentity,
-    files: &[(u64, bool, std::path::PathBuf)],
+    files: &[(u64, bool, PathBuf)],
     snapshots: &[(u64, bool, Archive)],
 ) -> Result<(SensoryShape, Vec<Vec<f64>>, Vec<Vec<u32>>, Vec<Vec<f64>>)> {
     let mut index: HashMap<Vec<u64>, u32> = HashMap::new();
