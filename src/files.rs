@@ -131,6 +131,31 @@ pub fn one_line(s: &str) -> String {
         .join(" ")
 }
 
+/// Refuses an output file that is one of `inputs`, a directory, or (without `force`) an
+/// existing file: an output never replaces a file it did not write unasked.
+pub fn check_output(out: &Path, force: bool, inputs: &[&Path]) -> Result<(), crate::UsageError> {
+    if let Some(input) = inputs.iter().find(|i| same_file(out, i)) {
+        return Err(crate::UsageError(format!(
+            "--out {} is the same file as the input {}; choose another --out",
+            out.display(),
+            input.display()
+        )));
+    }
+    if out.is_dir() {
+        return Err(crate::UsageError(format!(
+            "--out {} is a directory; give a file name",
+            out.display()
+        )));
+    }
+    if out.exists() && !force {
+        return Err(crate::UsageError(format!(
+            "--out {} already exists; pass --force to replace it or choose another --out",
+            out.display()
+        )));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -166,29 +191,4 @@ mod tests {
         let err = atomic_write(&dir.path().join("no/such/b.csv"), b"x").unwrap_err();
         assert!(format!("{err:#}").contains("b.csv"));
     }
-}
-
-/// Refuses an output file that is one of `inputs`, a directory, or (without `force`) an
-/// existing file: an output never replaces a file it did not write unasked.
-pub fn check_output(out: &Path, force: bool, inputs: &[&Path]) -> Result<(), crate::UsageError> {
-    if let Some(input) = inputs.iter().find(|i| same_file(out, i)) {
-        return Err(crate::UsageError(format!(
-            "--out {} is the same file as the input {}; choose another --out",
-            out.display(),
-            input.display()
-        )));
-    }
-    if out.is_dir() {
-        return Err(crate::UsageError(format!(
-            "--out {} is a directory; give a file name",
-            out.display()
-        )));
-    }
-    if out.exists() && !force {
-        return Err(crate::UsageError(format!(
-            "--out {} already exists; pass --force to replace it or choose another --out",
-            out.display()
-        )));
-    }
-    Ok(())
 }

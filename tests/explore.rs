@@ -32,6 +32,19 @@ fn learned_run(dir: &Path) {
     ]);
 }
 
+/// A handcoded ballistic run of 3 generations.
+fn handcoded_run(dir: &Path) {
+    run_ok(&[
+        "run",
+        "--generations",
+        "3",
+        "--out",
+        dir.to_str().unwrap(),
+        "--quiet",
+        "--no-figures",
+    ]);
+}
+
 /// The JSON the page embeds.
 fn page_data(html: &str) -> serde_json::Value {
     let tag = "<script type=\"application/json\" id=\"aurora-data\">";
@@ -220,15 +233,7 @@ fn a_run_in_progress_shows_its_latest_snapshot_and_says_so() {
 fn a_variant_without_an_encoder_has_no_reconstruction() {
     let t = tempfile::tempdir().unwrap();
     let dir = t.path().join("run");
-    run_ok(&[
-        "run",
-        "--generations",
-        "3",
-        "--out",
-        dir.to_str().unwrap(),
-        "--quiet",
-        "--no-figures",
-    ]);
+    handcoded_run(&dir);
     run_ok(&["explore", dir.to_str().unwrap()]);
     let data = page_data(&std::fs::read_to_string(dir.join("explore.html")).unwrap());
     assert_eq!(data["run"]["variant"], "handcoded");
@@ -241,15 +246,7 @@ fn a_variant_without_an_encoder_has_no_reconstruction() {
 fn bad_input_gets_one_line_and_exit_2_and_a_page_is_replaced_only_when_forced() {
     let t = tempfile::tempdir().unwrap();
     let dir = t.path().join("run");
-    run_ok(&[
-        "run",
-        "--generations",
-        "3",
-        "--out",
-        dir.to_str().unwrap(),
-        "--quiet",
-        "--no-figures",
-    ]);
+    handcoded_run(&dir);
     let foreign = t.path().join("foreign");
     std::fs::create_dir(&foreign).unwrap();
     std::fs::write(foreign.join("notes.txt"), "not a run").unwrap();

@@ -1,6 +1,6 @@
 //! `aurora explore`: one self-contained HTML page of a run, to look at it member by member.
 //!
-//! The page ([`page`]) holds the run's data and a small program that draws it: the
+//! The page (`page.html` and `page.js` beside this file) holds the run's data and a small program that draws it: the
 //! ground-truth and latent scatters side by side, linked (hover and box selection), coloured
 //! as the run's figures are (rank of the ground truth's distance from the origin) or by
 //! fitness or curiosity; a slider over the archive's snapshots (`archives/g<G>.csv`, then
