@@ -45,12 +45,29 @@ fn handcoded_run(dir: &Path) {
     ]);
 }
 
-/// The JSON the page embeds.
-fn page_data(html: &str) -> serde_json::Value {
-    let tag = "<script type=\"application/json\" id=\"aurora-data\">";
-    let start = html.find(tag).expect("the data element") + tag.len();
+/// The JSON of the page's element `id`.
+fn element(html: &str, id: &str) -> serde_json::Value {
+    let tag = format!("<script type=\"application/json\" id=\"{id}\">");
+    let start = html.find(&tag).expect("the data element") + tag.len();
     let end = start + html[start..].find("</script>").unwrap();
     serde_json::from_str(&html[start..end]).expect("the data is JSON")
+}
+
+/// The data the page embeds, its bulk (which follows the program) put back in place as the
+/// page's `explorer.receive()` does.
+fn page_data(html: &str) -> serde_json::Value {
+    let mut data = element(html, "aurora-data");
+    let bulk = element(html, "aurora-bulk");
+    data["trajectories"] = bulk["trajectories"].clone();
+    for (s, r) in data["snapshots"]
+        .as_array_mut()
+        .unwrap()
+        .iter_mut()
+        .zip(bulk["reconstructions"].as_array().unwrap())
+    {
+        s["reconstruction"] = r.clone();
+    }
+    data
 }
 
 fn b64(v: &serde_json::Value) -> Vec<u8> {

@@ -34,10 +34,19 @@ def own_run(out):
 
 
 def page_data(path):
+    """The page's data, with its bulk (which follows the program) put back in place."""
     html = path.read_text()
-    tag = '<script type="application/json" id="aurora-data">'
-    start = html.index(tag) + len(tag)
-    return json.loads(html[start:html.index("</script>", start)])
+
+    def element(id):
+        tag = f'<script type="application/json" id="{id}">'
+        start = html.index(tag) + len(tag)
+        return json.loads(html[start:html.index("</script>", start)])
+
+    data, bulk = element("aurora-data"), element("aurora-bulk")
+    data["trajectories"] = bulk["trajectories"]
+    for s, r in zip(data["snapshots"], bulk["reconstructions"]):
+        s["reconstruction"] = r
+    return data
 
 
 def unpack(q, steps, channels, interleaved):

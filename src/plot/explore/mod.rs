@@ -138,6 +138,7 @@ pub fn explore(dir: &Path) -> Result<Page> {
     let models = numbered(dir, "model-", ".json")?;
     let mut loaded: HashMap<u64, Model> = HashMap::new();
     let mut views = Vec::with_capacity(snapshots.len());
+    let mut reconstructions = Vec::with_capacity(snapshots.len());
     for (((generation, last, archive), uid), path) in snapshots.iter().zip(&uids).zip(&files) {
         let model = match models.iter().rev().find(|(g, _)| g <= generation) {
             Some((g, path)) => {
@@ -157,7 +158,7 @@ pub fn explore(dir: &Path) -> Result<Page> {
                 shape.len()
             );
         }
-        views.push(SnapshotData::of(
+        let (view, reconstruction) = SnapshotData::of(
             *generation,
             *last,
             archive,
@@ -166,7 +167,9 @@ pub fn explore(dir: &Path) -> Result<Page> {
             model,
             shape,
             &path.2,
-        )?);
+        )?;
+        views.push(view);
+        reconstructions.push(reconstruction);
     }
     let gene_count = snapshots[0].2.genes.first().map_or(0, Vec::len);
     let axes = id.ground_truth_axes();
@@ -190,7 +193,6 @@ pub fn explore(dir: &Path) -> Result<Page> {
         genes: Packed::f32(&genotypes.concat()),
         gene_count,
         sensory: SensoryData::of(shape),
-        trajectories: Quantised::of(&sensory, shape),
         snapshots: views,
         metrics: metrics.as_ref().map(MetricsData::of).unwrap_or_default(),
         viridis: Packed(
@@ -202,13 +204,14 @@ pub fn explore(dir: &Path) -> Result<Page> {
                 .collect(),
         ),
     };
-    // `</` inside the JSON would end its <script> element; `<\/` is the same JSON string.
-    let json = serde_json::to_string(&data)
-        .expect("the page's data serialises")
-        .replace("</", "<\\/");
+    let bulk = BulkData {
+        trajectories: Quantised::of(&sensory, shape),
+        reconstructions,
+    };
     let html = TEMPLATE
         .replacen("/*SCRIPT*/", SCRIPT, 1)
-        .replacen("{\"DATA\":0}", &json, 1);
+        .replacen("{\"DATA\":0}", &script_json(&data), 1)
+        .replacen("{\"BULK\":0}", &script_json(&bulk), 1);
     Ok(Page {
         html,
         rows: snapshots.iter().map(|s| s.2.genes.len()).sum(),
@@ -337,7 +340,24 @@ fn trajectories(
     Ok((shape, genotypes, uids, sensory))
 }
 
-/// Everything the page's program reads (`DATA` in `page.js`).
+/// `value` as JSON to sit inside a `<script>` element: `</` would end the element, and `<\/`
+/// is the same JSON string.
+fn script_json<T: Serialize>(value: &T) -> String {
+    serde_json::to_string(value)
+        .expect("the page's data serialises")
+        .replace("</", "<\\/")
+}
+
+/// The bulk of the page's data, which follows its program in the file so that the page is
+/// drawn before the browser has read it: each distinct genotype's trajectory, and each
+/// snapshot's reconstructions (none without a model).
+#[derive(Serialize)]
+struct BulkData {
+    trajectories: Quantised,
+    reconstructions: Vec<Option<Quantised>>,
+}
+
+/// Everything else the page's program reads (`DATA` in `page.js`).
 #[derive(Serialize)]
 struct PageData {
     run: RunData,
@@ -346,8 +366,6 @@ struct PageData {
     genes: Packed,
     gene_count: usize,
     sensory: SensoryData,
-    /// One trajectory per distinct genotype.
-    trajectories: Quantised,
     snapshots: Vec<SnapshotData>,
     metrics: Vec<MetricsData>,
     /// 256 RGB colours of the Viridis map, which the figures' fitness colouring uses.
@@ -423,7 +441,6 @@ struct SnapshotData {
     /// The generation of the model in force (`model-<G>.json`, the latest at or before the
     /// snapshot), none for a variant without an encoder.
     model_generation: Option<u64>,
-    reconstruction: Option<Quantised>,
     /// Each reconstruction's RMSE in the model's scaled units.
     reconstruction_rmse: Option<Packed>,
 }
@@ -439,7 +456,7 @@ impl SnapshotData {
         model: Option<(u64, &Model)>,
         shape: SensoryShape,
         path: &Path,
-    ) -> Result<Self> {
+    ) -> Result<(Self, Option<Quantised>)> {
         let (reconstruction, rmse) = match model {
             Some((_, model)) => {
                 // Chunks in parallel; each result depends only on its own trajectory.
@@ -462,7 +479,7 @@ impl SnapshotData {
             None => (None, None),
         };
         let gt: Vec<f64> = archive.ground_truth.iter().flatten().copied().collect();
-        Ok(Self {
+        let snapshot = Self {
             generation,
             last,
             file: path
@@ -483,9 +500,9 @@ impl SnapshotData {
                     .collect(),
             ),
             model_generation: model.map(|(g, _)| g),
-            reconstruction,
             reconstruction_rmse: rmse,
-        })
+        };
+        Ok((snapshot, reconstruction))
     }
 }
 

@@ -15,6 +15,7 @@
 
   // ---- decoding (lazy: each array is decoded the first time it is read) ----
   function bytes(b64) {
+    if (Uint8Array.fromBase64) return Uint8Array.fromBase64(b64);
     var s = atob(b64), n = s.length, out = new Uint8Array(n);
     for (var i = 0; i < n; i++) out[i] = s.charCodeAt(i);
     return out;
@@ -37,6 +38,20 @@
   function indexOf(step, channel) {
     return sensory.layout === "interleaved" ? step * sensory.channels + channel : channel * sensory.steps + step;
   }
+  // The trajectories and reconstructions come in a second element after this program
+  // (`BulkData` in mod.rs), which `explorer.receive()` reads once the browser reaches it.
+  var bulkArrived;
+  var bulk = new Promise(function (resolve) { bulkArrived = resolve; });
+  function receive() {
+    var b = JSON.parse(document.getElementById("aurora-bulk").textContent);
+    DATA.trajectories = b.trajectories;
+    DATA.snapshots.forEach(function (s, i) { s.reconstruction = b.reconstructions[i]; });
+    timing.received_ms = performance.now();
+    bulkArrived();
+  }
+  function trajectoriesReady() { return bulk.then(function () { return unpacking(DATA.trajectories); }); }
+  function reconstructionReady(s) { return bulk.then(function () { return unpacking(s.reconstruction); }); }
+
   // Quantised trajectories `q` (`Quantised` in mod.rs) as u16 in the task's layout, once
   // inflated (asynchronously, by the browser's own zlib) and summed back from their
   // differences; a promise, made once per `q`, that sets `q.unpacked`.
@@ -368,7 +383,7 @@
     document.getElementById("selection-info").removeAttribute("data-count");
     placeSnapshot();
     redraw();
-    unpacking(s.reconstruction);
+    reconstructionReady(s);
     colourKey();
     drawCurves();
     var panel = document.getElementById("trajectory-panel");
@@ -498,21 +513,24 @@
   }
   // How an image channel's values become bytes: values in [0, 1] (the maze's camera) or in
   // [0, 255] as they are, other ranges stretched over the page's range of the channel.
-  var toByte = [];
-  for (var ch = 0; ch < sensory.channels; ch++) {
-    toByte.push((function (c) {
-      var lo = DATA.trajectories.lo[c], hi = DATA.trajectories.hi[c], r = channelRange(c);
-      if (lo >= 0 && hi <= 1) return function (x) { return 255 * x; };
-      if (lo >= 0 && hi <= 255) return function (x) { return x; };
-      return function (x) { return 255 * (x - r[0]) / (r[1] - r[0] || 1); };
-    })(ch));
+  function byteMaps() {
+    var maps = [];
+    for (var ch = 0; ch < sensory.channels; ch++) {
+      maps.push((function (c) {
+        var lo = DATA.trajectories.lo[c], hi = DATA.trajectories.hi[c], r = channelRange(c);
+        if (lo >= 0 && hi <= 1) return function (x) { return 255 * x; };
+        if (lo >= 0 && hi <= 255) return function (x) { return x; };
+        return function (x) { return 255 * (x - r[0]) / (r[1] - r[0] || 1); };
+      })(ch));
+    }
+    return maps;
   }
   // Draws a trajectory (solid) and its reconstruction (dashed) into a new canvas; an image
   // and its reconstruction side by side.
   function trajectoryCanvas(values, rebuilt, w, h, small) {
     var canvas = document.createElement("canvas"), ctx = sizeCanvas(canvas, w, h);
     if (sensory.layout === "image") {
-      var side = small ? 1 : 2, iw = sensory.width, ih = sensory.height;
+      var toByte = byteMaps(), side = small ? 1 : 2, iw = sensory.width, ih = sensory.height;
       [values, rebuilt].forEach(function (v, k) {
         if (!v) return;
         var img = ctx.createImageData(iw, ih);
@@ -582,7 +600,7 @@
   // Shows row `row`'s story once its trajectories are unpacked (at once when they are).
   function showMember(row) {
     var shown = state.snapshot, t0 = performance.now();
-    return Promise.all([unpacking(DATA.trajectories), unpacking(DATA.snapshots[shown].reconstruction)]).then(function () {
+    return Promise.all([trajectoriesReady(), reconstructionReady(DATA.snapshots[shown])]).then(function () {
       if (state.snapshot === shown) story(row, t0);
     }).catch(function (e) {
       document.getElementById("status").textContent = "The page's trajectories cannot be read: " + e;
@@ -697,15 +715,16 @@
     // Row `row`'s trajectory and reconstruction, in the task's layout and raw units.
     // (promises, since the trajectories are unpacked asynchronously).
     trajectory: function (row) {
-      return unpacking(DATA.trajectories).then(function () { return Array.from(trajectoryOf(row)); });
+      return trajectoriesReady().then(function () { return Array.from(trajectoryOf(row)); });
     },
     reconstruction: function (row) {
       var s = DATA.snapshots[state.snapshot];
-      return unpacking(s.reconstruction).then(function () { var r = reconstructionOf(row); return r && Array.from(r); });
+      return reconstructionReady(s).then(function () { var r = reconstructionOf(row); return r && Array.from(r); });
     },
     genes: genesOf,
+    receive: receive,
   };
   start();
-  // The trajectories are unpacked after the first drawing, so the page shows at once.
-  unpacking(DATA.trajectories).then(function () { timing.unpacked_ms = performance.now(); });
+  // The trajectories are unpacked once they arrive, after the first drawing.
+  trajectoriesReady().then(function () { timing.unpacked_ms = performance.now(); });
 })();
