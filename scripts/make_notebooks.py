@@ -26,7 +26,7 @@ sensory data into a short latent code, and the archive keeps controllers whose c
 novel. This notebook runs it on a robot arm written in numpy, by ask and tell:
 
 1. the task; 2. an incremental run with the `lstm` encoder; 3. the archive and its latent
-space; 4. fitness; 5. save and resume; 6. the run directory.
+space; 4. fitness; 5. save and resume; 6. the run directory; 7. the explorer page.
 
 The first cell holds the parameters; the tests execute this notebook with smaller ones."""),
     ("code", """GENERATIONS = 300  # the tests run 20
@@ -180,6 +180,20 @@ genes = archive[[f"g{i}" for i in range(4)]].to_numpy()
 codes = encoder.encode(evaluate(genes)[0])
 print("largest difference between the saved model's codes and the archive's:",
       float(np.abs(codes - archive[["bd0", "bd1"]].to_numpy()).max()))"""),
+    ("markdown", """## 7. The explorer page
+
+`Run.explore()` writes one self-contained HTML page of the run (`aurora explore DIR` from
+the command line): the ground-truth and latent scatters linked, a slider over the
+snapshots, the metric curves, and for a clicked member its genes, its trajectory (here the
+sensory data the run saved) with the encoder's reconstruction, and its nearest latent
+neighbours. It opens offline in any browser; the cell below shows it inline."""),
+    ("code", """import os
+
+from IPython.display import IFrame
+
+page = run.explore(force=True)
+print(page, f"{page.stat().st_size / 1e6:.1f} MB")
+IFrame(os.path.relpath(page), width=1400, height=900)"""),
 ]
 
 THESIS_FIGURE = [

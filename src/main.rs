@@ -18,7 +18,7 @@ use aurora::experiment::sweep::{self, RunState, Sweep};
 use aurora::experiment::{
     install_interrupt_handler, reference_points, resume, run, Interrupted, RunError, RunOptions,
 };
-use aurora::files::{atomic_write, enum_name, one_line};
+use aurora::files::{atomic_write, check_output, enum_name, one_line};
 use aurora::metrics::reference;
 use aurora::plot::CompareError;
 use aurora::search::curiosity::Weights;
@@ -58,6 +58,10 @@ enum Command {
     /// The thesis's analyses of a learned run's encoder.
     #[command(subcommand)]
     Analyse(AnalyseCommand),
+    /// Write one self-contained HTML page of a run to look at it member by member: linked
+    /// ground-truth and latent scatters, a slider over the snapshots, the metric curves, and
+    /// a clicked member's trajectory with the encoder's reconstruction.
+    Explore(ExploreArgs),
     /// Describe trajectories with a saved model: rows of 100 values in, bd0,bd1 rows out.
     Encode(EncodeArgs),
     /// Write the reference distribution the metrics compare against, and print its size.
@@ -373,6 +377,19 @@ enum AnalyseCommand {
 }
 
 #[derive(Args)]
+struct ExploreArgs {
+    /// The run directory (complete or in progress).
+    dir: PathBuf,
+    /// The page to write [default: DIR/explore.html]; open it in any browser, from a copy
+    /// anywhere (it needs no network).
+    #[arg(long, short, value_name = "FILE.html")]
+    out: Option<PathBuf>,
+    /// Replace the page if it exists.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Args)]
 struct EncodeArgs {
     /// A model file of a run (`DIR/model-<generation>.json`).
     #[arg(long, value_name = "FILE")]
@@ -509,7 +526,11 @@ fn main() -> ExitCode {
     // that is no failure of the machine is a missing or damaged input.
     let reads_inputs = matches!(
         cli.command,
-        Command::Plot(_) | Command::Compare(_) | Command::Analyse(_) | Command::Encode(_)
+        Command::Plot(_)
+            | Command::Compare(_)
+            | Command::Analyse(_)
+            | Command::Encode(_)
+            | Command::Explore(_)
     );
     match dispatch(cli) {
         Ok(code) => code,
@@ -585,31 +606,6 @@ fn thread_count(s: &str) -> Result<usize, String> {
         .map_err(|_| format!("`{s}` is not a thread count"))?;
     aurora::search::check_threads(n)?;
     Ok(n)
-}
-
-/// Refuses an output file that is one of `inputs`, a directory, or (without `force`) an
-/// existing file: an output never replaces a file it did not write unasked.
-fn check_output(out: &Path, force: bool, inputs: &[&Path]) -> Result<(), UsageError> {
-    if let Some(input) = inputs.iter().find(|i| aurora::files::same_file(out, i)) {
-        return Err(UsageError(format!(
-            "--out {} is the same file as the input {}; choose another --out",
-            out.display(),
-            input.display()
-        )));
-    }
-    if out.is_dir() {
-        return Err(UsageError(format!(
-            "--out {} is a directory; give a file name",
-            out.display()
-        )));
-    }
-    if out.exists() && !force {
-        return Err(UsageError(format!(
-            "--out {} already exists; pass --force to replace it or choose another --out",
-            out.display()
-        )));
-    }
-    Ok(())
 }
 
 /// Clap's error without the usage block and the pointer to --help, on one line.
@@ -847,6 +843,11 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 "{}",
                 aurora::plot::structure::donut_of_run(&dir, samples, seed)?
             );
+        }
+        Command::Explore(args) => {
+            let (out, page) =
+                aurora::plot::explore::write(&args.dir, args.out.as_deref(), args.force)?;
+            println!("{} written: {}", out.display(), page.summary());
         }
         Command::Encode(args) => {
             if let Some(out) = &args.out {

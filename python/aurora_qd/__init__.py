@@ -330,6 +330,36 @@ class Run:
                 f"{self.path} has no model of generation {generation}; it has {sorted(models)}")
         return Encoder.load(models[generation])
 
+    def explore(self, out: Optional[PathLike] = None, *, force: bool = False) -> Path:
+        """Write the run's explorer page, as ``aurora explore`` does.
+
+        One self-contained HTML file with the linked ground-truth and latent scatters, the
+        snapshots, the metric curves and each member's trajectory and reconstruction; it
+        opens in any browser, offline. A run of a task of your own shows the sensory data
+        it saved. In a notebook, ``IPython.display.IFrame(str(path), 1400, 900)`` shows it.
+
+        Parameters
+        ----------
+        out : str, os.PathLike or None
+            The page's file; ``None``: ``<run>/explore.html``.
+        force : bool
+            Replace an existing page.
+
+        Returns
+        -------
+        pathlib.Path
+            The page's path.
+
+        Raises
+        ------
+        ValueError
+            The directory holds no run, a damaged one, or ``out`` exists and ``force`` is
+            false.
+        """
+        path, _summary = _core.explore(os.fspath(self.path),
+                                       None if out is None else os.fspath(out), bool(force))
+        return Path(path)
+
     def __repr__(self) -> str:
         return f"Run({str(self.path)!r})"
 

@@ -10,7 +10,7 @@ from typing import Any, Optional, final
 
 __all__ = [
     "__version__",
-    "Encoder", "Search", "check_settings", "is_complete", "reference", "run_dir",
+    "Encoder", "Search", "check_settings", "explore", "is_complete", "reference", "run_dir",
 ]
 __version__: str
 
@@ -37,6 +37,9 @@ def run_dir(
 def check_settings(settings_json: str) -> str: ...
 def reference(settings_json: str) -> bytes: ...
 def is_complete(dir: str | PathLike[str]) -> bool: ...
+def explore(
+    dir: str | PathLike[str], out: Optional[str | PathLike[str]], force: bool
+) -> tuple[str, str]: ...
 
 @final
 class Search:

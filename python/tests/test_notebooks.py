@@ -52,6 +52,7 @@ def test_the_notebook_runs_small(name, tmp_path):
     if name == "tutorial.ipynb":
         assert "resumed at generation 10: the same" in printed
         assert (tmp_path / "tutorial-run" / "archive.csv").is_file()
+        assert (tmp_path / "tutorial-run" / "explore.html").is_file()
     else:
         for label in ("hand-coded", "genotype", "AURORA-AE pretrained", "AURORA-AE incremental"):
             assert f"{label}: " in printed
