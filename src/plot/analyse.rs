@@ -578,16 +578,25 @@ pub fn median_nearest_neighbour_distance(points: &[[f64; 2]]) -> Result<f64> {
         "the archive has {} member(s); a nearest-neighbour distance needs at least 2",
         points.len()
     );
+    let distances = neighbour_spacings(points, 1);
+    Ok(Quartiles::of(&distances).expect("at least 2 points").median)
+}
+
+/// Each point's mean Euclidean distance to its `k` nearest other points (at least one other
+/// point; fewer than `k` are averaged when there are fewer).
+pub(crate) fn neighbour_spacings(points: &[[f64; 2]], k: usize) -> Vec<f64> {
     let mut index = NeighbourIndex::new(2);
     for p in points {
         index.push(p);
     }
-    let distances: Vec<f64> = points
+    points
         .iter()
         .enumerate()
-        .map(|(slot, p)| index.nearest(p, 1, Some(slot))[0].0)
-        .collect();
-    Ok(Quartiles::of(&distances).expect("at least 2 points").median)
+        .map(|(slot, p)| {
+            let near = index.nearest(p, k, Some(slot));
+            near.iter().map(|(d, _)| d).sum::<f64>() / near.len() as f64
+        })
+        .collect()
 }
 
 /// What both analyses read from a learned run's directory.

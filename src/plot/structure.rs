@@ -21,9 +21,8 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use super::analyse::shuffle_test;
+use super::analyse::{neighbour_spacings, shuffle_test};
 use super::run_dir::Archive;
-use crate::archive::index::NeighbourIndex;
 use crate::UsageError;
 
 /// Neighbours whose mean distance is a member's local spacing in [`density_correspondence`].
@@ -55,22 +54,6 @@ impl fmt::Display for DensityCorrespondence {
             self.rho, self.neighbours, self.members
         )
     }
-}
-
-/// Each point's mean Euclidean distance to its `k` nearest other points.
-fn spacings(points: &[[f64; 2]], k: usize) -> Vec<f64> {
-    let mut index = NeighbourIndex::new(2);
-    for p in points {
-        index.push(p);
-    }
-    points
-        .iter()
-        .enumerate()
-        .map(|(slot, p)| {
-            let near = index.nearest(p, k, Some(slot));
-            near.iter().map(|(d, _)| d).sum::<f64>() / near.len() as f64
-        })
-        .collect()
 }
 
 /// Ranks from 1, ties sharing the mean of their ranks.
@@ -124,7 +107,10 @@ pub fn density_correspondence(
         .into());
     }
     Ok(DensityCorrespondence {
-        rho: spearman(&spacings(latent, k), &spacings(truth, k)),
+        rho: spearman(
+            &neighbour_spacings(latent, k),
+            &neighbour_spacings(truth, k),
+        ),
         members: latent.len(),
         neighbours: k,
     })
