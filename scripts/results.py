@@ -132,7 +132,8 @@ class Run:
 
 
 def analyse(aurora, root, run, kind):
-    """The one-line answer of `aurora analyse KIND` on a run, cached under ROOT/.results-cache."""
+    """The answer of `aurora analyse KIND` on a run (its report, one line or more), cached
+    under ROOT/.results-cache."""
     rel = os.path.relpath(run.path, root).replace(os.sep, "__")
     cache = os.path.join(root, ".results-cache", f"{rel}.{kind}.txt")
     if os.path.exists(cache):
@@ -143,12 +144,11 @@ def analyse(aurora, root, run, kind):
     args += ["--per-gene", LATENT_FILL_PER_GENE] if kind == "latent-fill" else []
     print(f"  analyse {kind} {rel}", file=sys.stderr, flush=True)
     out = subprocess.run(args, capture_output=True, text=True, check=True).stdout.strip()
-    line = out.splitlines()[-1]
     os.makedirs(os.path.dirname(cache), exist_ok=True)
     with open(cache + ".tmp", "w") as f:
-        f.write(line + "\n")
+        f.write(out + "\n")
     os.replace(cache + ".tmp", cache)
-    return line
+    return out
 
 
 def parse_fill(line):

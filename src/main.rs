@@ -342,8 +342,9 @@ enum AnalyseCommand {
         #[arg(long, default_value_t = aurora::plot::analyse::DEFAULT_GRID_PER_GENE)]
         per_gene: usize,
     },
-    /// Encode sample trajectories and time-shuffled copies: does the encoder use temporal
-    /// order? (thesis Figures 4.12, 4.15)
+    /// Encode sample trajectories and time-shuffled, reversed and jittered copies: does
+    /// the encoder use temporal order, and do the copies land where the task's behaviours
+    /// do? (thesis Figures 4.12, 4.15; claims C18, C19). Writes DIR/figures/shuffle.csv.
     Shuffle {
         /// The run directory (a learned variant).
         dir: PathBuf,
@@ -353,6 +354,10 @@ enum AnalyseCommand {
         /// Seed of the sampling and the shuffles.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Points per gene of the latent-fill grid the copies are measured against (a
+        /// recurrent encoder's grid of 150 takes minutes); 0 leaves the grid out.
+        #[arg(long, default_value_t = aurora::plot::analyse::DEFAULT_GRID_PER_GENE)]
+        per_gene: usize,
     },
     /// Does the latent space keep or invert the ground truth's density? Spearman's rho of
     /// each member's mean distance to its 5 nearest neighbours in the two planes (thesis
@@ -829,10 +834,16 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
         Command::Analyse(AnalyseCommand::LatentFill { dir, per_gene }) => {
             println!("{}", aurora::plot::analyse::latent_fill(&dir, per_gene)?);
         }
-        Command::Analyse(AnalyseCommand::Shuffle { dir, samples, seed }) => {
+        Command::Analyse(AnalyseCommand::Shuffle {
+            dir,
+            samples,
+            seed,
+            per_gene,
+        }) => {
+            let grid = (per_gene > 0).then_some(per_gene);
             println!(
                 "{}",
-                aurora::plot::analyse::shuffle_test(&dir, samples, seed)?
+                aurora::plot::analyse::shuffle_test(&dir, samples, seed, grid)?
             );
         }
         Command::Analyse(AnalyseCommand::Density { dir }) => {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 mod common;
 use common::{png_colours, run_ok};
-use std::sync::OnceLock;
+use std::sync::{Mutex, OnceLock};
 
 use aurora::encoder::model::Model;
 use aurora::experiment::config::Config;
@@ -49,6 +49,10 @@ fn learned_run() -> &'static Path {
     })
 }
 
+/// Held by the tests that write the learned run's shuffle figure and `shuffle.csv`, so one
+/// does not overwrite them while another reads them back.
+static SHUFFLE_FILES: Mutex<()> = Mutex::new(());
+
 fn config(dir: &Path) -> Config {
     Config::parse(&std::fs::read_to_string(dir.join("config.toml")).unwrap()).unwrap()
 }
@@ -66,6 +70,29 @@ fn archive(dir: &Path) -> Vec<([f64; 2], [f64; 2])> {
         .map(|line| {
             let v: Vec<f64> = line.split(',').map(|c| c.parse().unwrap()).collect();
             ([v[0], v[1]], [v[4], v[5]])
+        })
+        .collect()
+}
+
+/// The sensory data of the live throws of the task's `per_gene` × `per_gene` genotype grid.
+fn live_grid_throws(dir: &Path, per_gene: usize) -> Vec<Vec<f64>> {
+    let config = config(dir);
+    let task = config.task();
+    genotype_grid_2d(task.gene_bounds(), per_gene)
+        .iter()
+        .filter_map(|g| task.evaluate(g))
+        .map(|e| e.sensory)
+        .collect()
+}
+
+/// The codes of `trajectories` by the learned run's final model (generation 6).
+fn final_codes(dir: &Path, trajectories: &[Vec<f64>]) -> Vec<[f64; 2]> {
+    let model = Model::load(&dir.join("model-6.json")).unwrap();
+    trajectories
+        .iter()
+        .map(|t| {
+            let c = model.describe(t);
+            [c[0], c[1]]
         })
         .collect()
 }
@@ -92,14 +119,7 @@ fn latent_fill_covers_part_of_the_grid_codes_box() {
     let fill = latent_fill(dir, 30).unwrap();
 
     // The live throws of the 30 × 30 grid, counted here from the task.
-    let config = config(dir);
-    let task = config.task();
-    let grid = genotype_grid_2d(task.gene_bounds(), 30);
-    let live: Vec<Vec<f64>> = grid
-        .iter()
-        .filter_map(|g| task.evaluate(g))
-        .map(|e| e.sensory)
-        .collect();
+    let live = live_grid_throws(dir, 30);
     assert_eq!(fill.genotypes, 900);
     assert_eq!(
         (fill.grid_points, fill.dead),
@@ -111,14 +131,7 @@ fn latent_fill_covers_part_of_the_grid_codes_box() {
     // codes of the grid.
     assert!(dir.join("model-0.json").is_file() && dir.join("model-6.json").is_file());
     assert_eq!(fill.model_generation, 6);
-    let model = Model::load(&dir.join("model-6.json")).unwrap();
-    let codes: Vec<[f64; 2]> = live
-        .iter()
-        .map(|t| {
-            let c = model.describe(t);
-            [c[0], c[1]]
-        })
-        .collect();
+    let codes = final_codes(dir, &live);
     let min = |k: usize| codes.iter().map(|c| c[k]).fold(f64::INFINITY, f64::min);
     let max = |k: usize| codes.iter().map(|c| c[k]).fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(
@@ -164,7 +177,8 @@ fn shuffle_test_compares_with_the_archive_spacing() {
     let dir = learned_run();
     let members = archive(dir);
     assert!(members.len() > 20, "archive of {} members", members.len());
-    let test = shuffle_test(dir, 20, 7).unwrap();
+    let _files = SHUFFLE_FILES.lock().unwrap();
+    let test = shuffle_test(dir, 20, 7, Some(30)).unwrap();
     assert_eq!((test.pairs.len(), test.archive_size), (20, members.len()));
     assert_eq!(test.model_generation, 6);
     let drawn: HashSet<usize> = test.pairs.iter().map(|p| p.member).collect();
@@ -218,18 +232,54 @@ fn shuffle_test_compares_with_the_archive_spacing() {
         "{line}"
     );
 
-    check_figure(dir, &test.figures, "shuffle", &[[200, 200, 200]]);
+    // Where the copies land: the grid's codes worked out here, distances by brute force.
+    let grid = final_codes(dir, &live_grid_throws(dir, 30));
+    assert_eq!(test.grid_points, Some(grid.len()));
+    let bd: Vec<[f64; 2]> = members.iter().map(|m| m.1).collect();
+    let nearest = |points: &[[f64; 2]], p: [f64; 2]| {
+        points
+            .iter()
+            .map(|q| (p[0] - q[0]).hypot(p[1] - q[1]))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let (lo, hi) = (
+        [0, 1].map(|k| grid.iter().map(|c| c[k]).fold(f64::INFINITY, f64::min)),
+        [0, 1].map(|k| grid.iter().map(|c| c[k]).fold(f64::NEG_INFINITY, f64::max)),
+    );
+    assert_eq!(test.landings.len(), 80);
+    let spacing = test.neighbour_distance;
+    for landing in &test.landings {
+        let p = landing.descriptor;
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1.0);
+        assert!(
+            close(landing.to_archive, nearest(&bd, p) / spacing),
+            "{landing:?}"
+        );
+        assert!(
+            close(landing.to_grid.unwrap(), nearest(&grid, p) / spacing),
+            "{landing:?}"
+        );
+        let inside = (0..2).all(|k| lo[k] <= p[k] && p[k] <= hi[k]);
+        assert_eq!(landing.in_grid_box, Some(inside), "{landing:?}");
+    }
+    let csv = std::fs::read_to_string(dir.join("figures").join("shuffle.csv")).unwrap();
+    assert_eq!(csv, test.landings_csv());
+    assert_eq!(csv.lines().count(), 81);
+    let figure = test.figures.split_last().unwrap();
+    assert_eq!(figure.0, &dir.join("figures").join("shuffle.csv"));
+    check_figure(dir, figure.1, "shuffle", &[[200, 200, 200]]);
 
     // The seed decides the controllers and the shuffles.
-    let other = shuffle_test(dir, 20, 8).unwrap();
+    let other = shuffle_test(dir, 20, 8, None).unwrap();
     assert_ne!(other.pairs, test.pairs);
     // More samples than members: every member once.
-    let all = shuffle_test(dir, members.len() + 5, 1).unwrap();
+    let all = shuffle_test(dir, members.len() + 5, 1, None).unwrap();
     let every: HashSet<usize> = all.pairs.iter().map(|p| p.member).collect();
     assert_eq!(every, (0..members.len()).collect());
     // Last, so the figure left behind is the one checked above.
-    let again = shuffle_test(dir, 20, 7).unwrap();
+    let again = shuffle_test(dir, 20, 7, Some(30)).unwrap();
     assert_eq!(again.pairs, test.pairs);
+    assert_eq!(again.landings, test.landings);
 }
 
 #[test]
@@ -245,7 +295,7 @@ fn runs_without_an_encoder_are_refused() {
             dir.display()
         )
     );
-    let e = shuffle_test(&dir, 20, 0).unwrap_err();
+    let e = shuffle_test(&dir, 20, 0, None).unwrap_err();
     assert_eq!(
         e.to_string(),
         format!(
@@ -287,7 +337,7 @@ fn a_trained_lstm_separates_shuffled_trajectories() {
                 "network.hidden=32",
             ],
         );
-        let test = shuffle_test(&dir, 20, 7).unwrap();
+        let test = shuffle_test(&dir, 20, 7, None).unwrap();
         assert_eq!(test.model_generation, 15);
         assert!(
             test.neighbour_distance > 0.0 && test.ratio > 1.0,
@@ -317,6 +367,8 @@ fn density_and_donut_read_the_archive() {
         .iter()
         .map(|p| (p[0] - c[0]).hypot(p[1] - c[1]))
         .collect();
+    // The donut runs the shuffle test, which writes its files.
+    let _files = SHUFFLE_FILES.lock().unwrap();
     let donut = donut_of_run(dir, 5, 1).unwrap();
     assert_eq!(
         donut.centre.radius,
@@ -334,4 +386,34 @@ fn density_and_donut_read_the_archive() {
         let text = String::from_utf8(out.stdout).unwrap();
         assert_eq!(text.lines().count(), 1, "{text}");
     }
+    // The shuffle test's report: its line and one per version (the recorded one only with
+    // the grid).
+    let dir = dir.to_str().unwrap();
+    for (per_gene, lines) in [("20", 5), ("0", 4)] {
+        let out = run_ok(&[
+            "analyse",
+            "shuffle",
+            dir,
+            "--samples",
+            "4",
+            "--per-gene",
+            per_gene,
+        ]);
+        let text = String::from_utf8(out.stdout).unwrap();
+        assert_eq!(text.lines().count(), lines, "{text}");
+        assert!(
+            text.contains("\n  jittered: median distance, in spacings, "),
+            "{text}"
+        );
+    }
+    let out = common::command(&["analyse", "shuffle", dir, "--per-gene", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let e = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    assert!(
+        e.contains("at least 2 points per gene (got 1); --per-gene 0 leaves the grid out"),
+        "{e}"
+    );
 }

@@ -6,7 +6,11 @@
 //!   the archive.
 //! - [`shuffle_test`] (Figures 4.12, 4.15): a few archive members' trajectories encoded as
 //!   recorded and with their time steps shuffled. An encoder that reads temporal order puts
-//!   the two far apart; one that only sees the set of points puts them together.
+//!   the two far apart; one that only sees the set of points puts them together. Reversed
+//!   and locally jittered copies ([`Alteration`]) and where each copy lands against the
+//!   archive and the latent-fill grid ([`Landing`]) tell an encoder that reads temporal
+//!   order (a jittered copy lands near its trajectory, a shuffled one farther) from one
+//!   that hashes the sequence (every altered copy lands anywhere).
 //!
 //! The final encoder of a run is its `model-<generation>.json` with the largest generation:
 //! the one that described `archive.csv`.
@@ -28,6 +32,7 @@ use super::stats::Quartiles;
 use crate::archive::index::NeighbourIndex;
 use crate::encoder::model::Model;
 use crate::experiment::config::Config;
+use crate::files::{atomic_write, format_f64};
 use crate::task::SensoryShape;
 use crate::UsageError;
 
@@ -186,24 +191,7 @@ pub fn latent_fill(dir: &Path, per_gene: usize) -> Result<LatentFill> {
             dir.display()
         ))
     })?;
-    let task = config.task();
-    // A task with more genes than two has no full grid: as many uniform random genotypes
-    // as the two-gene grid would have.
-    let size = if task.genotype_len() == 2 {
-        per_gene
-    } else {
-        per_gene.saturating_mul(per_gene)
-    };
-    let count = task.design_len(size) as u128;
-    let need = crate::search::memory::genotypes("--per-gene", count, &config.search, &*task);
-    crate::search::memory::check([need]).map_err(UsageError)?;
-    let grid = task.design(size, config.search.seed);
-    let encode = run.model.encoder();
-    let codes: Vec<[f64; 2]> = grid
-        .par_iter()
-        .filter_map(|genes| task.evaluate(genes))
-        .map(|evaluation| plane(&encode(&evaluation.sensory).latent))
-        .collect();
+    let (genotypes, codes) = design_codes(&run, config, per_gene)?;
     let bounding_box = BoundingBox::of(&codes).with_context(|| {
         format!(
             "latent-fill: no grid genotype of {} gives a live throw with a finite latent code",
@@ -265,15 +253,44 @@ pub fn latent_fill(dir: &Path, per_gene: usize) -> Result<LatentFill> {
     ];
     let figures = save(&scatter, &run.figures_dir()?, "latent-fill")?;
     Ok(LatentFill {
-        genotypes: grid.len(),
+        genotypes,
         grid_points: codes.len(),
-        dead: grid.len() - codes.len(),
+        dead: genotypes - codes.len(),
         model_generation: run.model_generation,
         grid_cover,
         archive_size: run.archive.descriptor.len(),
         archive_cover,
         figures,
     })
+}
+
+/// The latent-fill design of a run of a built-in task: `per_gene` × `per_gene` genotypes
+/// (two genes) or as many uniform random ones, through the task and the run's final
+/// encoder, dead throws skipped. The number of genotypes, and the live ones' codes.
+fn design_codes(
+    run: &LearnedRun,
+    config: &Config,
+    per_gene: usize,
+) -> Result<(usize, Vec<[f64; 2]>)> {
+    let task = config.task();
+    // A task with more genes than two has no full grid: as many uniform random genotypes
+    // as the two-gene grid would have.
+    let size = if task.genotype_len() == 2 {
+        per_gene
+    } else {
+        per_gene.saturating_mul(per_gene)
+    };
+    let count = task.design_len(size) as u128;
+    let need = crate::search::memory::genotypes("--per-gene", count, &config.search, &*task);
+    crate::search::memory::check([need]).map_err(UsageError)?;
+    let grid = task.design(size, config.search.seed);
+    let encode = run.model.encoder();
+    let codes = grid
+        .par_iter()
+        .filter_map(|genes| task.evaluate(genes))
+        .map(|evaluation| plane(&encode(&evaluation.sensory).latent))
+        .collect();
+    Ok((grid.len(), codes))
 }
 
 /// One controller of the shuffled-trajectory test.
@@ -286,14 +303,90 @@ pub struct ShuffledPair {
     pub true_descriptor: [f64; 2],
     /// Descriptor of the same trajectory with its time steps shuffled.
     pub shuffled_descriptor: [f64; 2],
+    /// Descriptor of the trajectory with its time steps last to first.
+    pub reversed_descriptor: [f64; 2],
+    /// Descriptor of the trajectory with its neighbouring time steps swapped
+    /// ([`jittered_order`]).
+    pub jittered_descriptor: [f64; 2],
 }
 
 impl ShuffledPair {
-    /// Euclidean distance between the two descriptors.
+    /// Euclidean distance between the true and the shuffled descriptors.
     pub fn distance(&self) -> f64 {
-        let [a, b] = [self.true_descriptor, self.shuffled_descriptor];
-        (a[0] - b[0]).hypot(a[1] - b[1])
+        distance(self.true_descriptor, self.shuffled_descriptor)
     }
+
+    /// The descriptor of one version of the trajectory.
+    pub fn descriptor(&self, alteration: Alteration) -> [f64; 2] {
+        match alteration {
+            Alteration::Recorded => self.true_descriptor,
+            Alteration::Shuffled => self.shuffled_descriptor,
+            Alteration::Reversed => self.reversed_descriptor,
+            Alteration::Jittered => self.jittered_descriptor,
+        }
+    }
+}
+
+fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// The versions of a trajectory the shuffle test encodes. An encoder that reads temporal
+/// order moves a jittered copy little (each point moves by one step; the path at any larger
+/// scale stays) and a shuffled or reversed one far; one blind to order moves none; a frozen
+/// encoder that hashes the sequence (`lstm-thesis-code`'s random LSTM) sends every altered
+/// copy, jittered included, somewhere unrelated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Alteration {
+    /// As recorded.
+    Recorded,
+    /// Time steps in a random order other than the recorded one ([`shuffled_order`]).
+    Shuffled,
+    /// Time steps last to first.
+    Reversed,
+    /// Neighbouring time steps swapped ([`jittered_order`]).
+    Jittered,
+}
+
+impl Alteration {
+    /// Every version, in the order of [`ShuffleTest::landings`] and the report.
+    pub const ALL: [Self; 4] = [
+        Self::Recorded,
+        Self::Shuffled,
+        Self::Reversed,
+        Self::Jittered,
+    ];
+
+    /// The name in `shuffle.csv` and the report.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Recorded => "recorded",
+            Self::Shuffled => "shuffled",
+            Self::Reversed => "reversed",
+            Self::Jittered => "jittered",
+        }
+    }
+}
+
+/// Where one version of one sample's trajectory lands in the latent plane. Distances are
+/// over the archive's median nearest-neighbour spacing ([`ShuffleTest::neighbour_distance`]),
+/// so 1 is the gap between neighbouring archive members.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Landing {
+    /// The sample ([`ShuffledPair::member`]).
+    pub member: usize,
+    pub alteration: Alteration,
+    pub descriptor: [f64; 2],
+    /// To the descriptor of the trajectory as recorded (0 for that one).
+    pub to_recorded: f64,
+    /// To the nearest archive member's descriptor (the sample's own member included: a copy
+    /// that lands on its trajectory is on mapped ground).
+    pub to_archive: f64,
+    /// To the nearest code of the latent-fill grid, what the task can produce; `None`
+    /// without a grid.
+    pub to_grid: Option<f64>,
+    /// Inside the bounding box of the grid's codes; `None` without a grid.
+    pub in_grid_box: Option<bool>,
 }
 
 /// The result of [`shuffle_test`].
@@ -314,9 +407,14 @@ pub struct ShuffleTest {
     /// farther than the gap between neighbouring archive members. Infinite (or NaN) when
     /// most members share a descriptor with another.
     pub ratio: f64,
+    /// Every version of every pair's trajectory ([`Alteration::ALL`] for each pair, in pair
+    /// order).
+    pub landings: Vec<Landing>,
+    /// Codes of the latent-fill grid the landings were compared with (`None` without one).
+    pub grid_points: Option<usize>,
     /// Generation of the model file used (0 for [`shuffle_with`]).
     pub model_generation: u64,
-    /// The figure files written (none from [`shuffle_with`]).
+    /// The files written: the figure and `shuffle.csv` (none from [`shuffle_with`]).
     pub figures: Vec<PathBuf>,
 }
 
@@ -328,6 +426,36 @@ impl ShuffleTest {
             .iter()
             .map(ShuffledPair::distance)
             .fold(f64::INFINITY, f64::min)
+    }
+
+    /// The landings of one version, in pair order.
+    pub fn landings_of(&self, alteration: Alteration) -> impl Iterator<Item = &Landing> {
+        self.landings
+            .iter()
+            .filter(move |l| l.alteration == alteration)
+    }
+
+    /// `shuffle.csv`: one row per landing, distances over the archive's spacing; `to_grid`
+    /// and `in_grid_box` (1 or 0) empty without a grid.
+    pub fn landings_csv(&self) -> String {
+        let mut out =
+            String::from("member,version,bd0,bd1,to_recorded,to_archive,to_grid,in_grid_box\n");
+        for l in &self.landings {
+            out.push_str(&format!(
+                "{},{},{},{},{},{},{},{}\n",
+                l.member,
+                l.alteration.name(),
+                format_f64(l.descriptor[0]),
+                format_f64(l.descriptor[1]),
+                format_f64(l.to_recorded),
+                format_f64(l.to_archive),
+                l.to_grid.map(format_f64).unwrap_or_default(),
+                l.in_grid_box
+                    .map(|b| u8::from(b).to_string())
+                    .unwrap_or_default()
+            ));
+        }
+        out
     }
 }
 
@@ -341,7 +469,47 @@ impl fmt::Display for ShuffleTest {
             significant(self.neighbour_distance),
             self.pairs.len(),
             significant(self.closest_distance())
-        )
+        )?;
+        // One line per version: medians over the pairs, in units of the archive's spacing.
+        for alteration in Alteration::ALL {
+            let landings: Vec<&Landing> = self.landings_of(alteration).collect();
+            if landings.is_empty() {
+                continue;
+            }
+            let median =
+                |v: Vec<f64>| significant(Quartiles::of(&v).map_or(f64::NAN, |q| q.median));
+            let mut parts = Vec::new();
+            if alteration != Alteration::Recorded {
+                parts.push(format!(
+                    "to the recorded descriptor {}",
+                    median(landings.iter().map(|l| l.to_recorded).collect())
+                ));
+                parts.push(format!(
+                    "to the nearest archive member {}",
+                    median(landings.iter().map(|l| l.to_archive).collect())
+                ));
+            }
+            if let Some(points) = self.grid_points {
+                let inside = landings
+                    .iter()
+                    .filter(|l| l.in_grid_box == Some(true))
+                    .count();
+                parts.push(format!(
+                    "to the nearest of the {points} latent-fill grid codes {}; {inside} of {} inside the grid's box",
+                    median(landings.iter().filter_map(|l| l.to_grid).collect()),
+                    landings.len()
+                ));
+            }
+            if !parts.is_empty() {
+                write!(
+                    f,
+                    "\n  {}: median distance, in spacings, {}",
+                    alteration.name(),
+                    parts.join(", ")
+                )?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -364,13 +532,27 @@ fn plane(latent: &[f64]) -> [f64; 2] {
 /// ([`DEFAULT_SHUFFLE_SAMPLES`] by default) distinct archive members with a ChaCha8 random
 /// number generator seeded by `seed` (all of them when the archive is smaller),
 /// re-evaluates their genes for their trajectories, and runs [`shuffle_with`] with the
-/// run's final encoder and the archive's descriptors. Draws
+/// run's final encoder and the archive's descriptors. With `grid_per_gene`, the landings
+/// are also measured against the codes of [`latent_fill`]'s design of that size (a run of a
+/// built-in task; a run of a caller's own task has none, and gets no grid columns). Draws
 /// `DIR/figures/shuffle.{png,svg}`: the archive in grey, and for each controller, in its own
 /// colour, a dot at the true trajectory's descriptor, a cross at the shuffled one's and a
-/// line between them.
-pub fn shuffle_test(dir: &Path, samples: usize, seed: u64) -> Result<ShuffleTest> {
+/// line between them; and writes every landing to `DIR/figures/shuffle.csv`
+/// ([`ShuffleTest::landings_csv`]).
+pub fn shuffle_test(
+    dir: &Path,
+    samples: usize,
+    seed: u64,
+    grid_per_gene: Option<usize>,
+) -> Result<ShuffleTest> {
     if samples == 0 {
         return Err(UsageError("the shuffle test needs at least 1 sample".into()).into());
+    }
+    if let Some(per_gene @ 0..2) = grid_per_gene {
+        return Err(UsageError(format!(
+            "the shuffle test's latent-fill grid needs at least 2 points per gene (got {per_gene}); --per-gene 0 leaves the grid out"
+        ))
+        .into());
     }
     let run = LearnedRun::open(dir, "shuffle")?;
     let archive = &run.archive;
@@ -403,11 +585,16 @@ pub fn shuffle_test(dir: &Path, samples: usize, seed: u64) -> Result<ShuffleTest
             drawn.iter().map(|m| (m, saved[m].clone())).collect()
         }
     };
+    let grid = match (&run.config, grid_per_gene) {
+        (Some(config), Some(per_gene)) => Some(design_codes(&run, config, per_gene)?.1),
+        _ => None,
+    };
     let encode = run.model.encoder();
     let mut test = shuffle_with(
         &trajectories,
         run.model.scaler.shape(),
         &archive.descriptor,
+        grid.as_deref(),
         |t| plane(&encode(t).latent),
         &mut rng,
     )
@@ -465,20 +652,26 @@ pub fn shuffle_test(dir: &Path, samples: usize, seed: u64) -> Result<ShuffleTest
             Swatch::Marker(Marker::Cross(6), ARCHIVE_COLOUR),
         ),
     ];
-    test.figures = save(&scatter, &run.figures_dir()?, "shuffle")?;
+    let out = run.figures_dir()?;
+    test.figures = save(&scatter, &out, "shuffle")?;
+    let csv = out.join("shuffle.csv");
+    atomic_write(&csv, test.landings_csv().as_bytes())?;
+    test.figures.push(csv);
     Ok(test)
 }
 
 /// The computation of [`shuffle_test`] without a run directory. Each sample is (a label
 /// kept as [`ShuffledPair::member`], a trajectory of `shape`); each trajectory gets its own
 /// random non-identity order of its time steps ([`time_shuffle`]), drawn from `rng` in
-/// sample order, and both versions are passed through `encode`. `archive` holds the
-/// descriptors whose nearest-neighbour spacing the distances are compared with (at least
-/// 2).
+/// sample order, and it, its shuffled, reversed and jittered copies are passed through
+/// `encode`. `archive` holds the descriptors whose nearest-neighbour spacing the distances
+/// are compared with (at least 2); `grid`, when given (not empty), the latent-fill codes
+/// the landings are also measured against.
 pub fn shuffle_with<E, R>(
     samples: &[(usize, Vec<f64>)],
     shape: SensoryShape,
     archive: &[[f64; 2]],
+    grid: Option<&[[f64; 2]]>,
     encode: E,
     rng: &mut R,
 ) -> Result<ShuffleTest>
@@ -488,6 +681,17 @@ where
 {
     anyhow::ensure!(!samples.is_empty(), "no trajectories to shuffle");
     let neighbour_distance = median_nearest_neighbour_distance(archive)?;
+    let grid = match grid {
+        Some(codes) => {
+            let bounding_box = BoundingBox::of(codes)
+                .context("the latent-fill grid has no finite code to compare with")?;
+            Some((nearest_index(codes), bounding_box, codes.len()))
+        }
+        None => None,
+    };
+    let archive_index = nearest_index(archive);
+    let reversed: Vec<usize> = (0..shape.steps).rev().collect();
+    let jittered = jittered_order(shape.steps);
     let pairs = samples
         .iter()
         .map(|(member, trajectory)| {
@@ -499,14 +703,40 @@ where
                 shape.channels
             );
             let order = shuffled_order(shape.steps, rng);
-            let shuffled = time_shuffle(trajectory, shape, &order);
+            let code = |order: &[usize]| encode(&time_shuffle(trajectory, shape, order));
             Ok(ShuffledPair {
                 member: *member,
                 true_descriptor: encode(trajectory),
-                shuffled_descriptor: encode(&shuffled),
+                shuffled_descriptor: code(&order),
+                reversed_descriptor: code(&reversed),
+                jittered_descriptor: code(&jittered),
             })
         })
         .collect::<Result<Vec<_>>>()?;
+    let nearest = |index: &NeighbourIndex, p: [f64; 2]| {
+        index.nearest(&p, 1, None).first().map_or(f64::NAN, |n| n.0) / neighbour_distance
+    };
+    let landings = pairs
+        .iter()
+        .flat_map(|pair| {
+            Alteration::ALL.map(|alteration| {
+                let descriptor = pair.descriptor(alteration);
+                Landing {
+                    member: pair.member,
+                    alteration,
+                    descriptor,
+                    to_recorded: distance(descriptor, pair.true_descriptor) / neighbour_distance,
+                    to_archive: nearest(&archive_index, descriptor),
+                    to_grid: grid
+                        .as_ref()
+                        .map(|(index, _, _)| nearest(index, descriptor)),
+                    in_grid_box: grid
+                        .as_ref()
+                        .map(|(_, b, _)| b.cell(descriptor, 1).is_some()),
+                }
+            })
+        })
+        .collect();
     let distances: Vec<f64> = pairs.iter().map(ShuffledPair::distance).collect();
     let median_distance = Quartiles::of(&distances)
         .expect("at least one sample")
@@ -519,9 +749,33 @@ where
         archive_size: archive.len(),
         neighbour_distance,
         ratio: median_distance / neighbour_distance,
+        landings,
+        grid_points: grid.map(|(_, _, points)| points),
         model_generation: 0,
         figures: Vec::new(),
     })
+}
+
+fn nearest_index(points: &[[f64; 2]]) -> NeighbourIndex {
+    let mut index = NeighbourIndex::new(2);
+    for p in points {
+        index.push(p);
+    }
+    index
+}
+
+/// Neighbouring time steps swapped, 1, 0, 3, 2, … (the last stays where `steps` is odd):
+/// every point moves by one step and the path keeps its shape at any larger scale.
+pub fn jittered_order(steps: usize) -> Vec<usize> {
+    (0..steps)
+        .map(|t| {
+            if t % 2 == 0 {
+                (t + 1).min(steps - 1)
+            } else {
+                t - 1
+            }
+        })
+        .collect()
 }
 
 /// A uniformly random order of `steps` time steps other than the recorded one (which would
@@ -585,10 +839,7 @@ pub fn median_nearest_neighbour_distance(points: &[[f64; 2]]) -> Result<f64> {
 /// Each point's mean Euclidean distance to its `k` nearest other points (at least one other
 /// point; fewer than `k` are averaged when there are fewer).
 pub(crate) fn neighbour_spacings(points: &[[f64; 2]], k: usize) -> Vec<f64> {
-    let mut index = NeighbourIndex::new(2);
-    for p in points {
-        index.push(p);
-    }
+    let index = nearest_index(points);
     points
         .iter()
         .enumerate()
@@ -802,13 +1053,15 @@ mod tests {
             [sorted_sum(&t[..50]), sorted_sum(&t[50..])]
         };
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let test = shuffle_with(&samples(), BLOCKS, &ARCHIVE, blind, &mut rng).unwrap();
+        let test = shuffle_with(&samples(), BLOCKS, &ARCHIVE, None, blind, &mut rng).unwrap();
         assert_eq!(test.pairs.len(), 7);
         let members: Vec<usize> = test.pairs.iter().map(|p| p.member).collect();
         assert_eq!(members, vec![0, 10, 20, 30, 40, 50, 60]);
         // Sample i: x mean i + 24.5, y mean 3i − (0² + … + 49²)/50 = 3i − 808.5.
         assert_eq!(test.pairs[2].true_descriptor, [26.5, 6.0 - 808.5]);
         assert!(test.pairs.iter().all(|p| p.distance() == 0.0));
+        // Blind to order: every version of a trajectory has its code.
+        assert!(test.landings.iter().all(|l| l.to_recorded == 0.0));
         assert_eq!(
             (test.median_distance, test.mean_distance, test.ratio),
             (0.0, 0.0, 0.0)
@@ -821,7 +1074,7 @@ mod tests {
         // x₀ and y₁ of the trajectory: any order that moves step 0 or 1 moves the code.
         let sensitive = |t: &[f64]| [t[0], t[51]];
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let test = shuffle_with(&samples(), BLOCKS, &ARCHIVE, sensitive, &mut rng).unwrap();
+        let test = shuffle_with(&samples(), BLOCKS, &ARCHIVE, None, sensitive, &mut rng).unwrap();
         for (pair, (_, t)) in test.pairs.iter().zip(samples()) {
             assert_eq!(pair.true_descriptor, [t[0], t[51]]);
         }
@@ -832,6 +1085,7 @@ mod tests {
             &samples(),
             BLOCKS,
             &ARCHIVE,
+            None,
             sensitive,
             &mut ChaCha8Rng::seed_from_u64(3),
         )
@@ -840,18 +1094,118 @@ mod tests {
     }
 
     #[test]
+    fn jittered_orders_swap_neighbouring_steps() {
+        assert_eq!(jittered_order(2), vec![1, 0]);
+        assert_eq!(jittered_order(4), vec![1, 0, 3, 2]);
+        assert_eq!(jittered_order(5), vec![1, 0, 3, 2, 4]);
+    }
+
+    #[test]
+    fn copies_land_where_worked_out_by_hand() {
+        // The code is the first two x values. Sample 0's trajectory has x_t = t: recorded
+        // (0, 1), reversed (49, 48), jittered (1, 0). The archive's spacing is 1.5; the grid
+        // is (0, 0) and (2, 2), its box [0, 2]².
+        let first_two = |t: &[f64]| [t[0], t[1]];
+        let grid = [[0.0, 0.0], [2.0, 2.0]];
+        let sample = [(0, trajectory(50, 0.0, 0.0))];
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let test =
+            shuffle_with(&sample, BLOCKS, &ARCHIVE, Some(&grid), first_two, &mut rng).unwrap();
+        assert_eq!(test.grid_points, Some(2));
+        let pair = test.pairs[0];
+        assert_eq!(
+            (pair.reversed_descriptor, pair.jittered_descriptor),
+            ([49.0, 48.0], [1.0, 0.0])
+        );
+        let found: Vec<Alteration> = test.landings.iter().map(|l| l.alteration).collect();
+        assert_eq!(found, Alteration::ALL);
+        let at = |a: Alteration| *test.landings_of(a).next().unwrap();
+        let recorded = at(Alteration::Recorded);
+        // Nearest archive member (0, 0), 1 away; nearest grid code the same.
+        assert_eq!(recorded.descriptor, [0.0, 1.0]);
+        assert_eq!(
+            (recorded.to_recorded, recorded.to_archive, recorded.to_grid),
+            (0.0, 1.0 / 1.5, Some(1.0 / 1.5))
+        );
+        assert_eq!(recorded.in_grid_box, Some(true));
+        let jittered = at(Alteration::Jittered);
+        // (1, 0) is an archive member; √2 from the recorded code, 1 from grid code (0, 0).
+        assert_eq!(jittered.to_recorded, 2f64.sqrt() / 1.5);
+        assert_eq!(jittered.to_archive, 0.0);
+        assert_eq!(jittered.to_grid, Some(1.0 / 1.5));
+        assert_eq!(jittered.in_grid_box, Some(true));
+        let reversed = at(Alteration::Reversed);
+        // (49, 48): nearest member (3, 2), 46√2 away; nearest grid code (2, 2); outside.
+        assert_eq!(
+            reversed.to_recorded,
+            (49f64 * 49.0 + 47.0 * 47.0).sqrt() / 1.5
+        );
+        assert_eq!(reversed.to_archive, (2.0 * 46f64 * 46.0).sqrt() / 1.5);
+        assert_eq!(
+            reversed.to_grid,
+            Some((47f64 * 47.0 + 46.0 * 46.0).sqrt() / 1.5)
+        );
+        assert_eq!(reversed.in_grid_box, Some(false));
+        // The shuffled copy against brute force.
+        let shuffled = at(Alteration::Shuffled);
+        let d = shuffled.descriptor;
+        let brute = |points: &[[f64; 2]]| {
+            points
+                .iter()
+                .map(|&p| distance(p, d))
+                .fold(f64::INFINITY, f64::min)
+                / 1.5
+        };
+        assert_eq!(shuffled.to_archive, brute(&ARCHIVE));
+        assert_eq!(shuffled.to_grid, Some(brute(&grid)));
+        assert_eq!(shuffled.to_recorded, pair.distance() / 1.5);
+
+        // The report: the one-line summary first, then a line per version.
+        let report = test.to_string();
+        let lines: Vec<&str> = report.lines().collect();
+        assert_eq!(lines.len(), 5, "{report}");
+        assert!(lines[0].starts_with("shuffle test: "), "{report}");
+        assert_eq!(
+            lines[1],
+            "  recorded: median distance, in spacings, to the nearest of the 2 latent-fill grid codes 0.667; 1 of 1 inside the grid's box"
+        );
+        assert_eq!(
+            lines[4],
+            "  jittered: median distance, in spacings, to the recorded descriptor 0.943, to the nearest archive member 0, to the nearest of the 2 latent-fill grid codes 0.667; 1 of 1 inside the grid's box"
+        );
+        let csv = test.landings_csv();
+        let rows: Vec<&str> = csv.lines().collect();
+        assert_eq!(
+            rows[0],
+            "member,version,bd0,bd1,to_recorded,to_archive,to_grid,in_grid_box"
+        );
+        assert_eq!(rows.len(), 5);
+        assert!(rows[3].starts_with("0,reversed,49.0,48.0,"), "{}", rows[3]);
+        assert!(rows[3].ends_with(",0"), "{}", rows[3]);
+        assert!(rows[4].starts_with("0,jittered,1.0,0.0,"), "{}", rows[4]);
+
+        // Without a grid the grid columns are empty and the recorded line is left out.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let bare = shuffle_with(&sample, BLOCKS, &ARCHIVE, None, first_two, &mut rng).unwrap();
+        assert_eq!(bare.pairs, test.pairs, "the grid changes no code");
+        assert_eq!(bare.to_string().lines().count(), 4);
+        assert!(bare.landings_csv().lines().nth(1).unwrap().ends_with(",,"));
+        assert!(shuffle_with(&sample, BLOCKS, &ARCHIVE, Some(&[]), first_two, &mut rng).is_err());
+    }
+
+    #[test]
     fn bad_samples_are_errors() {
         let encode = |t: &[f64]| [t[0], 0.0];
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let odd = [(4, vec![0.0; 99])];
-        let e = shuffle_with(&odd, BLOCKS, &ARCHIVE, encode, &mut rng).unwrap_err();
+        let e = shuffle_with(&odd, BLOCKS, &ARCHIVE, None, encode, &mut rng).unwrap_err();
         assert!(
             e.to_string()
                 .starts_with("sample 4: a trajectory of 99 values is not 50 steps of 2"),
             "{e}"
         );
-        assert!(shuffle_with(&[], BLOCKS, &ARCHIVE, encode, &mut rng).is_err());
-        assert!(shuffle_with(&samples(), BLOCKS, &ARCHIVE[..1], encode, &mut rng).is_err());
+        assert!(shuffle_with(&[], BLOCKS, &ARCHIVE, None, encode, &mut rng).is_err());
+        assert!(shuffle_with(&samples(), BLOCKS, &ARCHIVE[..1], None, encode, &mut rng).is_err());
     }
 
     #[test]
@@ -886,6 +1240,8 @@ mod tests {
             member: 0,
             true_descriptor: [0.0, 0.0],
             shuffled_descriptor: [0.0123, 0.0],
+            reversed_descriptor: [0.0, 0.0],
+            jittered_descriptor: [0.0, 0.0],
         };
         let near = ShuffledPair {
             shuffled_descriptor: [0.0, 0.0004],
@@ -900,6 +1256,8 @@ mod tests {
             archive_size: 100,
             neighbour_distance: 0.0081,
             ratio: 0.0123 / 0.0081,
+            landings: Vec::new(),
+            grid_points: None,
             model_generation: 50,
             figures: Vec::new(),
         };
@@ -926,7 +1284,9 @@ mod tests {
                 dir.path().display()
             )
         );
-        let e = shuffle_test(dir.path(), 20, 0).unwrap_err().to_string();
+        let e = shuffle_test(dir.path(), 20, 0, None)
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("shuffle needs a learned variant"), "{e}");
     }
 

@@ -204,7 +204,7 @@ pub fn density_of_run(dir: &Path) -> Result<DensityCorrespondence> {
 /// `aurora analyse donut DIR`: the [`empty_centre`] of `archive.csv`'s codes, and the
 /// shuffle test's ([`shuffle_test`], which also draws its figure) copies against it.
 pub fn donut_of_run(dir: &Path, samples: usize, seed: u64) -> Result<Donut> {
-    let test = shuffle_test(dir, samples, seed)?;
+    let test = shuffle_test(dir, samples, seed, None)?;
     let archive = Archive::read(&dir.join("archive.csv"), true)?;
     let centre = empty_centre(&archive.descriptor).ok_or_else(|| {
         UsageError(format!(
