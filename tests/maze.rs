@@ -174,10 +174,64 @@ fn learned_variants_read_the_image_or_the_path() {
     }
 }
 
+/// The paper's AURORA: `--preset aurora-csc` on the maze learns with `cnn` (the image
+/// standardised and resized to 32 × 32) and its Adam training, and repeats across thread
+/// counts to the bit.
+#[test]
+fn the_papers_cnn_learns_from_the_image_and_repeats_across_thread_counts() {
+    let t = tempfile::tempdir().unwrap();
+    let (one, two) = (t.path().join("one"), t.path().join("two"));
+    let paper = [
+        "--variant",
+        "incremental",
+        "--preset",
+        "aurora-csc",
+        "--set",
+        "training.epochs=6",
+    ];
+    maze(&one, &[&paper[..], &["--threads", "1"]].concat());
+    maze(&two, &[&paper[..], &["--threads", "2"]].concat());
+    for file in ["archive.csv", "model-1.json", "training-1.csv"] {
+        assert_eq!(read(&one, file), read(&two, file), "{file}");
+    }
+    let config = read(&one, "config.toml");
+    assert!(
+        config.contains("encoder = \"cnn\"") && config.contains("procedure = \"aurora-csc\""),
+        "{config}"
+    );
+    // Trained at generation 1 on the 64 first members (train and validation both, at most
+    // 500), one row per Adam step at 10⁻³.
+    let training = read(&one, "training-1.csv");
+    let steps: Vec<&str> = training.lines().skip(1).collect();
+    assert!((1..=6).contains(&steps.len()), "{training}");
+    assert!(steps.iter().all(|l| l.contains(",0.001,")), "{training}");
+    // The model keeps each value's standardisation of the 50 × 50 × 3 image.
+    let model: serde_json::Value = serde_json::from_str(&read(&one, "model-1.json")).unwrap();
+    let z = &model["scaler"]["standardised"];
+    assert_eq!(z["mean"].as_array().unwrap().len(), 7500);
+    assert_eq!(model["shape"]["latent"], 10);
+    let (header, rows) = rows(&one);
+    assert!(header.contains(&"bd9".to_string()) && !rows.is_empty());
+}
+
 #[test]
 fn bad_maze_settings_are_named() {
     refused_run(
         &["--task", "maze", "--set", "maze.observation=pixels"],
         "maze.observation",
+    );
+    // The path is no image.
+    refused_run(
+        &[
+            "--task",
+            "maze",
+            "--variant",
+            "incremental",
+            "--encoder",
+            "cnn",
+            "--set",
+            "maze.observation=path",
+        ],
+        "the `cnn` encoder reads RGB images",
     );
 }

@@ -75,20 +75,9 @@ impl Work {
     }
 }
 
-thread_local! {
-    /// This thread's [`Work`], for the network it last served.
-    static WORK: std::cell::RefCell<Option<Box<Work>>> = const { std::cell::RefCell::new(None) };
-}
-
 /// Runs `pass` on this thread's [`Work`] for `net`.
 fn with_work<R>(net: Mlp, pass: impl FnOnce(&mut Work) -> R) -> R {
-    WORK.with(|cell| {
-        let mut work = cell.borrow_mut();
-        if work.as_ref().is_none_or(|w| w.net != net) {
-            *work = Some(Box::new(Work::new(net)));
-        }
-        pass(work.as_mut().expect("made above"))
-    })
+    super::with_work(|w: &Work| w.net == net, || Work::new(net), pass)
 }
 
 /// The forward pass of one input into `w.acts`; `layers` of them (all six, or the

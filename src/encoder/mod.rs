@@ -6,6 +6,7 @@
 //! networks see a scaled trajectory in block layout (the 50 x's, then the 50 y's) whatever
 //! the task's own layout: the [`model::Scaler`] reorders.
 
+pub mod cnn;
 pub mod diagnosis;
 pub mod isa;
 pub mod mlp;
@@ -15,6 +16,9 @@ pub mod recurrent;
 pub mod sequence;
 pub mod thesis_code;
 pub mod train;
+
+use std::any::Any;
+use std::cell::RefCell;
 
 use rand::RngCore;
 use recurrent::{Cell, Frontend, Seq2seq};
@@ -42,6 +46,10 @@ pub enum EncoderKind {
     /// a random LSTM(128) → Dense(128→71288) → argmax decoded on the 0.0075 grid → the
     /// section-9 autoencoder. No gradient reaches the LSTM, which never learns.
     LstmThesisCode,
+    /// The convolutional image autoencoder of the AURORA paper's maze (three 3 × 3
+    /// convolutions of 4 maps with max-pooling, dense 64 → 32 → d, a mirrored decoder), on
+    /// the task's image standardised and resized to 32 × 32 × 3 ([`cnn`]).
+    Cnn,
 }
 
 impl EncoderKind {
@@ -52,7 +60,8 @@ impl EncoderKind {
             EncoderKind::Lstm
             | EncoderKind::Gru
             | EncoderKind::Seq2seq
-            | EncoderKind::LstmThesisCode => 100,
+            | EncoderKind::LstmThesisCode
+            | EncoderKind::Cnn => 100,
         }
     }
 
@@ -60,10 +69,11 @@ impl EncoderKind {
     /// encoders, whose per-sample cost (50 steps of a 128-unit cell, forward and back)
     /// would otherwise put a thesis-budget run far beyond an hour on two cores; a batch
     /// is also what lets the cores share a step. See the README for the effect.
-    /// (`lstm-thesis-code` trains only its autoencoder and keeps the thesis's 1.)
+    /// (`lstm-thesis-code` trains only its autoencoder and keeps the thesis's 1.) `cnn`'s
+    /// images cost about as much per sample as a recurrent trajectory, and it takes 32 too.
     pub fn default_batch_size(self) -> usize {
         match self {
-            EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::Seq2seq => 32,
+            EncoderKind::Lstm | EncoderKind::Gru | EncoderKind::Seq2seq | EncoderKind::Cnn => 32,
             EncoderKind::Ae | EncoderKind::Mlp | EncoderKind::LstmThesisCode => 1,
         }
     }
@@ -79,7 +89,7 @@ impl EncoderKind {
 
     /// Whether the network is recurrent (spec section 11).
     pub fn is_recurrent(self) -> bool {
-        !matches!(self, EncoderKind::Ae | EncoderKind::Mlp)
+        !matches!(self, EncoderKind::Ae | EncoderKind::Mlp | EncoderKind::Cnn)
     }
 }
 
@@ -189,7 +199,7 @@ impl Shape {
             EncoderKind::LstmThesisCode => self.thesis_code().validate().map_err(|e| {
                 format!("network: {e} (network.hidden, network.token_grid, network.quantisation)")
             }),
-            EncoderKind::Ae | EncoderKind::Mlp => Ok(()),
+            EncoderKind::Ae | EncoderKind::Mlp | EncoderKind::Cnn => Ok(()),
         }
     }
 
@@ -248,6 +258,17 @@ impl Shape {
         if sensory.is_empty() {
             return Err("the task's sensory data is empty (0 steps or 0 channels)".into());
         }
+        if kind == EncoderKind::Cnn
+            && (sensory.image_size().is_none() || sensory.channels != cnn::CHANNELS)
+        {
+            return Err(format!(
+                "the `cnn` encoder reads RGB images (3 channels; the maze's with observation = \"image\"); this task's sensory data is {}",
+                match sensory.image_size() {
+                    Some((h, w)) => format!("an image of {h} × {w} × {} channels", sensory.channels),
+                    None => format!("{} steps of {} channels", sensory.steps, sensory.channels),
+                }
+            ));
+        }
         if kind == EncoderKind::LstmThesisCode && sensory != SensoryShape::points(sensory.layout) {
             return Err(format!(
                 "the `lstm-thesis-code` encoder reads the thesis code's 50 steps of (x, y); this task's sensory data has {} steps of {} channels",
@@ -289,6 +310,9 @@ impl Shape {
                 &self.thesis_code(),
                 frozen_seed,
             )),
+            EncoderKind::Cnn => Box::new(cnn::Cnn {
+                latent: self.latent,
+            }),
         }
     }
 }
@@ -397,6 +421,35 @@ pub trait Network: Send + Sync {
     }
 }
 
+thread_local! {
+    /// This thread's spare pass buffers, at most one of each type ([`with_work`]).
+    static SPARE_WORK: RefCell<Vec<Box<dyn Any>>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Runs `pass` on this thread's buffers of type `W` when they `fit` (were made for the same
+/// network), or on new ones from `make`, kept for the next pass: one sample's forward and
+/// backward passes are tens of microseconds, and a dozen allocations were a tenth of that.
+/// The buffers are taken out while `pass` runs, so a pass may use another network's (the
+/// section-9 network under `lstm`), or fresh ones of its own type.
+pub(crate) fn with_work<W: Any, R>(
+    fit: impl Fn(&W) -> bool,
+    make: impl FnOnce() -> W,
+    pass: impl FnOnce(&mut W) -> R,
+) -> R {
+    let kept = SPARE_WORK.with(|spare| {
+        let mut spare = spare.borrow_mut();
+        let at = spare.iter().position(|w| w.is::<W>())?;
+        Some(spare.swap_remove(at))
+    });
+    let mut work = match kept.map(|w| w.downcast::<W>().expect("found by its type")) {
+        Some(w) if fit(&w) => w,
+        _ => Box::new(make()),
+    };
+    let result = pass(&mut work);
+    SPARE_WORK.with(|spare| spare.borrow_mut().push(work));
+    result
+}
+
 /// Checks shared by the networks' tests.
 #[cfg(test)]
 pub(crate) mod testing {
@@ -420,9 +473,20 @@ pub(crate) mod testing {
     /// parameters spread over the whole vector; at least a quarter of them must have a
     /// non-zero gradient.
     pub fn check_gradient(net: &dyn Network, p: &[f64], input: &[f64], sample: usize) {
+        check_gradient_against(net, p, input, input, sample);
+    }
+
+    /// [`check_gradient`] of the reconstruction's error against `target`.
+    pub fn check_gradient_against(
+        net: &dyn Network,
+        p: &[f64],
+        input: &[f64],
+        target: &[f64],
+        sample: usize,
+    ) {
         let mut grads = vec![0.0; p.len()];
-        net.gradient(p, input, input, 1.0, &mut grads);
-        let loss = |p: &[f64]| super::network::squared_error(&net.forward(p, input).1, input);
+        net.gradient(p, input, target, 1.0, &mut grads);
+        let loss = |p: &[f64]| super::network::squared_error(&net.forward(p, input).1, target);
         let step = (p.len() / sample).max(1);
         let mut non_zero = 0;
         for i in (0..p.len()).step_by(step) {

@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
-use super::{EncoderKind, Network, Shape};
+use super::{cnn, EncoderKind, Network, Shape};
 use crate::files::{atomic_write, enum_name, format_f64};
 use crate::task::{Layout, SensoryShape, STEPS};
 use crate::UsageError;
@@ -15,26 +15,184 @@ use crate::UsageError;
 /// Min-max scaling to [-1, 1] with one range per channel (for the built-in tasks one for
 /// all the x's and one for all the y's), fitted once per training and kept until the next
 /// (spec section 2). It also reorders a trajectory from the task's layout into the block
-/// layout the networks read (channel after channel).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// layout the networks read (channel after channel). The `cnn` encoder's scaler
+/// standardises and resizes the image instead ([`Standardised`]); the ranges are fitted
+/// all the same.
+///
+/// A model file (JSON) leaves out what an earlier version did not write ([`ScalerFile`]);
+/// a checkpoint (`postcard`, which reads fields by position) holds every field
+/// ([`ScalerState`]).
+#[derive(Clone, Debug, PartialEq)]
 pub struct Scaler {
     /// Each channel's minimum.
     pub min: Vec<f64>,
     /// Each channel's maximum.
     pub max: Vec<f64>,
     /// The layout of the raw trajectories (absent in files of earlier versions: blocks).
-    #[serde(default)]
     pub layout: Layout,
     /// Steps per trajectory (absent in files of earlier versions: 50).
-    #[serde(default = "default_steps")]
     pub steps: usize,
+    /// The `cnn` encoder's standardisation (absent for every other encoder, and in files
+    /// of earlier versions).
+    pub standardised: Option<Standardised>,
 }
 
 fn default_steps() -> usize {
     STEPS
 }
 
+/// [`Scaler`] in a model file: fields of earlier versions' files optional, and no
+/// standardisation written for the encoders that have none, so their files are as before.
+#[derive(Serialize, Deserialize)]
+struct ScalerFile {
+    min: Vec<f64>,
+    max: Vec<f64>,
+    #[serde(default)]
+    layout: Layout,
+    #[serde(default = "default_steps")]
+    steps: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    standardised: Option<Standardised>,
+}
+
+/// [`Scaler`] in a checkpoint: every field, in order.
+#[derive(Serialize, Deserialize)]
+struct ScalerState {
+    min: Vec<f64>,
+    max: Vec<f64>,
+    layout: Layout,
+    steps: usize,
+    standardised: Option<Standardised>,
+}
+
+impl Serialize for Scaler {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let Scaler {
+            min,
+            max,
+            layout,
+            steps,
+            standardised,
+        } = self.clone();
+        if serializer.is_human_readable() {
+            let file = ScalerFile {
+                min,
+                max,
+                layout,
+                steps,
+                standardised,
+            };
+            file.serialize(serializer)
+        } else {
+            let state = ScalerState {
+                min,
+                max,
+                layout,
+                steps,
+                standardised,
+            };
+            state.serialize(serializer)
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Scaler {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        Ok(if deserializer.is_human_readable() {
+            let f = ScalerFile::deserialize(deserializer)?;
+            Scaler {
+                min: f.min,
+                max: f.max,
+                layout: f.layout,
+                steps: f.steps,
+                standardised: f.standardised,
+            }
+        } else {
+            let s = ScalerState::deserialize(deserializer)?;
+            Scaler {
+                min: s.min,
+                max: s.max,
+                layout: s.layout,
+                steps: s.steps,
+                standardised: s.standardised,
+            }
+        })
+    }
+}
+
+/// The `cnn` encoder's input (`docs/spec/maze-spec.md` section 4, the AURORA code's
+/// preprocessor and loader): each value of the image standardised by its own mean and
+/// population standard deviation over the training data, (v − μ)/(σ + 0.001), then each
+/// channel resized to [`cnn::SIDE`] × [`cnn::SIDE`] bilinearly as PyTorch's
+/// `upsample_bilinear2d` does without aligned corners or antialiasing ([`resize`]).
+/// Fitted at each training, with the ranges. (The AURORA code leaves a dataset of one row
+/// unscaled; a training here has at least the initial population.)
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Standardised {
+    /// Each value's mean, in block layout (channel after channel).
+    pub mean: Vec<f64>,
+    /// Each value's population standard deviation, in the same order.
+    pub deviation: Vec<f64>,
+}
+
+/// The AURORA code's guard against a constant value: (v − μ)/(σ + 0.001).
+const DEVIATION_GUARD: f64 = 0.001;
+
+/// Bilinear resizing of an `h_in` × `w_in` plane (row after row) to `h_out` × `w_out`, as
+/// PyTorch's `upsample_bilinear2d` with `align_corners = false` and no antialiasing: output
+/// row r reads input row position max((r + ½)·h_in/h_out − ½, 0) between its floor i₀ and
+/// min(i₀ + 1, h_in − 1), weighted by the distance, and the columns alike.
+pub fn resize(plane: &[f64], [h_in, w_in]: [usize; 2], [h_out, w_out]: [usize; 2]) -> Vec<f64> {
+    // (lower index, upper index, weight of the upper) of each output index.
+    let taps = |n_in: usize, n_out: usize| -> Vec<(usize, usize, f64)> {
+        let scale = n_in as f64 / n_out as f64;
+        (0..n_out)
+            .map(|d| {
+                let src = ((d as f64 + 0.5) * scale - 0.5).max(0.0);
+                let i0 = (src as usize).min(n_in - 1);
+                (i0, (i0 + 1).min(n_in - 1), src - i0 as f64)
+            })
+            .collect()
+    };
+    let (rows, cols) = (taps(h_in, h_out), taps(w_in, w_out));
+    let at = |i: usize, j: usize| plane[i * w_in + j];
+    let mut out = Vec::with_capacity(h_out * w_out);
+    for &(r0, r1, lr) in &rows {
+        for &(c0, c1, lc) in &cols {
+            let top = (1.0 - lc) * at(r0, c0) + lc * at(r0, c1);
+            let bottom = (1.0 - lc) * at(r1, c0) + lc * at(r1, c1);
+            out.push((1.0 - lr) * top + lr * bottom);
+        }
+    }
+    out
+}
+
 impl Scaler {
+    /// The scaler `kind` reads its input through, fitted on `data` (trajectories of
+    /// `shape`): [`Standardised`] for `cnn`, the ranges alone for every other encoder.
+    pub fn fit_for<'a>(
+        kind: EncoderKind,
+        shape: SensoryShape,
+        data: impl IntoIterator<Item = &'a [f64]>,
+    ) -> Self {
+        let data: Vec<&[f64]> = data.into_iter().collect();
+        let mut s = Self::fit(shape, data.iter().copied());
+        if kind == EncoderKind::Cnn {
+            s.standardised = Some(Standardised::fit(shape, &data));
+        }
+        s
+    }
+
+    /// The same kind of scaler fitted again, on `data`.
+    pub fn refit<'a>(&self, data: impl IntoIterator<Item = &'a [f64]>) -> Self {
+        let data: Vec<&[f64]> = data.into_iter().collect();
+        let mut s = Self::fit(self.shape(), data.iter().copied());
+        if self.standardised.is_some() {
+            s.standardised = Some(Standardised::fit(self.shape(), &data));
+        }
+        s
+    }
+
     /// Fits the channels' ranges on a dataset of trajectories of `shape`.
     pub fn fit<'a>(shape: SensoryShape, data: impl IntoIterator<Item = &'a [f64]>) -> Self {
         let mut s = Self {
@@ -42,6 +200,7 @@ impl Scaler {
             max: vec![f64::NEG_INFINITY; shape.channels],
             layout: shape.layout,
             steps: shape.steps,
+            standardised: None,
         };
         for t in data {
             for c in 0..shape.channels {
@@ -65,9 +224,27 @@ impl Scaler {
     }
 
     /// `2·(d − min)/(max − min) − 1` in block layout; a channel whose range is empty
-    /// scales to 0.
+    /// scales to 0. With [`Standardised`], the standardised image resized to 32 × 32 (what
+    /// the `cnn` network reads and reconstructs).
     pub fn scale(&self, trajectory: &[f64]) -> Vec<f64> {
         let shape = self.shape();
+        if let Some(z) = &self.standardised {
+            let size = shape
+                .image_size()
+                .expect("a standardised scaler reads images");
+            return (0..shape.channels)
+                .flat_map(|c| {
+                    let plane: Vec<f64> = (0..shape.steps)
+                        .map(|t| {
+                            let i = c * shape.steps + t;
+                            (trajectory[shape.index(t, c)] - z.mean[i])
+                                / (z.deviation[i] + DEVIATION_GUARD)
+                        })
+                        .collect();
+                    resize(&plane, size.into(), [cnn::SIDE; 2])
+                })
+                .collect();
+        }
         (0..shape.channels)
             .flat_map(|c| {
                 let span = self.max[c] - self.min[c];
@@ -84,13 +261,47 @@ impl Scaler {
     }
 }
 
+impl Standardised {
+    /// Each value's mean and population standard deviation over `data`, in block layout.
+    fn fit(shape: SensoryShape, data: &[&[f64]]) -> Self {
+        let n = data.len() as f64;
+        let value = |t: &[f64], i: usize| t[shape.index(i % shape.steps, i / shape.steps)];
+        let mean: Vec<f64> = (0..shape.len())
+            .map(|i| data.iter().map(|t| value(t, i)).sum::<f64>() / n)
+            .collect();
+        let deviation = mean
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let squares = data.iter().map(|t| (value(t, i) - m).powi(2)).sum::<f64>();
+                (squares / n).sqrt()
+            })
+            .collect();
+        Self { mean, deviation }
+    }
+}
+
 impl Scaler {
     /// The inverse of [`Scaler::scale`]: a block-layout scaled trajectory back in the raw
     /// units and the task's own layout (a channel whose range was empty comes back at its
-    /// one value).
+    /// one value). A [`Standardised`] 32 × 32 image is resized back to the task's size the
+    /// same way before its values are unstandardised: an image like the original, not its
+    /// exact inverse (the resizing loses detail).
     pub fn unscale(&self, scaled: &[f64]) -> Vec<f64> {
         let shape = self.shape();
         let mut out = vec![0.0; shape.len()];
+        if let Some(z) = &self.standardised {
+            let size: [usize; 2] = shape.image_size().expect("an image").into();
+            let side = cnn::SIDE * cnn::SIDE;
+            for (c, plane) in scaled.chunks_exact(side).enumerate() {
+                let back = resize(plane, [cnn::SIDE; 2], size);
+                for (t, v) in back.into_iter().enumerate() {
+                    let i = c * shape.steps + t;
+                    out[shape.index(t, c)] = v * (z.deviation[i] + DEVIATION_GUARD) + z.mean[i];
+                }
+            }
+            return out;
+        }
         for c in 0..shape.channels {
             let span = self.max[c] - self.min[c];
             for step in 0..shape.steps {
@@ -169,7 +380,7 @@ impl Model {
             network: kind,
             shape: shape.clone(),
             parameters: network.initial_parameters(rng),
-            scaler: Scaler::fit(sensory, data),
+            scaler: Scaler::fit_for(kind, sensory, data),
             frozen_seed,
         };
         (model, network)
@@ -360,6 +571,33 @@ impl Model {
             ));
         }
         Shape::fits(self.network, s.shape())?;
+        match (&s.standardised, self.network) {
+            (None, EncoderKind::Cnn) => {
+                return Err("its `cnn` network has no standardisation in its scaler".into())
+            }
+            (Some(_), kind) if kind != EncoderKind::Cnn => {
+                return Err(format!(
+                    "its scaler standardises images, which only the `cnn` network reads, not `{}`",
+                    enum_name(&kind)
+                ))
+            }
+            (Some(z), _) => {
+                let n = s.shape().len();
+                if z.mean.len() != n || z.deviation.len() != n {
+                    return Err(format!(
+                        "its standardisation holds {} means and {} deviations for images of {n} values",
+                        z.mean.len(),
+                        z.deviation.len()
+                    ));
+                }
+                let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+                if !finite(&z.mean) || !finite(&z.deviation) || z.deviation.iter().any(|d| *d < 0.0)
+                {
+                    return Err("its standardisation holds a mean or deviation that is not finite, or a negative deviation".into());
+                }
+            }
+            (None, _) => {}
+        }
         // Built only now that its shape is known to be sound.
         let expected = self.network().parameter_count();
         if self.parameters.len() != expected {
@@ -415,6 +653,89 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn bilinear_resizing_is_pytorchs() {
+        // torch.nn.functional.interpolate([[1, 2], [3, 4]], size=(4, 4), mode="bilinear",
+        // align_corners=False): source positions max((d + ½)/2 − ½, 0) = 0, 0.25, 0.75, 1.25
+        // (clamped to the last row and column).
+        let up = resize(&[1.0, 2.0, 3.0, 4.0], [2, 2], [4, 4]);
+        #[rustfmt::skip]
+        let expected = [
+            1.0, 1.25, 1.75, 2.0,
+            1.5, 1.75, 2.25, 2.5,
+            2.5, 2.75, 3.25, 3.5,
+            3.0, 3.25, 3.75, 4.0,
+        ];
+        assert_eq!(up, expected);
+        // Halving reads each output at (d + ½)·2 − ½ = 2d + ½: the mean of each pair.
+        let row: Vec<f64> = (0..8).map(f64::from).collect();
+        assert_eq!(resize(&row, [1, 8], [1, 4]), [0.5, 2.5, 4.5, 6.5]);
+        // The maze's 50 → 32: a constant stays itself, a ramp along the columns stays a
+        // ramp, sampled at 1.5625·(d + ½) − ½.
+        let ramp: Vec<f64> = (0..50 * 50).map(|i| (i % 50) as f64).collect();
+        let small = resize(&ramp, [50, 50], [32, 32]);
+        for (d, v) in small[..32].iter().enumerate() {
+            let expected = (1.5625 * (d as f64 + 0.5) - 0.5).max(0.0);
+            assert!((v - expected).abs() < 1e-12, "column {d}: {v}");
+        }
+        assert!(resize(&[7.0; 2500], [50, 50], [32, 32])
+            .iter()
+            .all(|&v| v == 7.0));
+    }
+
+    #[test]
+    fn the_cnn_scaler_standardises_each_value_then_resizes() {
+        // Two 2 × 2 RGB images, planar: value i of the first is i, of the second 3i.
+        let shape = SensoryShape::image(2, 2, 3);
+        let a: Vec<f64> = (0..12).map(f64::from).collect();
+        let b: Vec<f64> = a.iter().map(|v| 3.0 * v).collect();
+        let s = Scaler::fit_for(EncoderKind::Cnn, shape, [a.as_slice(), b.as_slice()]);
+        let z = s.standardised.as_ref().unwrap();
+        // Mean 2i, population deviation |i|.
+        assert_eq!(z.mean, (0..12).map(|i| 2.0 * i as f64).collect::<Vec<_>>());
+        assert_eq!(z.deviation, (0..12).map(f64::from).collect::<Vec<_>>());
+        let scaled = s.scale(&a);
+        assert_eq!(scaled.len(), 3 * 32 * 32);
+        // Value i of a standardises to (i − 2i)/(i + 0.001); channel 0 of the 32 × 32 image
+        // is that 2 × 2 plane resized.
+        let plane: Vec<f64> = (0..4).map(|i| -(i as f64) / (i as f64 + 0.001)).collect();
+        assert_eq!(&scaled[..1024], resize(&plane, [2, 2], [32, 32]).as_slice());
+        // Back to 2 × 2: close to the image (resizing down again averages neighbours).
+        let back = s.unscale(&scaled);
+        assert_eq!(back.len(), 12);
+        // The same kind of scaler when refitted; the other encoders' have none.
+        assert!(s.refit([b.as_slice()]).standardised.is_some());
+        let plain = Scaler::fit_for(EncoderKind::Mlp, shape, [a.as_slice()]);
+        assert!(plain.standardised.is_none() && plain.refit([a.as_slice()]).standardised.is_none());
+        assert_eq!(plain.scale(&a).len(), 12);
+    }
+
+    #[test]
+    fn scalers_round_trip_through_model_files_and_checkpoints() {
+        let shape = SensoryShape::image(2, 2, 3);
+        let a: Vec<f64> = (0..12).map(f64::from).collect();
+        let b: Vec<f64> = a.iter().map(|v| v * v).collect();
+        for kind in [EncoderKind::Cnn, EncoderKind::Mlp] {
+            let s = Scaler::fit_for(kind, shape, [a.as_slice(), b.as_slice()]);
+            let json = serde_json::to_string(&s).unwrap();
+            // A model file without a standardisation is as earlier versions wrote it.
+            assert_eq!(
+                json.contains("standardised"),
+                kind == EncoderKind::Cnn,
+                "{json}"
+            );
+            assert_eq!(serde_json::from_str::<Scaler>(&json).unwrap(), s);
+            let bytes = postcard::to_allocvec(&s).unwrap();
+            assert_eq!(postcard::from_bytes::<Scaler>(&bytes).unwrap(), s);
+        }
+        // A file of an earlier version: no layout, steps or standardisation.
+        let old: Scaler = serde_json::from_str(r#"{"min":[0,1],"max":[2,3]}"#).unwrap();
+        assert_eq!(
+            (old.steps, old.layout, old.standardised),
+            (50, Layout::Blocks, None)
+        );
+    }
 
     #[test]
     fn scaler_maps_each_block_to_its_range() {

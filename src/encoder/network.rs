@@ -24,8 +24,8 @@ use super::MultiplyAdds;
 pub const LATENT: usize = 2;
 const HIDDEN: usize = 5;
 /// Kernel of every convolution: 2 rows × 6 columns.
-const KH: usize = 2;
-const KW: usize = 6;
+const KERNEL_H: usize = 2;
+const KERNEL_W: usize = 6;
 /// Channels of the convolutions' feature maps.
 const CHANNELS: usize = 2;
 const LEAK: f64 = 0.2;
@@ -60,7 +60,7 @@ impl Dims {
     fn tensors(&self) -> [(&'static str, [usize; 4]); TENSORS] {
         let (input, pooled) = (self.input(), self.pooled());
         [
-            ("conv_kernel", [KH, KW, 1, CHANNELS]),
+            ("conv_kernel", [KERNEL_H, KERNEL_W, 1, CHANNELS]),
             ("conv_bias", [CHANNELS, 0, 0, 0]),
             ("enc_dense_kernel", [pooled, HIDDEN, 0, 0]),
             ("enc_dense_bias", [HIDDEN, 0, 0, 0]),
@@ -70,9 +70,9 @@ impl Dims {
             ("dec_dense_bias", [HIDDEN, 0, 0, 0]),
             ("dec_expand_kernel", [HIDDEN, input, 0, 0]),
             ("dec_expand_bias", [input, 0, 0, 0]),
-            ("deconv1_kernel", [KH, KW, CHANNELS, 1]),
+            ("deconv1_kernel", [KERNEL_H, KERNEL_W, CHANNELS, 1]),
             ("deconv1_bias", [CHANNELS, 0, 0, 0]),
-            ("deconv2_kernel", [KH, KW, 1, CHANNELS]),
+            ("deconv2_kernel", [KERNEL_H, KERNEL_W, 1, CHANNELS]),
             ("deconv2_bias", [1, 0, 0, 0]),
             ("output_kernel", [input, input, 0, 0]),
             ("output_bias", [input, 0, 0, 0]),
@@ -98,21 +98,21 @@ impl Dims {
         o[t]..o[t + 1]
     }
 
-    fn encoder_conv(&self) -> Conv<1, CHANNELS, false> {
+    fn encoder_conv(&self) -> Conv9<1, CHANNELS, false> {
         Conv {
             h: self.rows,
             w: self.cols,
         }
     }
 
-    fn deconv1(&self) -> Conv<1, CHANNELS, true> {
+    fn deconv1(&self) -> Conv9<1, CHANNELS, true> {
         Conv {
             h: self.cols,
             w: self.rows,
         }
     }
 
-    fn deconv2(&self) -> Conv<CHANNELS, 1, true> {
+    fn deconv2(&self) -> Conv9<CHANNELS, 1, true> {
         Conv {
             h: self.cols,
             w: self.rows,
@@ -153,17 +153,36 @@ impl Dims {
     }
 }
 
-/// A stride-1 "same" convolution layer over an h×w image with `CI` input and `CO` output
-/// channels: a correlation with a [KH, KW, CI, CO] kernel, or (`TRANSPOSED`) its adjoint
-/// with a [KH, KW, CO, CI] kernel, as TensorFlow's `conv2d_transpose` defines it.
-/// The channel counts and the direction are type parameters, so the per-tap loops unroll.
+/// A stride-1 "same" convolution layer over an h×w image (NHWC) with `CI` input and `CO`
+/// output channels: a correlation with a [KH, KW, CI, CO] kernel, or (`TRANSPOSED`) its
+/// adjoint with a [KH, KW, CO, CI] kernel, as TensorFlow's `conv2d_transpose` defines it
+/// (for a 3 × 3 kernel, PyTorch's `ConvTranspose2d` of stride 1 and padding 1 with its
+/// weight's spatial axes in the same order). The kernel size, the channel counts and the
+/// direction are type parameters, so the per-tap loops unroll.
 #[derive(Clone, Copy, Debug)]
-struct Conv<const CI: usize, const CO: usize, const TRANSPOSED: bool> {
-    h: usize,
-    w: usize,
+pub(crate) struct Conv<
+    const CI: usize,
+    const CO: usize,
+    const KH: usize,
+    const KW: usize,
+    const TRANSPOSED: bool,
+> {
+    pub(crate) h: usize,
+    pub(crate) w: usize,
 }
 
-impl<const CI: usize, const CO: usize, const TRANSPOSED: bool> Conv<CI, CO, TRANSPOSED> {
+/// The section-9 network's 2 × 6 convolutions.
+type Conv9<const CI: usize, const CO: usize, const TRANSPOSED: bool> =
+    Conv<CI, CO, KERNEL_H, KERNEL_W, TRANSPOSED>;
+
+impl<
+        const CI: usize,
+        const CO: usize,
+        const KH: usize,
+        const KW: usize,
+        const TRANSPOSED: bool,
+    > Conv<CI, CO, KH, KW, TRANSPOSED>
+{
     /// Along one axis of `n` pixels with a kernel of `k` and "same" padding `(k − 1)/2`
     /// before: the shift from an output index to the input index that kernel offset `d`
     /// reads (d − pad, or for the transpose pad − d), and the output indices for which
@@ -209,7 +228,7 @@ impl<const CI: usize, const CO: usize, const TRANSPOSED: bool> Conv<CI, CO, TRAN
 
     /// Multiply-adds of one pass: the taps that land inside the image, over every output
     /// pixel, times the channels (rows and columns are independent, so the count factors).
-    fn multiply_adds(&self) -> usize {
+    pub(crate) fn multiply_adds(&self) -> usize {
         let rows: usize = (0..KH).map(|d| Self::axis(d, KH, self.h).1.len()).sum();
         let cols: usize = (0..KW).map(|d| Self::axis(d, KW, self.w).1.len()).sum();
         rows * cols * CI * CO
@@ -240,7 +259,7 @@ impl<const CI: usize, const CO: usize, const TRANSPOSED: bool> Conv<CI, CO, TRAN
     /// image, which leaves every output's order of additions as it is and keeps the inner
     /// loops long on a 2×50 image and on its 50×2 transpose alike.
     #[inline(always)]
-    fn forward_into(&self, x: &[f64], k: &[f64], b: &[f64], out: &mut [f64]) {
+    pub(crate) fn forward_into(&self, x: &[f64], k: &[f64], b: &[f64], out: &mut [f64]) {
         let w = self.w;
         let x = &x[..self.h * w * CI];
         let out = &mut out[..self.h * w * CO];
@@ -285,7 +304,7 @@ impl<const CI: usize, const CO: usize, const TRANSPOSED: bool> Conv<CI, CO, TRAN
     /// (i + di − pt, j + dj − pl), so for one input the later outputs are the earlier
     /// taps) and forwards for its transpose, which puts each input's terms in that order.
     #[inline(always)]
-    fn backward_into(
+    pub(crate) fn backward_into(
         &self,
         x: &[f64],
         k: &[f64],
@@ -496,11 +515,6 @@ impl Work {
     }
 }
 
-thread_local! {
-    /// This thread's [`Work`], for the dims it last served.
-    static WORK: std::cell::RefCell<Option<Box<Work>>> = const { std::cell::RefCell::new(None) };
-}
-
 /// The passes of one sample, each compiled for the built-in tasks' 2×50 as a constant
 /// (with and without AVX2) and for any shape ([`crate::encoder::isa::shaped`]).
 mod shaped {
@@ -550,13 +564,7 @@ mod shaped {
 
 /// Runs `pass` on this thread's [`Work`] for `dims`.
 fn with_work<R>(dims: Dims, pass: impl FnOnce(&mut Work) -> R) -> R {
-    WORK.with(|cell| {
-        let mut work = cell.borrow_mut();
-        if work.as_ref().is_none_or(|w| w.dims != dims) {
-            *work = Some(Box::new(Work::new(dims)));
-        }
-        pass(work.as_mut().expect("made above"))
-    })
+    super::with_work(|w: &Work| w.dims == dims, || Work::new(dims), pass)
 }
 
 /// `tanh` of each value in place.
@@ -920,27 +928,27 @@ mod tests {
         let Dims { rows: eh, cols: ew } = Dims::POINTS;
         let (dh, dw) = (ew, eh);
         let x: Vec<f64> = (0..eh * ew).map(|v| v as f64).collect();
-        let mut k = vec![0.0; KH * KW];
-        k[KW + 5] = 1.0; // di = 1, dj = 5
-        let single: Conv<1, 1, false> = Conv { h: eh, w: ew };
+        let mut k = vec![0.0; KERNEL_H * KERNEL_W];
+        k[KERNEL_W + 5] = 1.0; // di = 1, dj = 5
+        let single: Conv9<1, 1, false> = Conv { h: eh, w: ew };
         let y = single.forward(&x, &k, &[0.0]);
         assert_eq!(y[3], x[ew + 6]); // (0, 3) reads (1, 6)
         assert_eq!(y[ew + 3], 0.0); // row 2 is the bottom padding
         assert_eq!(y[47], 0.0); // (0, 47) reads column 50: right padding
-        let mut k = vec![0.0; KH * KW];
+        let mut k = vec![0.0; KERNEL_H * KERNEL_W];
         k[0] = 1.0; // di = 0, dj = 0: reads (i, j − 2)
         let y = single.forward(&x, &k, &[0.0]);
         assert_eq!((y[0], y[1], y[2]), (0.0, 0.0, x[0]));
         // The transposed convolution is the adjoint: <conv(x), z> = <x, deconv(z)>.
         let mut rng = ChaCha8Rng::seed_from_u64(4);
-        let k: Vec<f64> = (0..KH * KW * 2)
+        let k: Vec<f64> = (0..KERNEL_H * KERNEL_W * 2)
             .map(|_| rng.random_range(-1.0..1.0))
             .collect();
         let x: Vec<f64> = (0..dh * dw * 2)
             .map(|_| rng.random_range(-1.0..1.0))
             .collect();
         let z: Vec<f64> = (0..dh * dw).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let conv: Conv<2, 1, false> = Conv { h: dh, w: dw };
+        let conv: Conv9<2, 1, false> = Conv { h: dh, w: dw };
         let cx = conv.forward(&x, &k, &[0.0]);
         let dz = Dims::POINTS.deconv1().forward(&z, &k, &[0.0, 0.0]);
         let lhs: f64 = cx.iter().zip(&z).map(|(a, b)| a * b).sum();

@@ -1,13 +1,15 @@
 //! Training the autoencoder (spec section 9): Adagrad with its accumulators reset at each
 //! training, learning rate `lr·decay^(epoch/E)`, global-norm clipping, warm start, and the
-//! two procedures of the presets.
+//! two procedures of the `thesis` and `cully2019` presets; and the AURORA code's PyTorch
+//! training of the `aurora-csc` preset (Adam, full-batch steps on fresh splits,
+//! `docs/spec/maze-spec.md` section 6).
 
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::model::{Model, Scaler};
+use super::model::Model;
 use super::network::dot;
 use super::Network;
 
@@ -21,6 +23,10 @@ pub enum Procedure {
     #[value(name = "cully2019")]
     #[serde(rename = "cully2019")]
     Cully2019,
+    /// The AURORA code's (`aurora-csc`): a new Adam at each training, up to E full-batch
+    /// steps, each on a fresh random split of at most 10 000 samples, stopped on a ring of
+    /// 5 validation losses ([`Run::aurora_csc`]).
+    AuroraCsc,
 }
 
 /// Hyper-parameters of a training; the `[training]` table of a run's config.
@@ -40,7 +46,8 @@ pub struct TrainingConfig {
     pub lr_decay: f64,
     /// Gradients are scaled down to this global norm when above it.
     pub clip_norm: f64,
-    /// Starting value of Adagrad's accumulators.
+    /// Starting value of Adagrad's accumulators (`aurora-csc` uses Adam, with PyTorch's
+    /// defaults).
     pub adagrad_initial: f64,
     /// Random train/validation splits per training.
     pub splits: usize,
@@ -52,9 +59,11 @@ pub struct TrainingConfig {
     pub max_epochs: u64,
     /// `cully2019`: epochs between early-stopping checks.
     pub check_every: u64,
-    /// `cully2019`: validation losses (one per check) in the trend window.
+    /// `cully2019`: validation losses (one per check) in the trend window; `aurora-csc`:
+    /// the ring of validation losses (one per step).
     pub trend_window: usize,
-    /// `cully2019`: datasets up to this size train and validate on all of it.
+    /// `cully2019` and `aurora-csc`: datasets up to this size train and validate on all of
+    /// it.
     pub small_dataset: usize,
 }
 
@@ -152,6 +161,62 @@ impl Adagrad {
         true
     }
 }
+
+/// PyTorch's Adam (β₁ = 0.9, β₂ = 0.999, ε = 10⁻⁸, no weight decay), new at each training
+/// as the AURORA code makes it. Its update is PyTorch's order of operations:
+/// p ← p − (lr / (1 − β₁ᵗ))·m / (√v / √(1 − β₂ᵗ) + ε).
+pub(crate) struct Adam {
+    m: Vec<f64>,
+    v: Vec<f64>,
+    t: i32,
+}
+
+impl Adam {
+    const BETA1: f64 = 0.9;
+    const BETA2: f64 = 0.999;
+    const EPSILON: f64 = 1e-8;
+
+    pub(crate) fn new(parameters: usize) -> Self {
+        Self {
+            m: vec![0.0; parameters],
+            v: vec![0.0; parameters],
+            t: 0,
+        }
+    }
+
+    /// One step; false, changing nothing, when the gradient is not finite. Element by
+    /// element, in pieces on the caller's pool (no bit depends on the split).
+    pub(crate) fn step(&mut self, params: &mut [f64], grads: &[f64], lr: f64) -> bool {
+        if !grads.iter().all(|g| g.is_finite()) {
+            return false;
+        }
+        self.t += 1;
+        let step_size = lr / (1.0 - Self::BETA1.powi(self.t));
+        let correction = (1.0 - Self::BETA2.powi(self.t)).sqrt();
+        let piece = params
+            .len()
+            .div_ceil(rayon::current_num_threads())
+            .clamp(STEP_PIECE, PARAMETER_CHUNK);
+        params
+            .par_chunks_mut(piece)
+            .zip(self.m.par_chunks_mut(piece))
+            .zip(self.v.par_chunks_mut(piece))
+            .zip(grads.par_chunks(piece))
+            .for_each(|(((params, m), v), grads)| {
+                for (((p, m), v), &g) in params.iter_mut().zip(m).zip(v).zip(grads) {
+                    *m = Self::BETA1 * *m + (1.0 - Self::BETA1) * g;
+                    *v = Self::BETA2 * *v + (1.0 - Self::BETA2) * g * g;
+                    *p -= step_size * *m / (v.sqrt() / correction + Self::EPSILON);
+                }
+            });
+        true
+    }
+}
+
+/// `aurora-csc`: the samples a step draws from (the AURORA code's 10 000 rows), and the
+/// value its ring of validation losses starts at.
+const AURORA_ROWS: usize = 10_000;
+const AURORA_RING_START: f64 = 100.0;
 
 /// A training's samples: what the network reads ([`Network::prepare`]) and the scaled
 /// trajectories its reconstructions are compared with.
@@ -266,7 +331,7 @@ pub fn train<R: Rng>(
 ) -> TrainingReport {
     let before = model.clone();
     let network = model.network();
-    model.scaler = Scaler::fit(model.scaler.shape(), trajectories.iter().copied());
+    model.scaler = model.scaler.refit(trajectories.iter().copied());
     let targets: Vec<Vec<f64>> = trajectories.iter().map(|t| model.scaler.scale(t)).collect();
     let scaled: Vec<&[f64]> = targets.iter().map(Vec::as_slice).collect();
     let data = {
@@ -303,6 +368,7 @@ pub fn train<R: Rng>(
     let finished = match (config.procedure, validate) {
         (Procedure::Thesis, true) => run.thesis(rng),
         (Procedure::Cully2019, true) => run.cully(rng),
+        (Procedure::AuroraCsc, _) => run.aurora_csc(validate, rng),
         (Procedure::Thesis, false) => run.all_data(config.batch_size, rng),
         (Procedure::Cully2019, false) => run.all_data(data.len(), rng),
     };
@@ -487,6 +553,109 @@ impl Run<'_> {
     }
 }
 
+impl Run<'_> {
+    /// The AURORA code's training (`docs/spec/maze-spec.md` section 6): a new [`Adam`] at
+    /// the configured learning rate (PyTorch's 10⁻³ in the preset), up to E steps. Before
+    /// each step the dataset is shuffled and at most 10 000 samples are taken, split
+    /// 75/25 into training and validation (all of them in both up to `small_dataset`);
+    /// the step is one full-batch gradient of the mean squared error over the training
+    /// part (PyTorch's `mse_loss`: over the samples and their values). After the step the
+    /// validation samples' mean error norm (√ of each one's summed squared error) goes
+    /// into a ring of `trend_window` slots, all 100 at first, at slot step mod 5; the
+    /// training stops when the ring's mean exceeds its oldest entry, the next slot, and the
+    /// step's training loss is below the first step's. Each step is its own split in
+    /// `training-<generation>.csv`, whose losses are the other procedures' measures.
+    /// Without `validate` (the pretrained dataset) every step trains on its samples and
+    /// none stops early.
+    fn aurora_csc<R: Rng>(&mut self, validate: bool, rng: &mut R) -> Result<(), String> {
+        let c = self.config;
+        let values = self.data.targets.first().map_or(1, Vec::len) as f64;
+        let mut adam = Adam::new(self.model.parameters.len());
+        let mut ring = vec![AURORA_RING_START; c.trend_window.max(1)];
+        let mut first_train_loss = None;
+        for step in 0..c.epochs {
+            let split = step as usize;
+            let lr = c.learning_rate;
+            let mut rows: Vec<usize> = (0..self.data.len()).collect();
+            rows.shuffle(rng);
+            rows.truncate(AURORA_ROWS);
+            let (train, validation) = if !validate {
+                (rows, Vec::new())
+            } else if rows.len() <= c.small_dataset {
+                (rows.clone(), rows)
+            } else {
+                let n_val = (rows.len() as f64 * c.validation_fraction).round() as usize;
+                let train = rows.split_off(n_val.min(rows.len() - 1));
+                (train, rows)
+            };
+            let loss = batch_gradient(
+                self.network,
+                &self.model.parameters,
+                self.data,
+                &train,
+                &mut self.grads,
+                &mut self.parts,
+            );
+            // Mean over the values as well as the samples: PyTorch's `mse_loss`.
+            self.grads.iter_mut().for_each(|g| *g /= values);
+            if !loss.is_finite() || !adam.step(&mut self.model.parameters, &self.grads, lr) {
+                return Err(self.abandon(split, loss, lr));
+            }
+            let errors =
+                sample_errors(self.network, &self.model.parameters, self.data, &validation);
+            let norm = errors.iter().map(|e| e.sqrt()).sum::<f64>() / errors.len() as f64;
+            if validate && !norm.is_finite() {
+                return Err(self.abandon(split, norm, lr));
+            }
+            self.report.epochs.push(EpochRecord {
+                epoch: step,
+                split,
+                train_loss: loss,
+                validation_loss: if validate {
+                    errors.iter().map(|e| e / values).sum::<f64>()
+                } else {
+                    f64::NAN
+                },
+                learning_rate: lr,
+            });
+            if !validate {
+                continue;
+            }
+            let first = *first_train_loss.get_or_insert(loss);
+            if ring_stops(&mut ring, split, norm, loss < first) {
+                break;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The `aurora-csc` early stop: writes step `step`'s validation loss into its slot of the
+/// ring (step mod its length), and stops when the ring's mean exceeds its oldest entry (the
+/// next slot) and the training loss has fallen below the first step's (`below_first`).
+fn ring_stops(ring: &mut [f64], step: usize, validation: f64, below_first: bool) -> bool {
+    let slots = ring.len();
+    ring[step % slots] = validation;
+    let mean = ring.iter().sum::<f64>() / slots as f64;
+    mean > ring[(step + 1) % slots] && below_first
+}
+
+/// Each sample of `set`'s summed squared reconstruction error, in order (computed in
+/// parallel chunks).
+fn sample_errors(network: &dyn Network, params: &[f64], data: &Samples, set: &[usize]) -> Vec<f64> {
+    set.par_chunks(network.chunk())
+        .flat_map_iter(|chunk| {
+            let inputs: Vec<&[f64]> = chunk.iter().map(|&i| data.inputs[i].as_slice()).collect();
+            network
+                .forward_batch(params, &inputs)
+                .into_iter()
+                .zip(chunk)
+                .map(|((_, output), &i)| super::network::squared_error(&output, &data.targets[i]))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
 /// Least-squares slope of equally spaced values.
 fn slope(ys: &[f64]) -> f64 {
     let n = ys.len() as f64;
@@ -550,6 +719,110 @@ mod tests {
         let before = (p.clone(), opt.accumulators.clone());
         assert!(!opt.step(&mut p, &[f64::NAN, 1.0], 0.1, 2.5));
         assert_eq!((p, opt.accumulators), before);
+    }
+
+    #[test]
+    fn adams_first_step_by_hand() {
+        // From m = v = 0: m = 0.1·g, v = 0.001·g², so the step is lr·g/(|g| + ε).
+        let mut adam = Adam::new(2);
+        let mut p = vec![1.0, 1.0];
+        assert!(adam.step(&mut p, &[3.0, -4.0], 0.01));
+        assert!(
+            (p[0] - (1.0 - 0.01 * 3.0 / (3.0 + 1e-8))).abs() < 1e-15,
+            "{p:?}"
+        );
+        assert!(
+            (p[1] - (1.0 + 0.01 * 4.0 / (4.0 + 1e-8))).abs() < 1e-15,
+            "{p:?}"
+        );
+        // Second step with g = (3, 0): m = 0.09·3 + 0.1·3 = 0.57, v = 0.999·0.009 + 0.009;
+        // corrections 1 − 0.81 and √(1 − 0.998001).
+        let (m, v) = (0.57, 0.999 * 0.009 + 0.001 * 9.0);
+        let expected = p[0] - 0.01 / 0.19 * m / (f64::sqrt(v) / f64::sqrt(0.001999) + 1e-8);
+        assert!(adam.step(&mut p, &[3.0, 0.0], 0.01));
+        assert!((p[0] - expected).abs() < 1e-14, "{} vs {expected}", p[0]);
+        let before = p.clone();
+        assert!(!adam.step(&mut p, &[f64::INFINITY, 0.0], 0.01));
+        assert_eq!(p, before);
+    }
+
+    #[test]
+    fn the_aurora_ring_stops_when_its_mean_passes_its_oldest_loss() {
+        // Five slots at 100: the first losses cannot stop it (the oldest is 100).
+        let mut ring = vec![100.0; 5];
+        for (step, v) in [50.0, 40.0, 30.0, 20.0].into_iter().enumerate() {
+            assert!(!ring_stops(&mut ring, step, v, true));
+        }
+        // Step 4 fills the ring: [50, 40, 30, 20, 10], mean 30, oldest (slot 0) 50.
+        assert!(!ring_stops(&mut ring, 4, 10.0, true));
+        // Step 5 writes 45 into slot 0: mean 29, oldest (slot 1) 40.
+        assert!(!ring_stops(&mut ring, 5, 45.0, true));
+        // Step 6 writes 60 into slot 1: [45, 60, 30, 20, 10], mean 33 > oldest 30 ...
+        let mut again = ring.clone();
+        assert!(ring_stops(&mut ring, 6, 60.0, true));
+        // ... but only once the training loss is below the first step's.
+        assert!(!ring_stops(&mut again, 6, 60.0, false));
+    }
+
+    #[test]
+    fn the_aurora_procedure_takes_adam_steps_on_fresh_splits() {
+        use crate::encoder::{EncoderKind, Shape};
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        // More than 500 samples: each step draws its own 75/25 split.
+        let data = dataset(600, &mut rng);
+        let refs: Vec<&[f64]> = data.iter().map(|d| d.as_slice()).collect();
+        let layout = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
+        let model = Model::initial(
+            EncoderKind::Mlp,
+            &Shape::default(),
+            layout,
+            &mut rng,
+            refs.iter().copied(),
+        );
+        let config = TrainingConfig {
+            epochs: 40,
+            learning_rate: 1e-3,
+            ..TrainingConfig::preset(Procedure::AuroraCsc)
+        };
+        let run = |threads: usize| {
+            let mut m = model.clone();
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let report = pool.install(|| {
+                train(
+                    &mut m,
+                    &refs,
+                    &config,
+                    true,
+                    &mut ChaCha8Rng::seed_from_u64(9),
+                )
+            });
+            (m, report)
+        };
+        let (trained, report) = run(1);
+        assert!(report.abandoned.is_none());
+        let epochs = &report.epochs;
+        assert!((5..=40).contains(&epochs.len()), "{} steps", epochs.len());
+        for (i, e) in epochs.iter().enumerate() {
+            assert_eq!((e.epoch, e.split, e.learning_rate), (i as u64, i, 1e-3));
+            assert!(e.validation_loss.is_finite());
+        }
+        assert!(epochs.last().unwrap().train_loss < epochs[0].train_loss);
+        // The thread count changes nothing.
+        assert_eq!(run(2), (trained.clone(), report));
+        // Without validation (the pretrained dataset): all E steps, no validation loss.
+        let mut m = model.clone();
+        let report = train(
+            &mut m,
+            &refs,
+            &config,
+            false,
+            &mut ChaCha8Rng::seed_from_u64(9),
+        );
+        assert_eq!(report.epochs.len(), 40);
+        assert!(report.epochs.iter().all(|e| e.validation_loss.is_nan()));
     }
 
     #[test]

@@ -220,6 +220,18 @@ fn steps(options: &BenchOptions) -> Result<()> {
     let trajectories = ballistic_trajectories(2048, &mut rng);
     let data: Vec<&[f64]> = trajectories.iter().map(|t| t.as_slice()).collect();
     let layout = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
+    // `cnn` reads the maze's final top views, of 256 random controllers.
+    let maze: std::sync::Arc<dyn crate::task::Task> =
+        std::sync::Arc::new(crate::task::maze::Maze::default());
+    let views: Vec<Vec<f64>> = pool.install(|| {
+        use rayon::prelude::*;
+        maze.design(16, 0)
+            .into_par_iter()
+            .filter_map(|genes| maze.evaluate(&genes))
+            .map(|e| e.sensory)
+            .collect()
+    });
+    let view_data: Vec<&[f64]> = views.iter().map(Vec::as_slice).collect();
     println!(
         "training steps at each encoder's default batch ({threads} threads; an epoch: the medians of {} trainings of 3 and of 1 epochs, their difference halved); operations per sample = 2 x multiply-adds forward and backward + {STEP_OPERATIONS} x parameters / batch:",
         options.repeats
@@ -233,6 +245,7 @@ fn steps(options: &BenchOptions) -> Result<()> {
         (EncoderKind::Gru, Precision::F32, 512),
         (EncoderKind::Seq2seq, Precision::F64, 512),
         (EncoderKind::Seq2seq, Precision::F32, 512),
+        (EncoderKind::Cnn, Precision::F64, 256),
     ];
     for (kind, precision, n) in cases {
         let shape = Shape {
@@ -240,6 +253,11 @@ fn steps(options: &BenchOptions) -> Result<()> {
             ..Shape::default()
         };
         let batch = kind.default_batch_size();
+        let (data, layout) = if kind == EncoderKind::Cnn {
+            (&view_data, maze.sensory_shape())
+        } else {
+            (&data, layout)
+        };
         let mut model = Model::initial(kind, &shape, layout, &mut rng, data.iter().copied());
         let network = model.network();
         // A training's fixed costs (scaling, buffers, the optimiser's state) are not a
@@ -300,7 +318,12 @@ fn encoder(options: &BenchOptions) {
         options.repeats
     );
     let precisions = [Precision::F64, Precision::F32];
-    let cases = EncoderKind::value_variants().iter().flat_map(|&kind| {
+    // Every encoder that reads trajectories (`cnn` reads images).
+    let points = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
+    let readers = EncoderKind::value_variants()
+        .iter()
+        .filter(|&&kind| Shape::fits(kind, points).is_ok());
+    let cases = readers.flat_map(|&kind| {
         let recurrent = kind.trains_recurrent();
         let n = if recurrent { 2 } else { 1 };
         precisions[..n].iter().map(move |&p| (kind, p, recurrent))
@@ -320,8 +343,7 @@ fn encoder(options: &BenchOptions) {
         } else {
             crate::files::enum_name(kind)
         };
-        let layout = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
-        let initial = Model::initial(*kind, &shape, layout, &mut rng, data.iter().copied());
+        let initial = Model::initial(*kind, &shape, points, &mut rng, data.iter().copied());
         for batch_size in [1, 32, 256] {
             // Batch 1 of the recurrent encoders, and `lstm-thesis-code` (whose cost is the
             // decode before the first epoch), are timed on 500 samples and scaled to 5000;
@@ -480,7 +502,12 @@ fn phases(options: &BenchOptions) -> Result<()> {
             config(Variant::Genotype, None, Precision::F64),
         ),
     ];
+    let points = crate::task::SensoryShape::points(crate::task::Layout::Blocks);
     for &kind in EncoderKind::value_variants() {
+        if crate::encoder::Shape::fits(kind, points).is_err() {
+            // `cnn` reads images, not the ballistic task's trajectories.
+            continue;
+        }
         let recurrent = kind.trains_recurrent();
         for precision in [Precision::F64, Precision::F32] {
             if precision == Precision::F32 && !recurrent {

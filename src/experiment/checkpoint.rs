@@ -30,7 +30,7 @@ use crate::search::SearchState;
 use crate::UsageError;
 
 /// Version of the checkpoint layout; bumped whenever the payload changes shape.
-pub const FORMAT_VERSION: u32 = 5;
+pub const FORMAT_VERSION: u32 = 6;
 const MAGIC: &[u8; 8] = b"AURORACK";
 const HEADER: usize = 8 + 4 + 8 + 4;
 /// Checkpoints kept on disk.

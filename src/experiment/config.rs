@@ -57,11 +57,13 @@ pub struct Config {
     pub maze: Option<Maze>,
 }
 
-/// The default encoder of a built-in task.
-fn default_encoder(task: TaskName) -> EncoderKind {
+/// The default encoder of a built-in task under a preset: the maze's is the paper's `cnn`
+/// under `aurora-csc` and `mlp` under the others (as before `cnn` existed).
+fn default_encoder(task: TaskName, preset: Preset) -> EncoderKind {
     match task {
         TaskName::Ballistic => EncoderKind::Ae,
         TaskName::AirHockey => EncoderKind::Mlp,
+        TaskName::Maze if preset == Preset::AuroraCsc => EncoderKind::Cnn,
         TaskName::Maze => EncoderKind::Mlp,
     }
 }
@@ -84,7 +86,7 @@ impl Config {
     ) -> Self {
         let encoder = variant
             .is_learned()
-            .then(|| encoder.unwrap_or(default_encoder(task)));
+            .then(|| encoder.unwrap_or(default_encoder(task, preset)));
         let budget = task.with_defaults().budget();
         let mut search = Settings::defaults(preset, variant, encoder, &budget);
         // The paper's runs all use their task's fitness (`HAS_FIT`).
@@ -801,6 +803,19 @@ mod tests {
             (s.network.latent, s.metrics.grid, s.use_fitness),
             (10, 40, true)
         );
+        // The paper's encoder and its PyTorch training: 100 Adam steps at 10⁻³.
+        assert_eq!(s.encoder, Some(EncoderKind::Cnn));
+        assert_eq!(
+            (
+                s.training.procedure,
+                s.training.epochs,
+                s.training.learning_rate
+            ),
+            (crate::encoder::train::Procedure::AuroraCsc, 100, 1e-3)
+        );
+        // Under the other presets the maze keeps `mlp`.
+        let thesis = Config::defaults(Preset::Thesis, TaskName::Maze, Variant::Incremental, None);
+        assert_eq!(thesis.search.encoder, Some(EncoderKind::Mlp));
         // The ballistic task has no fitness, and the `ae` network a 2-D latent.
         let b = Config::preset(Preset::AuroraCsc, Variant::Incremental);
         assert_eq!((b.search.use_fitness, b.search.network.latent), (false, 2));

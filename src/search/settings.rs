@@ -208,14 +208,19 @@ impl Settings {
         let paper = preset == Preset::AuroraCsc;
         let code = preset == Preset::ThesisCode;
         let encoder = encoder.filter(|_| variant.is_learned());
-        let mut training = TrainingConfig::preset(if thesis {
-            Procedure::Thesis
-        } else {
-            Procedure::Cully2019
+        let mut training = TrainingConfig::preset(match preset {
+            Preset::Thesis | Preset::ThesisCode => Procedure::Thesis,
+            Preset::Cully2019 => Procedure::Cully2019,
+            Preset::AuroraCsc => Procedure::AuroraCsc,
         });
         if let Some(kind) = encoder {
             training.epochs = kind.default_epochs();
             training.batch_size = kind.default_batch_size();
+        }
+        if paper {
+            // The AURORA code's PyTorch training: 100 steps of Adam at PyTorch's 10⁻³.
+            training.epochs = 100;
+            training.learning_rate = 1e-3;
         }
         Self {
             variant,
@@ -290,7 +295,7 @@ impl Settings {
             pretrain_grid: budget.pretrain_design,
             network: Shape {
                 latent: match encoder {
-                    Some(EncoderKind::Mlp | EncoderKind::Seq2seq) if paper => 10,
+                    Some(EncoderKind::Mlp | EncoderKind::Seq2seq | EncoderKind::Cnn) if paper => 10,
                     _ => Shape::default().latent,
                 },
                 ..Shape::for_encoder(encoder)
@@ -333,6 +338,9 @@ impl Settings {
             return Err(Error::Settings(
                 "use_fitness needs a task with a fitness (air-hockey, or a task that declares fitness bounds); this one has none".into(),
             ));
+        }
+        if let Some(kind) = self.encoder.filter(|_| self.variant.is_learned()) {
+            Shape::fits(kind, task.sensory_shape()).map_err(Error::Encoder)?;
         }
         if self.selector.needs_encoder() && !self.variant.is_learned() {
             return Err(Error::Settings(format!(
