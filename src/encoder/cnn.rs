@@ -25,6 +25,7 @@
 
 use rand::{Rng, RngCore};
 
+use super::isa::Isa;
 use super::network::{dense_backward, dense_into, squared_error, Conv};
 use super::{MultiplyAdds, Network};
 
@@ -48,6 +49,11 @@ pub const INPUT: usize = SIDE * SIDE * CHANNELS;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Cnn {
     pub latent: usize,
+}
+
+impl Cnn {
+    /// The paper's main network: a 10-dimensional latent code.
+    pub const PAPER: Cnn = Cnn { latent: 10 };
 }
 
 /// Side of the feature maps at each level: 32, 16, 8, 4.
@@ -198,11 +204,13 @@ impl<'p> Tensors<'p> {
     }
 }
 
+#[inline(always)]
 fn relu(v: &mut [f64]) {
     v.iter_mut().for_each(|v| *v = v.max(0.0));
 }
 
 /// Zeroes the gradient where the ReLU's output `y` was not positive.
+#[inline(always)]
 fn relu_backward(dy: &mut [f64], y: &[f64]) {
     for (d, &y) in dy.iter_mut().zip(y) {
         if y <= 0.0 {
@@ -213,6 +221,7 @@ fn relu_backward(dy: &mut [f64], y: &[f64]) {
 
 /// 2 × 2 max-pooling of stride 2 over an n × n NHWC map: each output is the largest of its
 /// window, the first in row order on a tie, whose index goes to `argmax`.
+#[inline(always)]
 fn max_pool(x: &[f64], n: usize, out: &mut [f64], argmax: &mut [usize]) {
     let m = n / 2;
     for i in 0..m {
@@ -233,6 +242,7 @@ fn max_pool(x: &[f64], n: usize, out: &mut [f64], argmax: &mut [usize]) {
 }
 
 /// Nearest-neighbour ×2 upsampling of an n × n NHWC map.
+#[inline(always)]
 fn upsample(x: &[f64], n: usize, out: &mut [f64]) {
     let m = 2 * n;
     for i in 0..m {
@@ -246,6 +256,7 @@ fn upsample(x: &[f64], n: usize, out: &mut [f64]) {
 
 /// Backward of [`upsample`]: each input's gradient is the sum of its four copies' (added
 /// in row order), written into `dx`.
+#[inline(always)]
 fn upsample_backward(dy: &[f64], n: usize, dx: &mut [f64]) {
     let m = 2 * n;
     for i in 0..n {
@@ -260,6 +271,7 @@ fn upsample_backward(dy: &[f64], n: usize, dx: &mut [f64]) {
 }
 
 /// A planar image (channel after channel, as the scaler writes it) into NHWC, and back.
+#[inline(always)]
 fn to_nhwc(planar: &[f64], out: &mut [f64]) {
     let pixels = SIDE * SIDE;
     for (px, values) in out.chunks_exact_mut(CHANNELS).enumerate() {
@@ -269,6 +281,7 @@ fn to_nhwc(planar: &[f64], out: &mut [f64]) {
     }
 }
 
+#[inline(always)]
 fn to_planar(nhwc: &[f64], out: &mut [f64]) {
     let pixels = SIDE * SIDE;
     for (px, values) in nhwc.chunks_exact(CHANNELS).enumerate() {
@@ -279,7 +292,8 @@ fn to_planar(nhwc: &[f64], out: &mut [f64]) {
 }
 
 /// The encoder: image → latent code, recording what backward needs.
-fn encode_into(t: &Tensors, input: &[f64], w: &mut Work) {
+#[inline(always)]
+fn encode_into(_net: Cnn, t: &Tensors, input: &[f64], w: &mut Work) {
     to_nhwc(input, &mut w.image);
     let (k, b) = t.layer(0);
     encoding::<CHANNELS>(0).forward_into(&w.image, k, b, &mut w.conv[0]);
@@ -299,8 +313,9 @@ fn encode_into(t: &Tensors, input: &[f64], w: &mut Work) {
 }
 
 /// The whole autoencoder on one image; the reconstruction ends in `w.planar`.
-fn forward_into(t: &Tensors, input: &[f64], w: &mut Work) {
-    encode_into(t, input, w);
+#[inline(always)]
+fn forward_into(net: Cnn, t: &Tensors, input: &[f64], w: &mut Work) {
+    encode_into(net, t, input, w);
     let (k, b) = t.layer(5);
     dense_into(&w.latent, k, b, &mut w.dec_hidden);
     relu(&mut w.dec_hidden);
@@ -321,6 +336,7 @@ fn forward_into(t: &Tensors, input: &[f64], w: &mut Work) {
 
 /// One sample's squared error against `target` (planar), adding `weight ·` its gradient
 /// into `grads`.
+#[inline(always)]
 fn gradient_pass(
     net: Cnn,
     t: &Tensors,
@@ -329,7 +345,7 @@ fn gradient_pass(
     w: &mut Work,
     grads: &mut [f64],
 ) -> f64 {
-    forward_into(t, input, w);
+    forward_into(net, t, input, w);
     let pixels = SIDE * SIDE;
     for (px, d) in w.d_output.chunks_exact_mut(CHANNELS).enumerate() {
         for (c, d) in d.iter_mut().enumerate() {
@@ -415,6 +431,35 @@ fn gradient_pass(
     squared_error(&w.planar, target)
 }
 
+/// The passes of one sample, compiled for the paper's network (d = 10) as a constant, with
+/// and without AVX2 ([`crate::encoder::isa::shaped`]), and for any latent size.
+mod shaped {
+    use super::{encode_into, forward_into, gradient_pass, Cnn, Tensors, Work};
+    use crate::encoder::isa::shaped;
+
+    shaped! {
+        Cnn = Cnn::PAPER;
+        /// [`gradient_pass`] of one sample.
+        fn gradient(
+            t: &Tensors,
+            sample: [&[f64]; 2],
+            weight: f64,
+            w: &mut Work,
+            grads: &mut [f64]
+        ) -> f64 = gradient_pass
+    }
+    shaped! {
+        Cnn = Cnn::PAPER;
+        /// The whole network on one image into `w`.
+        fn forward(t: &Tensors, input: &[f64], w: &mut Work) -> () = forward_into
+    }
+    shaped! {
+        Cnn = Cnn::PAPER;
+        /// The encoder on one image into `w`.
+        fn encode(t: &Tensors, input: &[f64], w: &mut Work) -> () = encode_into
+    }
+}
+
 impl Network for Cnn {
     fn parameter_count(&self) -> usize {
         self.offsets()[TENSORS]
@@ -466,7 +511,7 @@ impl Network for Cnn {
             inputs
                 .iter()
                 .map(|x| {
-                    forward_into(&t, x, w);
+                    shaped::forward(Isa::best(), *self, &t, x, w);
                     (w.latent.clone(), w.planar.clone())
                 })
                 .collect()
@@ -486,7 +531,7 @@ impl Network for Cnn {
             inputs
                 .iter()
                 .zip(targets)
-                .map(|(x, y)| gradient_pass(*self, &t, [x, y], weight, w, grads))
+                .map(|(x, y)| shaped::gradient(Isa::best(), *self, &t, [x, y], weight, w, grads))
                 .sum()
         })
     }
@@ -494,7 +539,7 @@ impl Network for Cnn {
     fn encode(&self, p: &[f64], input: &[f64]) -> Vec<f64> {
         let t = Tensors::new(*self, p);
         with_work(*self, |w| {
-            encode_into(&t, input, w);
+            shaped::encode(Isa::best(), *self, &t, input, w);
             w.latent.clone()
         })
     }
@@ -557,6 +602,36 @@ mod tests {
                 .map(|v| v + rng.random_range(-0.1..0.1))
                 .collect();
             check_gradient_against(&net, &p, &x, &target, 400);
+        }
+    }
+
+    #[test]
+    fn every_compiled_path_gives_the_same_bits() {
+        // Each instruction set's constant-shape passes against the pass sized at run time.
+        let net = Cnn::PAPER;
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let p = perturbed(&net, &mut rng);
+        let x = image(&mut rng);
+        let t = Tensors::new(net, &p);
+        let run = |isa: Option<Isa>| {
+            let mut w = Work::new(net);
+            let mut grads = vec![0.0; p.len()];
+            let loss = match isa {
+                Some(isa) => shaped::gradient(isa, net, &t, [&x, &x], 0.3, &mut w, &mut grads),
+                None => gradient_pass(
+                    std::hint::black_box(net),
+                    &t,
+                    [&x, &x],
+                    0.3,
+                    &mut w,
+                    &mut grads,
+                ),
+            };
+            (loss.to_bits(), grads, w.planar.clone(), w.latent.clone())
+        };
+        let reference = run(None);
+        for isa in Isa::available() {
+            assert!(run(Some(isa)) == reference, "{isa:?}");
         }
     }
 

@@ -225,7 +225,7 @@ fn steps(options: &BenchOptions) -> Result<()> {
         std::sync::Arc::new(crate::task::maze::Maze::default());
     let views: Vec<Vec<f64>> = pool.install(|| {
         use rayon::prelude::*;
-        maze.design(16, 0)
+        maze.design(256, 0)
             .into_par_iter()
             .filter_map(|genes| maze.evaluate(&genes))
             .map(|e| e.sensory)
@@ -253,10 +253,15 @@ fn steps(options: &BenchOptions) -> Result<()> {
             ..Shape::default()
         };
         let batch = kind.default_batch_size();
-        let (data, layout) = if kind == EncoderKind::Cnn {
-            (&view_data, maze.sensory_shape())
+        // `cnn` as the paper runs it: a 10-dimensional code.
+        let (data, layout, shape) = if kind == EncoderKind::Cnn {
+            let paper = Shape {
+                latent: crate::encoder::cnn::Cnn::PAPER.latent,
+                ..shape
+            };
+            (&view_data, maze.sensory_shape(), paper)
         } else {
-            (&data, layout)
+            (&data, layout, shape)
         };
         let mut model = Model::initial(kind, &shape, layout, &mut rng, data.iter().copied());
         let network = model.network();
