@@ -146,7 +146,8 @@ def run(
         or ``"full-random"`` (``aurora run --help`` describes each).
     encoder : str or None
         The learned variants' encoder: ``"ae"``, ``"mlp"``, ``"lstm"``, ``"gru"``,
-        ``"seq2seq"``, ``"lstm-thesis-code"``, ...; ``None`` takes the variant's default.
+        ``"seq2seq"``, ``"lstm-thesis-code"`` or ``"cnn"`` (images); ``None`` takes the
+        task's default.
     task : str
         ``"ballistic"``, ``"air-hockey"`` or ``"maze"``.
     preset : str
