@@ -19,9 +19,9 @@ use crate::UsageError;
 /// standardises and resizes the image instead ([`Standardised`]); the ranges are fitted
 /// all the same.
 ///
-/// A model file (JSON) leaves out what an earlier version did not write ([`ScalerFile`]);
+/// A model file (JSON) leaves out what an earlier version did not write (`ScalerFile`);
 /// a checkpoint (`postcard`, which reads fields by position) holds every field
-/// ([`ScalerState`]).
+/// (`ScalerState`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scaler {
     /// Each channel's minimum.

@@ -25,7 +25,7 @@ pub enum Procedure {
     Cully2019,
     /// The AURORA code's (`aurora-csc`): a new Adam at each training, up to E full-batch
     /// steps, each on a fresh random split of at most 10 000 samples, stopped on a ring of
-    /// 5 validation losses ([`Run::aurora_csc`]).
+    /// 5 validation losses (`Run::aurora_csc`).
     AuroraCsc,
 }
 
@@ -143,10 +143,7 @@ impl Adagrad {
             return false;
         }
         let scale = if norm > clip { clip / norm } else { 1.0 };
-        let piece = params
-            .len()
-            .div_ceil(rayon::current_num_threads())
-            .clamp(STEP_PIECE, PARAMETER_CHUNK);
+        let piece = step_piece(params.len());
         params
             .par_chunks_mut(piece)
             .zip(self.accumulators.par_chunks_mut(piece))
@@ -160,6 +157,14 @@ impl Adagrad {
             });
         true
     }
+}
+
+/// How many parameters each thread updates at a time in an optimiser step: an equal share,
+/// within [`STEP_PIECE`] and [`PARAMETER_CHUNK`].
+fn step_piece(parameters: usize) -> usize {
+    parameters
+        .div_ceil(rayon::current_num_threads())
+        .clamp(STEP_PIECE, PARAMETER_CHUNK)
 }
 
 /// PyTorch's Adam (β₁ = 0.9, β₂ = 0.999, ε = 10⁻⁸, no weight decay), new at each training
@@ -193,10 +198,7 @@ impl Adam {
         self.t += 1;
         let step_size = lr / (1.0 - Self::BETA1.powi(self.t));
         let correction = (1.0 - Self::BETA2.powi(self.t)).sqrt();
-        let piece = params
-            .len()
-            .div_ceil(rayon::current_num_threads())
-            .clamp(STEP_PIECE, PARAMETER_CHUNK);
+        let piece = step_piece(params.len());
         params
             .par_chunks_mut(piece)
             .zip(self.m.par_chunks_mut(piece))
