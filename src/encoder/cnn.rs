@@ -334,6 +334,17 @@ fn forward_into(net: Cnn, t: &Tensors, input: &[f64], w: &mut Work) {
     to_planar(&w.output, &mut w.planar);
 }
 
+/// Layer `l`'s gradient tensors (kernel, bias) within `grads`, laid out as `at` says.
+#[inline(always)]
+fn layer_grads<'g>(
+    grads: &'g mut [f64],
+    at: &[usize; TENSORS + 1],
+    l: usize,
+) -> (&'g mut [f64], &'g mut [f64]) {
+    let (from, bias, to) = (at[2 * l], at[2 * l + 1], at[2 * l + 2]);
+    grads[from..to].split_at_mut(bias - from)
+}
+
 /// One sample's squared error against `target` (planar), adding `weight ·` its gradient
 /// into `grads`.
 #[inline(always)]
@@ -354,25 +365,16 @@ fn gradient_pass(
         }
     }
     let at = net.offsets();
-    // The gradient tensors of layer l: (kernel, bias).
-    let mut layers: Vec<(&mut [f64], &mut [f64])> = Vec::with_capacity(TENSORS / 2);
-    let mut rest = &mut grads[..at[TENSORS]];
-    for l in 0..TENSORS / 2 {
-        let (layer, tail) = rest.split_at_mut(at[2 * l + 2] - at[2 * l]);
-        layers.push(layer.split_at_mut(at[2 * l + 1] - at[2 * l]));
-        rest = tail;
-    }
-
     // Decoder, last layer first.
     let (k, _) = t.layer(10);
-    let (dk, db) = &mut layers[10];
+    let (dk, db) = layer_grads(grads, &at, 10);
     w.d_up[2].fill(0.0);
     decoding::<CHANNELS>(0).backward_into(&w.up[2], k, &w.d_output, Some(&mut w.d_up[2]), dk, db);
     for l in (0..3).rev() {
         upsample_backward(&w.d_up[l], side(3 - l), &mut w.d_deconv[l]);
         relu_backward(&mut w.d_deconv[l], &w.deconv[l]);
         let (k, _) = t.layer(7 + l);
-        let (dk, db) = &mut layers[7 + l];
+        let (dk, db) = layer_grads(grads, &at, 7 + l);
         let (x, dx) = if l == 0 {
             (&w.expanded, &mut w.d_expanded)
         } else {
@@ -382,35 +384,19 @@ fn gradient_pass(
         decoding::<MAPS>(3 - l).backward_into(x, k, &w.d_deconv[l], Some(dx), dk, db);
     }
     relu_backward(&mut w.d_expanded, &w.expanded);
-    let dense = |l: usize,
-                 x: &[f64],
-                 dy: &[f64],
-                 dx: &mut [f64],
-                 layers: &mut Vec<(&mut [f64], &mut [f64])>| {
+    let dense = |l: usize, x: &[f64], dy: &[f64], dx: &mut [f64], grads: &mut [f64]| {
         let (k, _) = t.layer(l);
-        let (dk, db) = &mut layers[l];
+        let (dk, db) = layer_grads(grads, &at, l);
         dx.fill(0.0);
         dense_backward(x, k, dy, Some(dx), dk, db);
     };
-    dense(
-        6,
-        &w.dec_hidden,
-        &w.d_expanded,
-        &mut w.d_dec_hidden,
-        &mut layers,
-    );
+    dense(6, &w.dec_hidden, &w.d_expanded, &mut w.d_dec_hidden, grads);
     relu_backward(&mut w.d_dec_hidden, &w.dec_hidden);
-    dense(5, &w.latent, &w.d_dec_hidden, &mut w.d_latent, &mut layers);
+    dense(5, &w.latent, &w.d_dec_hidden, &mut w.d_latent, grads);
     // Encoder, from the latent code down.
-    dense(4, &w.hidden, &w.d_latent, &mut w.d_hidden, &mut layers);
+    dense(4, &w.hidden, &w.d_latent, &mut w.d_hidden, grads);
     relu_backward(&mut w.d_hidden, &w.hidden);
-    dense(
-        3,
-        &w.pooled[2],
-        &w.d_hidden,
-        &mut w.d_pooled[2],
-        &mut layers,
-    );
+    dense(3, &w.pooled[2], &w.d_hidden, &mut w.d_pooled[2], grads);
     for l in (0..3).rev() {
         w.d_conv[l].fill(0.0);
         for (&from, &d) in w.argmax[l].iter().zip(&w.d_pooled[l]) {
@@ -418,7 +404,7 @@ fn gradient_pass(
         }
         relu_backward(&mut w.d_conv[l], &w.conv[l]);
         let (k, _) = t.layer(l);
-        let (dk, db) = &mut layers[l];
+        let (dk, db) = layer_grads(grads, &at, l);
         if l == 0 {
             // The image is data: no gradient for it.
             encoding::<CHANNELS>(0).backward_into(&w.image, k, &w.d_conv[0], None, dk, db);

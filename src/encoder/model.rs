@@ -175,20 +175,24 @@ impl Scaler {
         shape: SensoryShape,
         data: impl IntoIterator<Item = &'a [f64]>,
     ) -> Self {
-        let data: Vec<&[f64]> = data.into_iter().collect();
-        let mut s = Self::fit(shape, data.iter().copied());
-        if kind == EncoderKind::Cnn {
-            s.standardised = Some(Standardised::fit(shape, &data));
-        }
-        s
+        Self::fit_standardised(shape, data, kind == EncoderKind::Cnn)
     }
 
     /// The same kind of scaler fitted again, on `data`.
     pub fn refit<'a>(&self, data: impl IntoIterator<Item = &'a [f64]>) -> Self {
+        Self::fit_standardised(self.shape(), data, self.standardised.is_some())
+    }
+
+    /// The ranges, and with `standardise` each value's [`Standardised`] statistics.
+    fn fit_standardised<'a>(
+        shape: SensoryShape,
+        data: impl IntoIterator<Item = &'a [f64]>,
+        standardise: bool,
+    ) -> Self {
         let data: Vec<&[f64]> = data.into_iter().collect();
-        let mut s = Self::fit(self.shape(), data.iter().copied());
-        if self.standardised.is_some() {
-            s.standardised = Some(Standardised::fit(self.shape(), &data));
+        let mut s = Self::fit(shape, data.iter().copied());
+        if standardise {
+            s.standardised = Some(Standardised::fit(shape, &data));
         }
         s
     }

@@ -307,18 +307,31 @@ fn validation_loss(network: &dyn Network, params: &[f64], data: &Samples, set: &
     let parts: Vec<f64> = set
         .par_chunks(network.chunk())
         .map(|chunk| {
-            let inputs: Vec<&[f64]> = chunk.iter().map(|&i| data.inputs[i].as_slice()).collect();
-            network
-                .forward_batch(params, &inputs)
-                .iter()
-                .zip(chunk)
-                .map(|((_, output), &i)| {
-                    super::network::squared_error(output, &data.targets[i]) / output.len() as f64
-                })
+            chunk_errors(network, params, data, chunk)
+                .map(|(error, values)| error / values as f64)
                 .sum::<f64>()
         })
         .collect();
     parts.iter().sum()
+}
+
+/// The summed squared reconstruction error of each sample of `chunk` (one batch through the
+/// network), with its number of values.
+fn chunk_errors<'a>(
+    network: &dyn Network,
+    params: &[f64],
+    data: &'a Samples,
+    chunk: &'a [usize],
+) -> impl Iterator<Item = (f64, usize)> + 'a {
+    let inputs: Vec<&[f64]> = chunk.iter().map(|&i| data.inputs[i].as_slice()).collect();
+    network
+        .forward_batch(params, &inputs)
+        .into_iter()
+        .zip(chunk)
+        .map(|((_, output), &i)| {
+            let error = super::network::squared_error(&output, &data.targets[i]);
+            (error, output.len())
+        })
 }
 
 /// Trains `model` on raw trajectories, warm-starting from its weights and refitting its
@@ -646,15 +659,7 @@ fn ring_stops(ring: &mut [f64], step: usize, validation: f64, below_first: bool)
 /// parallel chunks).
 fn sample_errors(network: &dyn Network, params: &[f64], data: &Samples, set: &[usize]) -> Vec<f64> {
     set.par_chunks(network.chunk())
-        .flat_map_iter(|chunk| {
-            let inputs: Vec<&[f64]> = chunk.iter().map(|&i| data.inputs[i].as_slice()).collect();
-            network
-                .forward_batch(params, &inputs)
-                .into_iter()
-                .zip(chunk)
-                .map(|((_, output), &i)| super::network::squared_error(&output, &data.targets[i]))
-                .collect::<Vec<_>>()
-        })
+        .flat_map_iter(|chunk| chunk_errors(network, params, data, chunk).map(|(error, _)| error))
         .collect()
 }
 
