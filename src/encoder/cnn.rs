@@ -296,11 +296,11 @@ fn to_planar(nhwc: &[f64], out: &mut [f64]) {
 fn encode_into(_net: Cnn, t: &Tensors, input: &[f64], w: &mut Work) {
     to_nhwc(input, &mut w.image);
     let (k, b) = t.layer(0);
-    encoding::<CHANNELS>(0).forward_into(&w.image, k, b, &mut w.conv[0]);
+    encoding::<CHANNELS>(0).forward_by_pixel(&w.image, k, b, &mut w.conv[0]);
     for l in 0..3 {
         if l > 0 {
             let (k, b) = t.layer(l);
-            encoding::<MAPS>(l).forward_into(&w.pooled[l - 1], k, b, &mut w.conv[l]);
+            encoding::<MAPS>(l).forward_by_pixel(&w.pooled[l - 1], k, b, &mut w.conv[l]);
         }
         relu(&mut w.conv[l]);
         max_pool(&w.conv[l], side(l), &mut w.pooled[l], &mut w.argmax[l]);
@@ -325,12 +325,12 @@ fn forward_into(net: Cnn, t: &Tensors, input: &[f64], w: &mut Work) {
     for l in 0..3 {
         let (k, b) = t.layer(7 + l);
         let x = if l == 0 { &w.expanded } else { &w.up[l - 1] };
-        decoding::<MAPS>(3 - l).forward_into(x, k, b, &mut w.deconv[l]);
+        decoding::<MAPS>(3 - l).forward_by_pixel(x, k, b, &mut w.deconv[l]);
         relu(&mut w.deconv[l]);
         upsample(&w.deconv[l], side(3 - l), &mut w.up[l]);
     }
     let (k, b) = t.layer(10);
-    decoding::<CHANNELS>(0).forward_into(&w.up[2], k, b, &mut w.output);
+    decoding::<CHANNELS>(0).forward_by_pixel(&w.up[2], k, b, &mut w.output);
     to_planar(&w.output, &mut w.planar);
 }
 
@@ -369,7 +369,14 @@ fn gradient_pass(
     let (k, _) = t.layer(10);
     let (dk, db) = layer_grads(grads, &at, 10);
     w.d_up[2].fill(0.0);
-    decoding::<CHANNELS>(0).backward_into(&w.up[2], k, &w.d_output, Some(&mut w.d_up[2]), dk, db);
+    decoding::<CHANNELS>(0).backward_by_pixel(
+        &w.up[2],
+        k,
+        &w.d_output,
+        Some(&mut w.d_up[2]),
+        dk,
+        db,
+    );
     for l in (0..3).rev() {
         upsample_backward(&w.d_up[l], side(3 - l), &mut w.d_deconv[l]);
         relu_backward(&mut w.d_deconv[l], &w.deconv[l]);
@@ -381,7 +388,7 @@ fn gradient_pass(
             (&w.up[l - 1], &mut w.d_up[l - 1])
         };
         dx.fill(0.0);
-        decoding::<MAPS>(3 - l).backward_into(x, k, &w.d_deconv[l], Some(dx), dk, db);
+        decoding::<MAPS>(3 - l).backward_by_pixel(x, k, &w.d_deconv[l], Some(dx), dk, db);
     }
     relu_backward(&mut w.d_expanded, &w.expanded);
     let dense = |l: usize, x: &[f64], dy: &[f64], dx: &mut [f64], grads: &mut [f64]| {
@@ -411,7 +418,14 @@ fn gradient_pass(
         } else {
             let dx = &mut w.d_pooled[l - 1];
             dx.fill(0.0);
-            encoding::<MAPS>(l).backward_into(&w.pooled[l - 1], k, &w.d_conv[l], Some(dx), dk, db);
+            encoding::<MAPS>(l).backward_by_pixel(
+                &w.pooled[l - 1],
+                k,
+                &w.d_conv[l],
+                Some(dx),
+                dk,
+                db,
+            );
         }
     }
     squared_error(&w.planar, target)

@@ -175,6 +175,10 @@ pub(crate) struct Conv<
 type Conv9<const CI: usize, const CO: usize, const TRANSPOSED: bool> =
     Conv<CI, CO, KERNEL_H, KERNEL_W, TRANSPOSED>;
 
+/// Output pixels one call of the pixel-major passes works on at once: independent sums, so
+/// that their additions overlap.
+const GROUP: usize = 4;
+
 impl<
         const CI: usize,
         const CO: usize,
@@ -375,6 +379,182 @@ impl<
                     }
                 }
             }
+        }
+    }
+
+    /// Every tap's kernel values, `[row][column][input channel][output channel]`.
+    #[inline(always)]
+    fn taps(&self, k: &[f64]) -> [[[[f64; CO]; CI]; KW]; KH] {
+        std::array::from_fn(|di| std::array::from_fn(|dj| self.tap(k, di * KW + dj)))
+    }
+
+    /// The columns j for which j + shift lies inside the image for every column shift of
+    /// the kernel (`sign` 1: the output columns whose taps all read inside; −1: the input
+    /// columns that every tap's output reads).
+    #[inline(always)]
+    fn inner_columns(&self, sign: isize) -> std::ops::Range<usize> {
+        let w = self.w as isize;
+        let (mut lo, mut hi) = (0, w);
+        for dj in 0..KW {
+            let shift = sign * Self::axis(dj, KW, self.w).0;
+            (lo, hi) = (lo.max(-shift), hi.min(w - shift));
+        }
+        lo as usize..hi.max(lo) as usize
+    }
+
+    /// The first columns of what a pixel-major pass takes at once along a row, and whether
+    /// it is [`GROUP`] of them (inside `inner`) or one (outside).
+    #[inline(always)]
+    fn groups(&self, inner: std::ops::Range<usize>) -> impl Iterator<Item = (usize, bool)> {
+        let w = self.w;
+        let grouped = move |j: usize| inner.start <= j && j + GROUP <= inner.end;
+        std::iter::successors(Some(0), move |&j| {
+            Some(j + if grouped(j) { GROUP } else { 1 })
+        })
+        .take_while(move |&j| j < w)
+        .map(move |j| (j, grouped(j)))
+    }
+
+    /// [`Conv::forward_into`] computed pixel by pixel: each output's sum stays in registers
+    /// over all its taps instead of going back to memory after each, and adds the same terms
+    /// in the same order (bias, then the taps in kernel order, each over its input
+    /// channels), so the result is the same to the bit. Faster on square feature maps (the
+    /// `cnn` encoder's); the tap-by-tap pass suits the section-9 network's 2 × 50 images.
+    #[inline(always)]
+    pub(crate) fn forward_by_pixel(&self, x: &[f64], k: &[f64], b: &[f64], out: &mut [f64]) {
+        let (h, w) = (self.h, self.w);
+        let (x, out) = (&x[..h * w * CI], &mut out[..h * w * CO]);
+        let kt = self.taps(k);
+        let bias: [f64; CO] = std::array::from_fn(|c| b[c]);
+        let inner = self.inner_columns(1);
+        for i in 0..h {
+            for (j, grouped) in self.groups(inner.clone()) {
+                match grouped {
+                    true => self.outputs::<GROUP>(x, &kt, bias, out, i, j),
+                    false => self.outputs::<1>(x, &kt, bias, out, i, j),
+                }
+            }
+        }
+    }
+
+    /// Outputs (i, j) to (i, j + Q − 1) of [`Conv::forward_by_pixel`], whose taps skip the
+    /// same kernel rows and columns.
+    #[inline(always)]
+    fn outputs<const Q: usize>(
+        &self,
+        x: &[f64],
+        kt: &[[[[f64; CO]; CI]; KW]; KH],
+        bias: [f64; CO],
+        out: &mut [f64],
+        i: usize,
+        j: usize,
+    ) {
+        let w = self.w;
+        let mut acc = [bias; Q];
+        for (di, kr) in kt.iter().enumerate() {
+            let (row_shift, rows) = Self::axis(di, KH, self.h);
+            if !rows.contains(&i) {
+                continue;
+            }
+            let r = (i as isize + row_shift) as usize;
+            for (dj, kv) in kr.iter().enumerate() {
+                let (shift, cols) = Self::axis(dj, KW, w);
+                if !cols.contains(&j) {
+                    continue;
+                }
+                let from = ((r * w + j) as isize + shift) as usize;
+                let s = &x[from * CI..][..Q * CI];
+                for (q, a) in acc.iter_mut().enumerate() {
+                    for m in 0..CI {
+                        for c in 0..CO {
+                            a[c] += s[q * CI + m] * kv[m][c];
+                        }
+                    }
+                }
+            }
+        }
+        for (q, a) in acc.iter().enumerate() {
+            out[(i * w + j + q) * CO..][..CO].copy_from_slice(a);
+        }
+    }
+
+    /// [`Conv::backward_into`] with the input's gradient computed pixel by pixel, as
+    /// [`Conv::forward_by_pixel`] computes the output: each input's gradient adds, in
+    /// registers, one term per output that reads it, in the order of those outputs (each
+    /// term the sum over the output channels from 0), exactly as the tap-by-tap pass does;
+    /// the kernel's and the bias's gradients are that pass's.
+    #[inline(always)]
+    pub(crate) fn backward_by_pixel(
+        &self,
+        x: &[f64],
+        k: &[f64],
+        dout: &[f64],
+        dx: Option<&mut [f64]>,
+        dk: &mut [f64],
+        db: &mut [f64],
+    ) {
+        self.backward_into(x, k, dout, None, dk, db);
+        let Some(dx) = dx else { return };
+        let (h, w) = (self.h, self.w);
+        let (dx, dout) = (&mut dx[..h * w * CI], &dout[..h * w * CO]);
+        let kt = self.taps(k);
+        let inner = self.inner_columns(-1);
+        for r in 0..h {
+            for (j, grouped) in self.groups(inner.clone()) {
+                match grouped {
+                    true => self.input_gradients::<GROUP>(dout, &kt, dx, r, j),
+                    false => self.input_gradients::<1>(dout, &kt, dx, r, j),
+                }
+            }
+        }
+    }
+
+    /// Inputs (r, j) to (r, j + Q − 1) of [`Conv::backward_by_pixel`], which the same taps'
+    /// outputs read. Output (i, j) reads input (i + row shift, j + shift), so input (r, c) is
+    /// read by output (r − row shift, c − shift), and those outputs come in raster order
+    /// when the taps go backwards for a correlation and forwards for its transpose.
+    #[inline(always)]
+    fn input_gradients<const Q: usize>(
+        &self,
+        dout: &[f64],
+        kt: &[[[[f64; CO]; CI]; KW]; KH],
+        dx: &mut [f64],
+        r: usize,
+        j: usize,
+    ) {
+        let (h, w) = (self.h as isize, self.w);
+        let order = |step: usize, k: usize| if TRANSPOSED { step } else { k - 1 - step };
+        let mut acc: [[f64; CI]; Q] =
+            std::array::from_fn(|q| std::array::from_fn(|m| dx[(r * w + j + q) * CI + m]));
+        for row_step in 0..KH {
+            let di = order(row_step, KH);
+            let i = r as isize - Self::axis(di, KH, self.h).0;
+            if !(0..h).contains(&i) {
+                continue;
+            }
+            for col_step in 0..KW {
+                let dj = order(col_step, KW);
+                let o = j as isize - Self::axis(dj, KW, w).0;
+                if !(0..w as isize).contains(&o) {
+                    continue;
+                }
+                let kv = &kt[di][dj];
+                let d = &dout[(i as usize * w + o as usize) * CO..][..Q * CO];
+                for (q, a) in acc.iter_mut().enumerate() {
+                    let mut term = [0.0; CI];
+                    for c in 0..CO {
+                        for m in 0..CI {
+                            term[m] += kv[m][c] * d[q * CO + c];
+                        }
+                    }
+                    for m in 0..CI {
+                        a[m] += term[m];
+                    }
+                }
+            }
+        }
+        for (q, a) in acc.iter().enumerate() {
+            dx[(r * w + j + q) * CI..][..CI].copy_from_slice(a);
         }
     }
 }
@@ -919,6 +1099,75 @@ mod tests {
         assert!(p[d.range(15)].iter().all(|v| *v == 0.0));
         let out = &p[d.range(14)];
         assert!(out.iter().all(|v| v.abs() <= (1.0f64 / 200.0).sqrt()));
+    }
+
+    /// Both passes pixel by pixel against tap by tap, bit for bit, on one layer shape.
+    fn pixel_major_matches<
+        const CI: usize,
+        const CO: usize,
+        const KH: usize,
+        const KW: usize,
+        const T: bool,
+    >(
+        h: usize,
+        w: usize,
+        rng: &mut ChaCha8Rng,
+    ) {
+        let conv: Conv<CI, CO, KH, KW, T> = Conv { h, w };
+        let mut draw = |n: usize| -> Vec<f64> {
+            // Mixed magnitudes and signed zeros, so that any change of order shows.
+            (0..n)
+                .map(|i| match i % 7 {
+                    0 => -0.0,
+                    1 => rng.random_range(-1e8..1e8),
+                    _ => rng.random_range(-1.0..1.0),
+                })
+                .collect()
+        };
+        let (x, k, b, dout) = (
+            draw(h * w * CI),
+            draw(KH * KW * CI * CO),
+            draw(CO),
+            draw(h * w * CO),
+        );
+        let (mut a, mut by_pixel) = (vec![0.0; h * w * CO], vec![0.0; h * w * CO]);
+        conv.forward_into(&x, &k, &b, &mut a);
+        conv.forward_by_pixel(&x, &k, &b, &mut by_pixel);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&a),
+            bits(&by_pixel),
+            "forward {h}x{w}, {CI}->{CO}, {KH}x{KW}, {T}"
+        );
+        let start = (draw(h * w * CI), draw(k.len()), draw(CO));
+        let (mut dx, mut dk, mut db) = start.clone();
+        conv.backward_into(&x, &k, &dout, Some(&mut dx), &mut dk, &mut db);
+        let (mut dx2, mut dk2, mut db2) = start;
+        conv.backward_by_pixel(&x, &k, &dout, Some(&mut dx2), &mut dk2, &mut db2);
+        assert_eq!(
+            bits(&dx),
+            bits(&dx2),
+            "dx {h}x{w}, {CI}->{CO}, {KH}x{KW}, {T}"
+        );
+        assert_eq!((bits(&dk), bits(&db)), (bits(&dk2), bits(&db2)));
+    }
+
+    #[test]
+    fn pixel_by_pixel_passes_give_the_tap_by_tap_bits() {
+        // The cnn's layer shapes (3 × 3, 3 or 4 channels, both directions) on maps of 1 to
+        // 32 pixels a side and on odd ones (groups of four and their remainders), and the
+        // section-9 network's 2 × 6 kernels.
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for (h, w) in [(1, 1), (2, 2), (4, 4), (5, 7), (8, 8), (3, 13), (32, 32)] {
+            pixel_major_matches::<3, 4, 3, 3, false>(h, w, &mut rng);
+            pixel_major_matches::<4, 4, 3, 3, false>(h, w, &mut rng);
+            pixel_major_matches::<4, 4, 3, 3, true>(h, w, &mut rng);
+            pixel_major_matches::<4, 3, 3, 3, true>(h, w, &mut rng);
+        }
+        for (h, w) in [(2, 50), (50, 2), (3, 9)] {
+            pixel_major_matches::<1, 5, 2, 6, false>(h, w, &mut rng);
+            pixel_major_matches::<5, 1, 2, 6, true>(h, w, &mut rng);
+        }
     }
 
     #[test]

@@ -214,6 +214,9 @@ pub struct Map {
     /// Chebyshev distance from the pixel to the nearest blocked pixel (obstacle or outside
     /// the map), at most 255: [`Map::ray`] checks nothing closer than that.
     clearance: Vec<u8>,
+    /// The top view without a robot, and its pooling ([`top_view`] starts from them).
+    bare: Picture,
+    pooled: Vec<f64>,
 }
 
 impl Map {
@@ -244,10 +247,16 @@ impl Map {
                 obstacle[y * PIXELS + a..=y * PIXELS + b].fill(true);
             }
         }
+        let bare: Picture = obstacle
+            .iter()
+            .map(|&o| if o { WALL } else { FREE })
+            .collect();
         let mut map = Self {
             clearance: clearance(&obstacle),
             obstacle,
             colliding: Vec::new(),
+            pooled: pool(&bare),
+            bare,
         };
         map.colliding = (0..PIXELS * PIXELS)
             .map(|p| {
@@ -449,7 +458,12 @@ impl Robot {
 
     /// `Robot::move` with non-sticky walls: the wheels advance `dl` and `dr` units.
     pub fn drive(&mut self, map: &Map, dl: f32, dr: f32) {
-        let (x, y, theta) = arc(self.x, self.y, self.theta, dl, dr);
+        self.drive_with(map, dl, dr, &mut Memo::default());
+    }
+
+    /// [`Robot::drive`], reusing what `memo` kept of the moves before.
+    fn drive_with(&mut self, map: &Map, dl: f32, dr: f32, memo: &mut Memo) {
+        let (x, y, theta) = arc_with(self.x, self.y, self.theta, dl, dr, memo);
         let (cx, cy) = (to_pixel(x), to_pixel(y));
         self.left_bumper = false;
         self.right_bumper = false;
@@ -467,17 +481,27 @@ impl Robot {
             self.y = y;
         }
         self.theta = theta;
-        self.read_lasers(map);
+        self.read_lasers_with(map, memo);
     }
 
     /// `Laser::update` for the three lasers at the current pose.
     pub fn read_lasers(&mut self, map: &Map) {
+        self.read_lasers_with(map, &mut Memo::default());
+    }
+
+    /// [`Robot::read_lasers`], reusing what `memo` kept of the readings before.
+    fn read_lasers_with(&mut self, map: &Map, memo: &mut Memo) {
         let from = self.pixel();
-        for (reading, angle) in self.lasers.iter_mut().zip(LASER_ANGLES) {
+        let lasers = self.lasers.iter_mut().zip(LASER_ANGLES);
+        for ((reading, angle), (trig, ray)) in lasers.zip(&mut memo.lasers) {
             let heading = angle + self.theta;
-            let x2 = heading.cos() * LASER_RANGE + self.x;
-            let y2 = heading.sin() * LASER_RANGE + self.y;
-            *reading = match map.ray(from, (to_pixel(x2), to_pixel(y2))) {
+            let (cos, sin) = trig.get(heading.to_bits().into(), || (heading.cos(), heading.sin()));
+            let x2 = cos * LASER_RANGE + self.x;
+            let y2 = sin * LASER_RANGE + self.y;
+            let to = (to_pixel(x2), to_pixel(y2));
+            let key = [from.0, from.1, to.0, to.1].map(|v| v as u16 as u64);
+            let key = key[0] | key[1] << 16 | key[2] << 32 | key[3] << 48;
+            *reading = match ray.get(key, || map.ray(from, to)) {
                 Some((hx, hy)) => {
                     let (px, py) = (self.x - to_world(hx), self.y - to_world(hy));
                     (px * px + py * py).sqrt()
@@ -491,29 +515,82 @@ impl Robot {
 /// `Posture::move`: the pose after the wheels advance `dl` and `dr` units (f32, the
 /// trigonometry in double as the unqualified `cos` and `sin` of `posture.hpp`).
 pub fn arc(x: f32, y: f32, theta: f32, dl: f32, dr: f32) -> (f32, f32, f32) {
+    arc_with(x, y, theta, dl, dr, &mut Memo::default())
+}
+
+/// [`arc`], reusing what `memo` kept of the moves before.
+fn arc_with(x: f32, y: f32, theta: f32, dl: f32, dr: f32, memo: &mut Memo) -> (f32, f32, f32) {
+    let sincos = |v: f64| (v.cos(), v.sin());
     let alpha = (dr - dl) / WHEELS;
     if f64::from(alpha).abs() > 1e-10 {
         let r = dl / alpha + WHEELS / 2.0;
         let a = f64::from(alpha);
-        let dx = ((a.cos() - 1.0) * f64::from(r)) as f32;
-        let dy = (a.sin() * f64::from(r)) as f32;
+        let (cos_a, sin_a) = memo.turn.get(a.to_bits(), || sincos(a));
+        let dx = ((cos_a - 1.0) * f64::from(r)) as f32;
+        let dy = (sin_a * f64::from(r)) as f32;
         // Rotated by θ − π/2 (computed in double, passed as a float).
         let phi = f64::from((f64::from(theta) - FRAC_PI_2) as f32);
-        let rx = (phi.cos() * f64::from(dx) - phi.sin() * f64::from(dy)) as f32;
-        let ry = (phi.cos() * f64::from(dy) + phi.sin() * f64::from(dx)) as f32;
+        let (cos_p, sin_p) = memo.rotation.get(phi.to_bits(), || sincos(phi));
+        let rx = (cos_p * f64::from(dx) - sin_p * f64::from(dy)) as f32;
+        let ry = (cos_p * f64::from(dy) + sin_p * f64::from(dx)) as f32;
         (rx + x, ry + y, wrap_f32(wrap_f32(alpha) + theta))
     } else {
         let t = f64::from(theta);
-        let rx = (f64::from(dl) * t.cos()) as f32;
-        let ry = (f64::from(dl) * t.sin()) as f32;
+        let (cos_t, sin_t) = memo.heading.get(t.to_bits(), || sincos(t));
+        let rx = (f64::from(dl) * cos_t) as f32;
+        let ry = (f64::from(dl) * sin_t) as f32;
         (rx + x, ry + y, wrap_f32(0.0 + theta))
     }
 }
 
-/// nn2's `tanh` of a float potential: the double function, rounded to f32.
-fn tanh(p: f32) -> f32 {
-    f64::from(p).tanh() as f32
+/// The last answer of a pure function, by the bits of its argument: a robot driving straight
+/// or turning at a steady rate asks the same cosines, sines and rays step after step, and
+/// reusing them changes no bit.
+#[derive(Clone, Copy, Debug, Default)]
+struct Last<V>(Option<(u64, V)>);
+
+impl<V: Copy> Last<V> {
+    fn get(&mut self, key: u64, compute: impl FnOnce() -> V) -> V {
+        match self.0 {
+            Some((k, v)) if k == key => v,
+            _ => {
+                let v = compute();
+                self.0 = Some((key, v));
+                v
+            }
+        }
+    }
 }
+
+/// What an episode's moves reuse from the step before: the trigonometry of [`arc`] (of the
+/// turn α, of the rotation θ − π/2, of a straight move's θ) and each laser's cosine and sine
+/// and ray (by its start and end pixels).
+#[derive(Debug, Default)]
+struct Memo {
+    turn: Last<(f64, f64)>,
+    rotation: Last<(f64, f64)>,
+    heading: Last<(f64, f64)>,
+    lasers: [LaserMemo; 3],
+}
+
+/// A laser's cosine and sine of its heading, and its ray's hit (see [`Memo`]).
+type LaserMemo = (Last<(f32, f32)>, Last<Option<(i32, i32)>>);
+
+/// nn2's `tanh` of a float potential: the double function, rounded to f32. Beyond ±10 that
+/// is ±1 (the double is within 5·10⁻⁹ of it, under half an f32 ulp), so the call is skipped
+/// there (checked for every float in [10, 64) and beyond).
+fn tanh(p: f32) -> f32 {
+    if p >= SATURATED {
+        1.0
+    } else if p <= -SATURATED {
+        -1.0
+    } else {
+        f64::from(p).tanh() as f32
+    }
+}
+
+/// Where [`tanh`] rounds to ±1.
+const SATURATED: f32 = 10.0;
 
 /// The 5-5-2 controller of a genotype, with its hidden state.
 #[derive(Clone, Debug, PartialEq)]
@@ -592,28 +669,76 @@ pub struct Rollout {
 }
 
 /// Runs a controller of 47 genes for the episode's 2000 steps from the start.
+///
+/// A step is a function of the state it starts from (the pose, the sensors left by the last
+/// move and the controller's hidden layer) alone, so once a step leaves that state exactly as
+/// it found it (bit for bit: a robot pushing straight into a wall with both outputs
+/// saturated, say) every later step repeats it. From there only the power (summed step by
+/// step, as ever) and the recorded path are carried on, with the outputs of that step: the
+/// same result as stepping on, without the lasers and the network.
 pub fn simulate(genes: &[f64]) -> Rollout {
+    episode(genes, true).0
+}
+
+/// The episode, with or without the shortcut past a fixed point, and the step after which
+/// the shortcut took over.
+fn episode(genes: &[f64], shortcut: bool) -> (Rollout, Option<usize>) {
     let map = Map::hard();
     let mut robot = Robot::start();
     let mut controller = Controller::new(genes);
     let mut power = 0.0f32;
     let mut path = Vec::with_capacity(PATH_POINTS);
-    for step in 0..STEPS {
-        let [a, b, c] = robot.lasers;
-        let mut input = [a, b, c, robot.left_bumper.into(), robot.right_bumper.into()];
+    let mut memo = Memo::default();
+    let mut step = 0;
+    while step < STEPS {
+        let before = State::of(&robot, &controller);
         if step % PATH_PERIOD == PATH_PERIOD - 1 {
             path.push([robot.x, robot.y, robot.theta]);
         }
+        let [a, b, c] = robot.lasers;
+        let mut input = [a, b, c, robot.left_bumper.into(), robot.right_bumper.into()];
         for d in &mut input[..3] {
             if *d < 0.0 || *d > LASER_RANGE {
                 *d = LASER_RANGE;
             }
         }
         let [o0, o1] = controller.step(&input);
-        robot.drive(map, o0 * SPEED, o1 * SPEED);
-        power = (f64::from(power) + (f64::from(o0).powi(2) + f64::from(o1).powi(2))) as f32;
+        robot.drive_with(map, o0 * SPEED, o1 * SPEED, &mut memo);
+        let used = f64::from(o0).powi(2) + f64::from(o1).powi(2);
+        power = (f64::from(power) + used) as f32;
+        step += 1;
+        if shortcut && State::of(&robot, &controller) == before {
+            for later in step..STEPS {
+                if later % PATH_PERIOD == PATH_PERIOD - 1 {
+                    path.push([robot.x, robot.y, robot.theta]);
+                }
+                power = (f64::from(power) + used) as f32;
+            }
+            return (Rollout { robot, power, path }, Some(step));
+        }
     }
-    Rollout { robot, power, path }
+    (Rollout { robot, power, path }, None)
+}
+
+/// The bits a step starts from: the robot's pose and sensors and the controller's hidden
+/// layer (its weights never change).
+#[derive(PartialEq)]
+struct State([u32; 8 + HIDDEN]);
+
+impl State {
+    fn of(robot: &Robot, controller: &Controller) -> Self {
+        let mut bits = [0; 8 + HIDDEN];
+        let pose = [robot.x, robot.y, robot.theta];
+        for (b, v) in bits.iter_mut().zip(pose.iter().chain(&robot.lasers)) {
+            *b = v.to_bits();
+        }
+        bits[6] = robot.left_bumper.into();
+        bits[7] = robot.right_bumper.into();
+        for (b, h) in bits[8..].iter_mut().zip(&controller.hidden) {
+            *b = h.to_bits();
+        }
+        Self(bits)
+    }
 }
 
 /// A 200 × 200 RGB top view, row-major.
@@ -622,11 +747,7 @@ pub type Picture = Vec<[u8; 3]>;
 /// The screen after `DisplaySurface::update` (\[A\] `fit_maze.hpp:40-98`): the map, then the
 /// robot's disc, its red ring and its green heading line.
 pub fn render(map: &Map, robot: &Robot) -> Picture {
-    let mut picture: Picture = map
-        .obstacle
-        .iter()
-        .map(|&o| if o { WALL } else { FREE })
-        .collect();
+    let mut picture = map.bare.clone();
     let (cx, cy) = robot.pixel();
     disc(&mut picture, cx, cy, RADIUS_PIXELS, BODY);
     circle(&mut picture, cx, cy, RADIUS_PIXELS, RING);
@@ -747,19 +868,47 @@ fn circle(picture: &mut Picture, cx: i32, cy: i32, radius: i32, colour: [u8; 3])
 /// (channel after channel, each row after row), as [`SensoryShape::image`] lays it out.
 pub fn pool(picture: &Picture) -> Vec<f64> {
     let mut out = vec![0.0; COLOURS * IMAGE_SIDE * IMAGE_SIDE];
-    let plane = IMAGE_SIDE * IMAGE_SIDE;
     for by in 0..IMAGE_SIDE {
         for bx in 0..IMAGE_SIDE {
-            let mut sums = [0u32; COLOURS];
-            for y in by * POOL..(by + 1) * POOL {
-                for x in bx * POOL..(bx + 1) * POOL {
-                    let px = picture[y * PIXELS + x];
-                    (0..COLOURS).for_each(|c| sums[c] += u32::from(px[c]));
-                }
-            }
-            for (c, sum) in sums.iter().enumerate() {
-                out[c * plane + by * IMAGE_SIDE + bx] = f64::from(*sum) / (255.0 * 16.0);
-            }
+            pool_block(picture, bx, by, &mut out);
+        }
+    }
+    out
+}
+
+/// One 4 × 4 block of [`pool`].
+fn pool_block(picture: &Picture, bx: usize, by: usize, out: &mut [f64]) {
+    let plane = IMAGE_SIDE * IMAGE_SIDE;
+    let mut sums = [0u32; COLOURS];
+    for y in by * POOL..(by + 1) * POOL {
+        for x in bx * POOL..(bx + 1) * POOL {
+            let px = picture[y * PIXELS + x];
+            (0..COLOURS).for_each(|c| sums[c] += u32::from(px[c]));
+        }
+    }
+    for (c, sum) in sums.iter().enumerate() {
+        out[c * plane + by * IMAGE_SIDE + bx] = f64::from(*sum) / (255.0 * 16.0);
+    }
+}
+
+/// Pixels around the robot's centre pixel that [`render`] may paint: its disc and ring
+/// reach 3, the heading line ends within 3 (one more kept for safety).
+const DRAWN: i32 = RADIUS_PIXELS + 1;
+
+/// `pool(&render(map, robot))`, pooling only the blocks the robot is drawn on and copying
+/// the rest from the bare map's pooling (same values: a block's mean reads its own pixels).
+pub fn top_view(map: &Map, robot: &Robot) -> Vec<f64> {
+    let picture = render(map, robot);
+    let mut out = map.pooled.clone();
+    let (cx, cy) = robot.pixel();
+    let last = PIXELS as i32 - 1;
+    let blocks = |c: i32| {
+        let block = |v: i32| v.clamp(0, last) as usize / POOL;
+        block(c - DRAWN)..=block(c + DRAWN)
+    };
+    for by in blocks(cy) {
+        for bx in blocks(cx) {
+            pool_block(&picture, bx, by, &mut out);
         }
     }
     out
@@ -796,7 +945,7 @@ impl Task for Maze {
     fn evaluate(&self, genes: &[f64]) -> Option<Evaluation> {
         let Rollout { robot, power, path } = simulate(genes);
         let sensory = match self.observation {
-            Observation::Image => pool(&render(Map::hard(), &robot)),
+            Observation::Image => top_view(Map::hard(), &robot),
             Observation::Path => path.iter().flatten().map(|&v| f64::from(v)).collect(),
         };
         let ground_truth = [f64::from(robot.x), f64::from(robot.y)];
@@ -1209,6 +1358,102 @@ mod tests {
             [rollout.robot.x, rollout.robot.y].map(f64::from)
         );
         assert_eq!(e.fitness, Some(-f64::from(rollout.power)));
+    }
+
+    #[test]
+    fn tanh_is_one_beyond_the_saturation_point() {
+        // Every float from 10 to 64, then powers of two and infinity, on both sides.
+        let mut p = SATURATED;
+        while p < 64.0 {
+            for v in [p, -p] {
+                assert_eq!(tanh(v), f64::from(v).tanh() as f32, "{v}");
+            }
+            p = p.next_up();
+        }
+        for v in (6..128)
+            .map(|e| 2f32.powi(e))
+            .chain([f32::MAX, f32::INFINITY])
+        {
+            assert_eq!(f64::from(v).tanh() as f32, 1.0);
+            assert_eq!(f64::from(-v).tanh() as f32, -1.0);
+        }
+        // Below it, the library's value (9.5 is not yet 1).
+        assert!(tanh(9.0) < 1.0 && tanh(-9.0) > -1.0);
+        assert!(tanh(f32::NAN).is_nan());
+    }
+
+    #[test]
+    fn memoised_moves_and_readings_are_the_library_calls() {
+        // A memo carried from move to move gives what a fresh one does, on poses that repeat
+        // (a steady turn, a straight run) and on poses that do not.
+        let mut memo = Memo::default();
+        let mut carried = Robot::start();
+        let mut fresh = Robot::start();
+        let wheels = [
+            (5.0, 5.0),
+            (-5.0, 5.0),
+            (-5.0, 5.0),
+            (4.9, 5.0),
+            (5.0, 5.0),
+            (1.0, -3.0),
+        ];
+        for &(dl, dr) in wheels.iter().cycle().take(300) {
+            carried.drive_with(map(), dl, dr, &mut memo);
+            fresh.drive(map(), dl, dr);
+            assert_eq!(carried, fresh);
+            assert_eq!(
+                carried.lasers.map(f32::to_bits),
+                fresh.lasers.map(f32::to_bits)
+            );
+        }
+    }
+
+    #[test]
+    fn the_top_view_pools_only_around_the_robot_as_the_whole_picture_would() {
+        // Every reachable centre pixel (corners of blocks, walls and the map's edge among
+        // them) at eight headings, against pooling the whole rendered picture.
+        let m = map();
+        let mut drawn = 0;
+        for y in 0..PIXELS as i32 {
+            for x in 0..PIXELS as i32 {
+                if m.collides(x, y) || (x + 2 * y) % 7 != 0 {
+                    continue;
+                }
+                for h in 0..8 {
+                    let theta = (f64::from(h) * PI / 4.0 - PI) as f32;
+                    let robot = Robot::at(to_world(x), to_world(y), theta);
+                    let whole = pool(&render(m, &robot));
+                    assert_eq!(top_view(m, &robot), whole, "{x} {y} {theta}");
+                    drawn += usize::from(whole != m.pooled);
+                }
+            }
+        }
+        assert!(drawn > 1000, "{drawn}");
+    }
+
+    #[test]
+    fn the_shortcut_past_a_fixed_point_changes_no_episode() {
+        // Every step stepped against the shortcut, on random controllers and on the straight
+        // driver, which presses into the floor from step 37 on with both outputs at tanh(5)
+        // (a fixed point once its hidden layer and bumpers settle).
+        let task = Maze::default();
+        let mut genotypes = task.design(300, 5);
+        genotypes.extend([straight(1.0), straight(0.0), straight(0.9)]);
+        let mut shortcuts = 0;
+        for g in &genotypes {
+            let (fast, at) = episode(g, true);
+            let (slow, never) = episode(g, false);
+            assert_eq!(never, None);
+            assert_eq!(fast, slow, "{g:?}");
+            assert_eq!(fast.power.to_bits(), slow.power.to_bits());
+            shortcuts += usize::from(at.is_some());
+        }
+        // The straight driver's fixed point: it stops moving at step 37 and its state repeats
+        // within a few steps of that.
+        let at = episode(&straight(1.0), true).1.expect("a fixed point");
+        assert!((37..60).contains(&at), "{at}");
+        // The test means something: many random controllers reach one too.
+        assert!(shortcuts > 30, "{shortcuts} of {}", genotypes.len());
     }
 
     #[test]
