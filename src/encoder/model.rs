@@ -267,19 +267,30 @@ impl Scaler {
 
 impl Standardised {
     /// Each value's mean and population standard deviation over `data`, in block layout.
+    /// Each sum runs over the samples in their order from −0 (as `Iterator::sum`), value by
+    /// value side by side, so that each sample is read once per pass, front to back (a
+    /// value at a time across 10 000 images of 7500 values missed the cache at every read).
     fn fit(shape: SensoryShape, data: &[&[f64]]) -> Self {
         let n = data.len() as f64;
-        let value = |t: &[f64], i: usize| t[shape.index(i % shape.steps, i / shape.steps)];
-        let mean: Vec<f64> = (0..shape.len())
-            .map(|i| data.iter().map(|t| value(t, i)).sum::<f64>() / n)
+        let index: Vec<usize> = (0..shape.len())
+            .map(|i| shape.index(i % shape.steps, i / shape.steps))
             .collect();
-        let deviation = mean
-            .iter()
-            .enumerate()
-            .map(|(i, m)| {
-                let squares = data.iter().map(|t| (value(t, i) - m).powi(2)).sum::<f64>();
-                (squares / n).sqrt()
-            })
+        fn sums(data: &[&[f64]], index: &[usize], term: impl Fn(usize, f64) -> f64) -> Vec<f64> {
+            let mut sums = vec![-0.0; index.len()];
+            for t in data {
+                for (i, (sum, &at)) in sums.iter_mut().zip(index).enumerate() {
+                    *sum += term(i, t[at]);
+                }
+            }
+            sums
+        }
+        let mean: Vec<f64> = sums(data, &index, |_, v| v)
+            .into_iter()
+            .map(|s| s / n)
+            .collect();
+        let deviation = sums(data, &index, |i, v| (v - mean[i]).powi(2))
+            .into_iter()
+            .map(|squares| (squares / n).sqrt())
             .collect();
         Self { mean, deviation }
     }
@@ -686,6 +697,42 @@ mod tests {
         assert!(resize(&[7.0; 2500], [50, 50], [32, 32])
             .iter()
             .all(|&v| v == 7.0));
+    }
+
+    #[test]
+    fn standardising_statistics_are_each_values_sums_in_sample_order() {
+        // Against the definition read value by value (Iterator::sum over the samples), bit
+        // for bit, on images whose values include signed zeros and mixed magnitudes.
+        let shape = SensoryShape::image(5, 4, 3);
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let images: Vec<Vec<f64>> = (0..37)
+            .map(|_| {
+                (0..shape.len())
+                    .map(|i| match i % 5 {
+                        0 => -0.0,
+                        1 => rng.random_range(-1e9..1e9),
+                        _ => rng.random_range(0.0..1.0),
+                    })
+                    .collect()
+            })
+            .collect();
+        let data: Vec<&[f64]> = images.iter().map(Vec::as_slice).collect();
+        let z = Standardised::fit(shape, &data);
+        let n = data.len() as f64;
+        let value = |t: &[f64], i: usize| t[shape.index(i % shape.steps, i / shape.steps)];
+        for i in 0..shape.len() {
+            let mean = data.iter().map(|t| value(t, i)).sum::<f64>() / n;
+            let squares = data
+                .iter()
+                .map(|t| (value(t, i) - mean).powi(2))
+                .sum::<f64>();
+            assert_eq!(z.mean[i].to_bits(), mean.to_bits(), "mean {i}");
+            assert_eq!(
+                z.deviation[i].to_bits(),
+                (squares / n).sqrt().to_bits(),
+                "sd {i}"
+            );
+        }
     }
 
     #[test]
