@@ -230,6 +230,19 @@ impl<
         })
     }
 
+    /// The kernel offset a backward pass takes at its `step`-th of `k` along an axis, so that
+    /// one input's terms come in the order of the outputs that read it: backwards for a
+    /// correlation (the later outputs read it through the earlier taps), forwards for its
+    /// transpose.
+    #[inline(always)]
+    fn tap_order(step: usize, k: usize) -> usize {
+        if TRANSPOSED {
+            step
+        } else {
+            k - 1 - step
+        }
+    }
+
     /// Multiply-adds of one pass: the taps that land inside the image, over every output
     /// pixel, times the channels (rows and columns are independent, so the count factors).
     pub(crate) fn multiply_adds(&self) -> usize {
@@ -326,12 +339,11 @@ impl<
         }
         let (sm, sc) = self.strides();
         let dk = &mut dk[..KH * KW * CI * CO];
-        let order = |step: usize, k: usize| if TRANSPOSED { step } else { k - 1 - step };
         for row_step in 0..KH {
-            let di = order(row_step, KH);
+            let di = Self::tap_order(row_step, KH);
             let (row_shift, rows) = Self::axis(di, KH, self.h);
             for col_step in 0..KW {
-                let dj = order(col_step, KW);
+                let dj = Self::tap_order(col_step, KW);
                 let (shift, cols) = Self::axis(dj, KW, w);
                 if rows.is_empty() || cols.is_empty() {
                     continue;
@@ -523,17 +535,16 @@ impl<
         j: usize,
     ) {
         let (h, w) = (self.h as isize, self.w);
-        let order = |step: usize, k: usize| if TRANSPOSED { step } else { k - 1 - step };
         let mut acc: [[f64; CI]; Q] =
             std::array::from_fn(|q| std::array::from_fn(|m| dx[(r * w + j + q) * CI + m]));
         for row_step in 0..KH {
-            let di = order(row_step, KH);
+            let di = Self::tap_order(row_step, KH);
             let i = r as isize - Self::axis(di, KH, self.h).0;
             if !(0..h).contains(&i) {
                 continue;
             }
             for col_step in 0..KW {
-                let dj = order(col_step, KW);
+                let dj = Self::tap_order(col_step, KW);
                 let o = j as isize - Self::axis(dj, KW, w).0;
                 if !(0..w as isize).contains(&o) {
                     continue;

@@ -690,8 +690,9 @@ fn episode(genes: &[f64], shortcut: bool) -> (Rollout, Option<usize>) {
     let mut path = Vec::with_capacity(PATH_POINTS);
     let mut memo = Memo::default();
     let mut step = 0;
+    // The state the coming step starts from (the last step's end).
+    let mut before = State::of(&robot, &controller);
     while step < STEPS {
-        let before = State::of(&robot, &controller);
         if step % PATH_PERIOD == PATH_PERIOD - 1 {
             path.push([robot.x, robot.y, robot.theta]);
         }
@@ -707,7 +708,11 @@ fn episode(genes: &[f64], shortcut: bool) -> (Rollout, Option<usize>) {
         let used = f64::from(o0).powi(2) + f64::from(o1).powi(2);
         power = (f64::from(power) + used) as f32;
         step += 1;
-        if shortcut && State::of(&robot, &controller) == before {
+        if !shortcut {
+            continue;
+        }
+        let after = State::of(&robot, &controller);
+        if after == before {
             for later in step..STEPS {
                 if later % PATH_PERIOD == PATH_PERIOD - 1 {
                     path.push([robot.x, robot.y, robot.theta]);
@@ -716,6 +721,7 @@ fn episode(genes: &[f64], shortcut: bool) -> (Rollout, Option<usize>) {
             }
             return (Rollout { robot, power, path }, Some(step));
         }
+        before = after;
     }
     (Rollout { robot, power, path }, None)
 }
@@ -1377,7 +1383,7 @@ mod tests {
             assert_eq!(f64::from(v).tanh() as f32, 1.0);
             assert_eq!(f64::from(-v).tanh() as f32, -1.0);
         }
-        // Below it, the library's value (9.5 is not yet 1).
+        // Below it, the library's value (9 is not yet 1).
         assert!(tanh(9.0) < 1.0 && tanh(-9.0) > -1.0);
         assert!(tanh(f32::NAN).is_nan());
     }
