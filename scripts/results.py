@@ -7,9 +7,9 @@ ROOT holds the folders that docs/results.md's run commands write: `thesis/`, `th
 (`aurora reproduce --encoders ae`), `thesis-ltc/`, `thesis-code-ltc/` (`--encoders
 lstm-thesis-code`), and the sweeps `e100/`, `ltc-special/`, `ltc-e200/`. For each
 comparison set and preset this calls `aurora compare` (figures, median and IQR bands) and keeps
-its PNGs in OUT/<set>-<preset>/; it runs `aurora analyse latent-fill` and `aurora analyse
-shuffle` on every learned run (their one-line answers are cached in ROOT/.results-cache, since
-a recurrent latent-fill takes minutes); and it writes OUT/numbers.md: for every group of seeds
+its PNGs in OUT/<set>-<preset>/; it runs `aurora analyse latent-fill`, `shuffle`, `density`
+and `donut` on every learned run (their answers are cached in ROOT/.results-cache, since a
+recurrent latent-fill takes minutes; delete the cache after a change to the analyses); and it writes OUT/numbers.md: for every group of seeds
 the median and inter-quartile range of each number the page quotes (the analyses only in the
 sets whose claims use them: the 170×170 and 200-epoch attempts are compared on their searches
 alone). Quartiles are numpy's
@@ -46,7 +46,17 @@ whose `min_curiosity` is negative (runs where none is count as missing). *Latent
 latent bounding box its codes cover. *Shuffle ratio*: `aurora analyse shuffle --samples
 {SHUFFLE_SAMPLES} --seed 0`, the median true-to-shuffled distance over the archive's median
 nearest-neighbour distance; *closest shuffled pair*: the smallest true-to-shuffled distance
-of a run's sample, over the same spacing."""
+of a run's sample, over the same spacing. *Shuffled to grid / to archive*: the same test's median
+distance from a time-shuffled copy's code to the nearest code of the latent-fill grid / of the
+archive, over that spacing; *in box*: the share of shuffled copies inside the grid's bounding box
+(claims C18, C19); *reversed / jittered ratio*: the median distance from the recorded code to
+the reversed copy's / the locally jittered copy's (neighbouring steps swapped), over that
+spacing. *Density ρ*: `aurora analyse density`, Spearman's ρ of each member's mean distance to
+its 5 nearest neighbours in the latent and in the ground-truth plane (C3: the thesis reads
+inverted density, ρ < 0). *Hole / extent*, *hole / spacing*, *shuffled in hole*: `aurora
+analyse donut --samples {SHUFFLE_SAMPLES} --seed 0`, the radius of the largest code-free disc
+around the codes' centroid over their extent and over the archive's median nearest-neighbour
+spacing, and the share of time-shuffled copies inside it (C16, C17, C35)."""
 
 
 def quantile(sorted_values, q):
@@ -140,7 +150,7 @@ def analyse(aurora, root, run, kind):
         with open(cache) as f:
             return f.read().strip()
     args = [aurora, "analyse", kind, run.path]
-    args += ["--samples", SHUFFLE_SAMPLES, "--seed", "0"] if kind == "shuffle" else []
+    args += ["--samples", SHUFFLE_SAMPLES, "--seed", "0"] if kind in ("shuffle", "donut") else []
     args += ["--per-gene", LATENT_FILL_PER_GENE] if kind == "latent-fill" else []
     print(f"  analyse {kind} {rel}", file=sys.stderr, flush=True)
     out = subprocess.run(args, capture_output=True, text=True, check=True).stdout.strip()
@@ -166,6 +176,50 @@ def parse_shuffle(line):
         return None, None
     ratio, spacing = float(m.group(1)), float(m.group(2))
     return ratio, (float(closest.group(1)) / spacing if closest and spacing > 0 else None)
+
+
+def parse_copies(text, copy):
+    """The line of `analyse shuffle`'s report on one kind of copy (`shuffled`, `reversed`,
+    `jittered`): `  shuffled: median distance, in spacings, to the recorded descriptor R, to
+    the nearest archive member A, to the nearest of the N latent-fill grid codes G; K of M
+    inside the grid's box` → (R, A, G, K / M), None where the report lacks a value."""
+    line = re.search(rf"^\s*{copy}: (.*)$", text, re.M)
+    if not line:
+        return None, None, None, None
+    line = line.group(1)
+
+    def value(pattern):
+        m = re.search(pattern, line)
+        return float(m.group(1)) if m else None
+
+    inside = re.search(r"(\d+) of (\d+) inside the grid's box", line)
+    return (
+        value(r"to the recorded descriptor ([0-9.e+-]+)"),
+        value(r"to the nearest archive member ([0-9.e+-]+)"),
+        value(r"latent-fill grid codes ([0-9.e+-]+)"),
+        int(inside.group(1)) / int(inside.group(2)) if inside and int(inside.group(2)) else None,
+    )
+
+
+def parse_density(text):
+    """`density correspondence: Spearman rho R between …` → R."""
+    m = re.search(r"Spearman rho ([0-9.e+-]+)", text)
+    return float(m.group(1)) if m else None
+
+
+def parse_donut(text):
+    """`empty centre: no code within R of the codes' centroid (…), F of their extent E and S x
+    the archive's median nearest-neighbour spacing N; K of M time-shuffled copies land inside
+    it` → (F, S, K / M)."""
+    m = re.search(
+        r"([0-9.e+-]+) of their extent [0-9.e+-]+ and ([0-9.e+-]+) x the archive's .*; "
+        r"(\d+) of (\d+) time-shuffled copies land inside it",
+        text,
+    )
+    if not m:
+        return None, None, None
+    k, n = int(m.group(3)), int(m.group(4))
+    return float(m.group(1)), float(m.group(2)), k / n if n else None
 
 
 def group_key(name):
@@ -195,8 +249,13 @@ COLUMNS = [
     "group", "seeds", "final size", "final size, min–max", "size at g0 / g50 / g350",
     "growth, first 1000", "growth, last 1000", "KLC mean", "KLC x", "KLC y",
     "KLC mean, last 50", "coverage", "RMSE", "RMSE, last 50", "dead share", "first c < 0",
-    "latent fill", "shuffle ratio", "closest shuffled pair",
+    "latent fill", "shuffle ratio", "closest shuffled pair", "shuffled to grid",
+    "shuffled to archive", "shuffled in box", "reversed ratio", "jittered ratio", "density ρ",
+    "hole / extent", "hole / spacing", "shuffled in hole",
 ]
+# The columns of the encoder analyses, from "latent fill" on: "–" for runs without an encoder
+# and in the sets whose claims do not use them.
+ANALYSED = len(COLUMNS) - COLUMNS.index("latent fill")
 
 
 def learned(run):
@@ -220,12 +279,30 @@ def table(groups, aurora, root, analyses):
         def of(values, digits):
             return fmt(summary(values), digits)
 
-        fill = ratio = closest = "–"
+        analysed = ["–"] * ANALYSED
         if analyses and learned(runs[0]):
-            fill = of([parse_fill(analyse(aurora, root, r, "latent-fill")) for r in runs], 3)
-            shuffles = [parse_shuffle(analyse(aurora, root, r, "shuffle")) for r in runs]
-            ratio = of([r for r, _ in shuffles], 1)
-            closest = of([c for _, c in shuffles], 2)
+            texts = [analyse(aurora, root, r, "shuffle") for r in runs]
+            shuffles = [parse_shuffle(t) for t in texts]
+            shuffled = [parse_copies(t, "shuffled") for t in texts]
+            donuts = [parse_donut(analyse(aurora, root, r, "donut")) for r in runs]
+
+            def column(rows, i, digits):
+                return of([row[i] for row in rows], digits)
+
+            analysed = [
+                of([parse_fill(analyse(aurora, root, r, "latent-fill")) for r in runs], 3),
+                column(shuffles, 0, 1),
+                column(shuffles, 1, 2),
+                column(shuffled, 2, 1),
+                column(shuffled, 1, 1),
+                column(shuffled, 3, 2),
+                of([parse_copies(t, "reversed")[0] for t in texts], 1),
+                of([parse_copies(t, "jittered")[0] for t in texts], 2),
+                of([parse_density(analyse(aurora, root, r, "density")) for r in runs], 3),
+                column(donuts, 0, 3),
+                column(donuts, 1, 1),
+                column(donuts, 2, 2),
+            ]
         cells = [
             key,
             str(len(runs)),
@@ -243,9 +320,7 @@ def table(groups, aurora, root, analyses):
             of([r.trailing_mean("rmse") for r in runs], 4),
             of([r.dead_share() for r in runs], 3),
             of([r.first_negative_curiosity() for r in runs], 0),
-            fill,
-            ratio,
-            closest,
+            *analysed,
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return lines

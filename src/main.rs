@@ -392,6 +392,15 @@ struct ExploreArgs {
     /// Replace the page if it exists.
     #[arg(long)]
     force: bool,
+    /// Show at most K of the run's snapshots, spread evenly with the last among them; 0 shows
+    /// every one [default: as many as keep the values the page is built from within 2 GB
+    /// of memory: all of a ballistic run's, two of a 10 000-generation maze run's top
+    /// views].
+    #[arg(long, value_name = "K")]
+    snapshots: Option<usize>,
+    /// No progress bar or summary: the command prints the page's path alone.
+    #[arg(long, short)]
+    quiet: bool,
 }
 
 #[derive(Args)]
@@ -856,9 +865,18 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             );
         }
         Command::Explore(args) => {
-            let (out, page) =
-                aurora::plot::explore::write(&args.dir, args.out.as_deref(), args.force)?;
-            println!("{} written: {}", out.display(), page.summary());
+            let bar = aurora::plot::explore::progress_bar(args.quiet);
+            let (out, page) = aurora::plot::explore::write_showing(
+                &args.dir,
+                args.out.as_deref(),
+                args.force,
+                aurora::plot::explore::Snapshots::from_count(args.snapshots),
+                &bar,
+            )?;
+            match args.quiet {
+                true => println!("{}", out.display()),
+                false => println!("{} written: {}", out.display(), page.summary()),
+            }
         }
         Command::Encode(args) => {
             if let Some(out) = &args.out {

@@ -222,6 +222,42 @@ fn the_page_holds_every_snapshot_and_each_members_trajectory_and_reconstruction(
 }
 
 #[test]
+fn snapshots_keeps_that_many_spread_evenly_with_the_last() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("run");
+    learned_run(&dir);
+    // Of the four snapshots (generations 0, 3, 6, 9): positions 0, round(1.5) = 2 and 3
+    // for three; the first and the last for two; the last alone for one; all for 0 or 9.
+    for (k, generations, said) in [
+        ("3", vec![0, 6, 9], "3 of the run's 4 snapshots"),
+        ("2", vec![0, 9], "2 of the run's 4 snapshots"),
+        ("1", vec![9], "1 of the run's 4 snapshots"),
+        ("0", vec![0, 3, 6, 9], "4 snapshots (complete"),
+        ("9", vec![0, 3, 6, 9], "4 snapshots (complete"),
+    ] {
+        let page = t.path().join(format!("page-{k}.html"));
+        let out = run_ok(&[
+            "explore",
+            dir.to_str().unwrap(),
+            "-o",
+            page.to_str().unwrap(),
+            "--snapshots",
+            k,
+        ]);
+        let line = String::from_utf8_lossy(&out.stdout);
+        assert!(line.contains(said), "--snapshots {k}: {line}");
+        let data = page_data(&std::fs::read_to_string(&page).unwrap());
+        let shown: Vec<u64> = data["snapshots"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["generation"].as_u64().unwrap())
+            .collect();
+        assert_eq!(shown, generations, "--snapshots {k}");
+    }
+}
+
+#[test]
 fn a_run_in_progress_shows_its_latest_snapshot_and_says_so() {
     let t = tempfile::tempdir().unwrap();
     let dir = t.path().join("run");
@@ -252,11 +288,26 @@ fn a_variant_without_an_encoder_has_no_reconstruction() {
     let dir = t.path().join("run");
     handcoded_run(&dir);
     run_ok(&["explore", dir.to_str().unwrap()]);
-    let data = page_data(&std::fs::read_to_string(dir.join("explore.html")).unwrap());
+    let html = std::fs::read_to_string(dir.join("explore.html")).unwrap();
+    let data = page_data(&html);
     assert_eq!(data["run"]["variant"], "handcoded");
     for s in data["snapshots"].as_array().unwrap() {
         assert!(s["model_generation"].is_null() && s["reconstruction"].is_null());
     }
+    // Quiet: the page's path alone, and the same page.
+    let page = t.path().join("quiet.html");
+    let out = run_ok(&[
+        "explore",
+        dir.to_str().unwrap(),
+        "-o",
+        page.to_str().unwrap(),
+        "-q",
+    ]);
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout),
+        format!("{}\n", page.display())
+    );
+    assert_eq!(std::fs::read_to_string(&page).unwrap(), html);
 }
 
 #[test]

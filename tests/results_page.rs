@@ -1,6 +1,7 @@
 //! `scripts/results.py`, the results page's numbers, checked against aurora's own: its
 //! medians and quartiles against `aurora compare`'s summary, its dead-throw share against
-//! the task's own verdict on each member's genes.
+//! the task's own verdict on each member's genes, its encoder analyses' cells against the
+//! medians and quartiles of `aurora analyse`'s own reports.
 
 mod common;
 
@@ -44,6 +45,110 @@ fn dead_share(dir: &Path) -> f64 {
     dead as f64 / members.len() as f64
 }
 
+/// Numpy's linear quantile (Hyndman and Fan's type 7) of sorted values.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let h = (sorted.len() - 1) as f64 * q;
+    let lo = h.floor() as usize;
+    let hi = (lo + 1).min(sorted.len() - 1);
+    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+}
+
+/// "median [q1, q3]" of `values` with `digits` decimals, as the page writes a cell.
+fn cell(mut values: Vec<f64>, digits: usize) -> String {
+    values.sort_by(f64::total_cmp);
+    let q = |p| quantile(&values, p);
+    format!(
+        "{:.digits$} [{:.digits$}, {:.digits$}]",
+        q(0.5),
+        q(0.25),
+        q(0.75)
+    )
+}
+
+/// The number after `before` in `text`, up to the next space, comma or semicolon.
+fn after(text: &str, before: &str) -> f64 {
+    let at = text
+        .find(before)
+        .unwrap_or_else(|| panic!("no {before:?} in {text}"));
+    let rest = &text[at + before.len()..];
+    let end = rest.find([' ', ',', ';']).unwrap_or(rest.len());
+    rest[..end].parse().unwrap()
+}
+
+/// The number just before `after` in `text`.
+fn before(text: &str, after: &str) -> f64 {
+    let end = text
+        .find(after)
+        .unwrap_or_else(|| panic!("no {after:?} in {text}"));
+    let start = text[..end].rfind(' ').map_or(0, |i| i + 1);
+    text[start..end].parse().unwrap()
+}
+
+/// The `k` of "`k` of `n` `what`" in `text`, over `n`.
+fn share(text: &str, what: &str) -> f64 {
+    let end = text
+        .find(what)
+        .unwrap_or_else(|| panic!("no {what:?} in {text}"));
+    let words: Vec<&str> = text[..end].split_whitespace().rev().take(3).collect();
+    let (k, n): (f64, f64) = (words[2].parse().unwrap(), words[0].parse().unwrap());
+    k / n
+}
+
+/// The line of `report` that starts with `start` (after its indent).
+fn line<'r>(report: &'r str, start: &str) -> &'r str {
+    report
+        .lines()
+        .find(|l| l.trim_start().starts_with(start))
+        .unwrap_or_else(|| panic!("no line {start:?} in {report}"))
+}
+
+/// The encoder analyses' cells of the incremental group: the median and quartiles of what
+/// `aurora analyse` itself answers on each run, read and summarised here.
+fn analyses_agree_with_aurora(numbers: &str, dirs: &[std::path::PathBuf]) {
+    let header = row(numbers, "group");
+    let cells = row(numbers, "thesis-code/variant=incremental");
+    let at = |name: &str| {
+        let i = header.iter().position(|h| h == name);
+        &cells[i.unwrap_or_else(|| panic!("no column {name}"))]
+    };
+    let report = |kind: &str, dir: &Path| {
+        let mut args = vec!["analyse", kind, dir.to_str().unwrap()];
+        if kind != "density" {
+            args.extend(["--samples", "20", "--seed", "0"]);
+        }
+        String::from_utf8(run_ok(&args).stdout).unwrap()
+    };
+    let of = |kind: &str, value: &dyn Fn(&str) -> f64| -> Vec<f64> {
+        dirs.iter().map(|d| value(&report(kind, d))).collect()
+    };
+    let density = of("density", &|r| after(r, "Spearman rho "));
+    assert_eq!(at("density ρ"), &cell(density, 3), "{numbers}");
+    let hole = of("donut", &|r| before(r, " of their extent"));
+    assert_eq!(at("hole / extent"), &cell(hole, 3));
+    let spacing = of("donut", &|r| before(r, " x the archive's"));
+    assert_eq!(at("hole / spacing"), &cell(spacing, 1));
+    let in_hole = of("donut", &|r| {
+        share(r, "time-shuffled copies land inside it")
+    });
+    assert_eq!(at("shuffled in hole"), &cell(in_hole, 2));
+    let shuffled = |r: &str| line(r, "shuffled:").to_string();
+    let to_grid = of("shuffle", &|r| {
+        after(&shuffled(r), "latent-fill grid codes ")
+    });
+    assert_eq!(at("shuffled to grid"), &cell(to_grid, 1));
+    let to_archive = of("shuffle", &|r| {
+        after(&shuffled(r), "nearest archive member ")
+    });
+    assert_eq!(at("shuffled to archive"), &cell(to_archive, 1));
+    let in_box = of("shuffle", &|r| share(&shuffled(r), "inside the grid's box"));
+    assert_eq!(at("shuffled in box"), &cell(in_box, 2));
+    let copy = |r: &str, c: &str| after(line(r, c), "to the recorded descriptor ");
+    let reversed = of("shuffle", &|r| copy(r, "reversed:"));
+    assert_eq!(at("reversed ratio"), &cell(reversed, 1));
+    let jittered = of("shuffle", &|r| copy(r, "jittered:"));
+    assert_eq!(at("jittered ratio"), &cell(jittered, 2));
+}
+
 #[test]
 fn the_results_script_agrees_with_compare_and_with_the_task() {
     let tmp = tempfile::tempdir().unwrap();
@@ -68,6 +173,28 @@ fn the_results_script_agrees_with_compare_and_with_the_task() {
             "--quiet",
         ]);
         dirs.push(dir);
+    }
+    // Three short incremental `ae` runs, for the encoder analyses' columns.
+    let mut learned = Vec::new();
+    for seed in ["1", "2", "3"] {
+        let dir = root.join(format!("thesis-code/runs/variant=incremental_seed={seed}"));
+        run_ok(&[
+            "run",
+            "--preset",
+            "thesis-code",
+            "--variant",
+            "incremental",
+            "--epochs",
+            "20",
+            "--seed",
+            seed,
+            "--generations",
+            "60",
+            "--out",
+            dir.to_str().unwrap(),
+            "--quiet",
+        ]);
+        learned.push(dir);
     }
     let out = tmp.path().join("page");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/results.py");
@@ -110,6 +237,7 @@ fn the_results_script_agrees_with_compare_and_with_the_task() {
         "dead share {dead}, expected median {:.3}",
         shares[1]
     );
+    analyses_agree_with_aurora(&numbers, &learned);
     // The figures of the set are copied beside the numbers.
     assert!(out.join("ae500-thesis-code/size.png").is_file());
 }

@@ -331,7 +331,8 @@ class Run:
                 f"{self.path} has no model of generation {generation}; it has {sorted(models)}")
         return Encoder.load(models[generation])
 
-    def explore(self, out: Optional[PathLike] = None, *, force: bool = False) -> Path:
+    def explore(self, out: Optional[PathLike] = None, *, force: bool = False,
+                snapshots: Optional[int] = None) -> Path:
         """Write the run's explorer page, as ``aurora explore`` does.
 
         One self-contained HTML file with the linked ground-truth and latent scatters, the
@@ -345,6 +346,11 @@ class Run:
             The page's file; ``None``: ``<run>/explore.html``.
         force : bool
             Replace an existing page.
+        snapshots : int or None
+            Show at most this many of the run's snapshots, spread evenly with the last among
+            them; ``0``: every one; ``None``: as many as keep the values the page is built
+            from within 2 GB of memory (every one of a ballistic run's, two of a long maze
+            run's), as ``aurora explore --snapshots`` says.
 
         Returns
         -------
@@ -357,8 +363,10 @@ class Run:
             The directory holds no run, a damaged one, or ``out`` exists and ``force`` is
             false.
         """
+        snapshots = None if snapshots is None else _count("snapshots", snapshots, 0)
         path, _summary = _core.explore(os.fspath(self.path),
-                                       None if out is None else os.fspath(out), bool(force))
+                                       None if out is None else os.fspath(out), bool(force),
+                                       snapshots)
         return Path(path)
 
     def __repr__(self) -> str:

@@ -989,18 +989,24 @@ fn reference<'py>(py: Python<'py>, settings_json: &str) -> PyResult<Bound<'py, P
 }
 
 /// Writes the explorer page of the run in `dir` (`aurora explore`) to `out` (`dir/explore.html`
-/// when `None`); returns its path and the command's closing line.
+/// when `None`), showing `snapshots` as `--snapshots` does; returns its path and the command's
+/// closing line.
 #[pyfunction]
-#[pyo3(signature = (dir, out, force))]
+#[pyo3(signature = (dir, out, force, snapshots=None))]
 fn explore(
     py: Python<'_>,
     dir: PathBuf,
     out: Option<PathBuf>,
     force: bool,
+    snapshots: Option<usize>,
 ) -> PyResult<(PathBuf, String)> {
+    use aurora::plot::explore::{progress_bar, write_showing, Snapshots};
     guarded(|| {
         let (path, page) = py
-            .detach(|| aurora::plot::explore::write(&dir, out.as_deref(), force))
+            .detach(|| {
+                let snapshots = Snapshots::from_count(snapshots);
+                write_showing(&dir, out.as_deref(), force, snapshots, &progress_bar(true))
+            })
             .map_err(to_py)?;
         Ok((path, page.summary()))
     })

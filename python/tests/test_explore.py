@@ -100,6 +100,11 @@ def test_a_built_in_run_from_python_explores_and_an_existing_page_is_kept(tmp_pa
     assert out.read_text() == "mine"
     assert run.explore(out, force=True) == out
     assert page_data(out)["run"]["variant"] == "handcoded"
+    # snapshots=1: the last alone (archive.csv, at the run's last generation).
+    run.explore(out, force=True, snapshots=1)
+    assert [s["generation"] for s in page_data(out)["snapshots"]] == [2]
+    with pytest.raises(ValueError, match="snapshots must be at least 0"):
+        run.explore(out, force=True, snapshots=-1)
 
 
 def test_a_foreign_directory_is_refused_with_one_line(tmp_path):

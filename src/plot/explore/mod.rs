@@ -16,9 +16,11 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use base64::Engine;
+use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -26,7 +28,7 @@ use super::figure::rank_colours;
 use super::run_dir::{numbered, numbered_files, Archive, Metric, Metrics, RunIdentity};
 use crate::encoder::model::Model;
 use crate::experiment::config::Config;
-use crate::task::{Layout, SensoryShape};
+use crate::task::{Layout, SensoryShape, Task};
 use crate::UsageError;
 
 /// The page's template: styles, markup, and the places the script and the data go.
@@ -42,6 +44,8 @@ pub struct Page {
     /// Distinct genotypes, each with one trajectory.
     pub genotypes: usize,
     pub snapshots: usize,
+    /// The run's snapshots, of which the page shows `snapshots` ([`Snapshots`]).
+    pub snapshots_in_run: usize,
     /// The generation of the last snapshot, and whether the run is still going (no
     /// `archive.csv` yet).
     pub last_generation: u64,
@@ -59,9 +63,15 @@ impl Page {
         } else {
             format!("complete at generation {}", self.last_generation)
         };
+        let shown = match self.snapshots == self.snapshots_in_run {
+            true => format!("{} snapshots", self.snapshots),
+            false => format!(
+                "{} of the run's {} snapshots, evenly spread (--snapshots chooses how many)",
+                self.snapshots, self.snapshots_in_run
+            ),
+        };
         format!(
-            "{} snapshots ({state}), {} archive rows, {} distinct genotypes; {:.1} MB, {:.0} bytes per row",
-            self.snapshots,
+            "{shown} ({state}), {} archive rows, {} distinct genotypes; {:.1} MB, {:.0} bytes per row",
             self.rows,
             self.genotypes,
             self.html.len() as f64 / 1e6,
@@ -70,21 +80,93 @@ impl Page {
     }
 }
 
-/// Writes the page of the run in `dir` to `out` (`DIR/explore.html` when `None`),
-/// atomically, refusing an existing file unless `force`; returns the path and the page.
+/// The memory, in bytes, that the trajectories and reconstructions of a page of
+/// [`Snapshots::Fit`] may take while it is built (`f64` values, before they are quantised
+/// and compressed into the page). An image task holds thousands of values per member and
+/// per reconstruction (the maze's top view, 7500), so all the snapshots of a 10 000-
+/// generation maze run would need some 50 GB; a ballistic run's 100 values per member fit
+/// many times over.
+pub const MEMORY_BUDGET: usize = 2_000_000_000;
+
+/// Which of a run's snapshots a page shows; the last is always among them, and the others
+/// are spread evenly over the run's list (the first among them when two or more are shown).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Snapshots {
+    /// Every snapshot.
+    All,
+    /// At most this many (at least 1).
+    AtMost(usize),
+    /// As many as keep the values the page is built from within [`MEMORY_BUDGET`]; the
+    /// last alone where even it is over.
+    Fit,
+}
+
+impl Snapshots {
+    /// What `--snapshots K` (and Python's `snapshots=K`) asks: [`Snapshots::Fit`] when not
+    /// given, every one for 0, else at most K.
+    pub fn from_count(count: Option<usize>) -> Self {
+        match count {
+            None => Self::Fit,
+            Some(0) => Self::All,
+            Some(k) => Self::AtMost(k),
+        }
+    }
+}
+
+/// Writes the page of the run in `dir` to `out` (`DIR/explore.html` when `None`), showing
+/// [`Snapshots::Fit`], atomically, refusing an existing file unless `force`; returns the
+/// path and the page.
 pub fn write(dir: &Path, out: Option<&Path>, force: bool) -> Result<(PathBuf, Page)> {
+    write_showing(dir, out, force, Snapshots::Fit, &ProgressBar::hidden())
+}
+
+/// [`write()`] with the `snapshots` chosen, advancing `bar` ([`progress_bar`]) over the
+/// members it simulates again and the reconstructions it computes.
+pub fn write_showing(
+    dir: &Path,
+    out: Option<&Path>,
+    force: bool,
+    snapshots: Snapshots,
+    bar: &ProgressBar,
+) -> Result<(PathBuf, Page)> {
     let out = out.map_or_else(|| dir.join("explore.html"), Path::to_path_buf);
     crate::files::check_output(&out, force, &[])?;
-    let page = explore(dir)?;
+    let page = explore_showing(dir, snapshots, bar);
+    bar.finish_and_clear();
+    let page = page?;
     crate::files::atomic_write(&out, page.html.as_bytes())?;
     Ok((out, page))
 }
 
-/// Builds the page of the run in `dir` (complete, or in progress: then its latest snapshot
-/// is the last). Reads `config.toml`, `metrics.csv`, `archives/g*.csv`, `archive.csv`,
+/// A bar on the terminal for [`write_showing`] (hidden when `quiet`) over what the page's
+/// data costs, a built-in task's members simulated again and each snapshot's members
+/// reconstructed, with the stage it is at and an ETA.
+pub fn progress_bar(quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} | {msg} | ETA {eta}",
+        )
+        .expect("valid template"),
+    );
+    bar.set_message("reading the run");
+    bar
+}
+
+/// Builds the page of the run in `dir` ([`Snapshots::Fit`] of its snapshots; in progress,
+/// its latest snapshot is the last).
+/// Reads `config.toml`, `metrics.csv`, `archives/g*.csv`, `archive.csv`,
 /// `model-*.json` and, for a caller's task, the saved sensory files; simulates a built-in
 /// task's members again for their trajectories. An error names the file and what is wrong.
 pub fn explore(dir: &Path) -> Result<Page> {
+    explore_showing(dir, Snapshots::Fit, &ProgressBar::hidden())
+}
+
+/// [`explore`] of the `snapshots` chosen, advancing `bar` as [`write_showing`] says.
+fn explore_showing(dir: &Path, snapshots: Snapshots, bar: &ProgressBar) -> Result<Page> {
     if !dir.exists() {
         return Err(UsageError(format!("{} does not exist", dir.display())).into());
     }
@@ -129,13 +211,23 @@ pub fn explore(dir: &Path) -> Result<Page> {
         ))
         .into());
     }
+    let models = numbered(dir, "model-", ".json")?;
+    let (shape, task) = task_of(dir, &id)?;
+    let in_run = files.len();
+    let files = chosen(&files, snapshots, shape, &models)?;
     let snapshots: Vec<(u64, bool, Archive)> = files
         .iter()
         .map(|(g, last, path)| Ok((*g, *last, Archive::read(path, true)?)))
         .collect::<Result<_>>()?;
-    let shape_and_trajectories = trajectories(dir, &id, &files, &snapshots)?;
-    let (shape, genotypes, uids, sensory) = shape_and_trajectories;
-    let models = numbered(dir, "model-", ".json")?;
+    let (genotypes, uids, sensory) = trajectories(
+        dir,
+        &files,
+        &snapshots,
+        shape,
+        task.as_deref(),
+        &models,
+        bar,
+    )?;
     let mut loaded: HashMap<u64, Model> = HashMap::new();
     let mut views = Vec::with_capacity(snapshots.len());
     let mut reconstructions = Vec::with_capacity(snapshots.len());
@@ -158,6 +250,12 @@ pub fn explore(dir: &Path) -> Result<Page> {
                 shape.len()
             );
         }
+        if model.is_some() {
+            bar.set_message(format!(
+                "reconstructing the members of {}",
+                path.2.display()
+            ));
+        }
         let (view, reconstruction) = SnapshotData::of(
             *generation,
             *last,
@@ -167,6 +265,7 @@ pub fn explore(dir: &Path) -> Result<Page> {
             model,
             shape,
             &path.2,
+            bar,
         )?;
         views.push(view);
         reconstructions.push(reconstruction);
@@ -217,6 +316,7 @@ pub fn explore(dir: &Path) -> Result<Page> {
         rows: snapshots.iter().map(|s| s.2.genes.len()).sum(),
         genotypes: genotypes.len(),
         snapshots: snapshots.len(),
+        snapshots_in_run: in_run,
         last_generation: snapshots.last().expect("at least one snapshot").0,
         in_progress,
     })
@@ -239,17 +339,90 @@ fn widened(
     (x, y)
 }
 
-/// The trajectories' shape, the distinct genotypes (in order of first appearance), each
-/// snapshot row's genotype index, and each genotype's trajectory: a built-in task's
-/// simulated again from the genes, a caller's task's read from the sensory data its run
-/// saved beside each archive.
+/// The run's trajectories' shape, and its task where it is a built-in one (a caller's
+/// task's run saved its members' sensory data instead).
+fn task_of(dir: &Path, id: &RunIdentity) -> Result<(SensoryShape, Option<Arc<dyn Task>>)> {
+    if let Some(own) = &id.own_task {
+        let shape = SensoryShape {
+            steps: own.steps,
+            channels: own.channels,
+            layout: own.layout,
+        };
+        return Ok((shape, None));
+    }
+    let path = dir.join("config.toml");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let config =
+        Config::parse(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?;
+    let task = config.task();
+    Ok((task.sensory_shape(), Some(task)))
+}
+
+/// The `k` of `n` list positions a page shows: the last, and for two or more, positions
+/// spread evenly from the first.
+fn spread(n: usize, k: usize) -> Vec<usize> {
+    match k {
+        _ if k >= n => (0..n).collect(),
+        0 | 1 => vec![n - 1],
+        _ => (0..k)
+            .map(|i| (i * (n - 1) + (k - 1) / 2) / (k - 1))
+            .collect(),
+    }
+}
+
+/// The snapshot files a page of `snapshots` shows. [`Snapshots::Fit`] bounds each file's
+/// share of the memory from its rows (counted by lines): a trajectory of 8-byte values
+/// per row, and as much again where a model reconstructs them (a member kept across
+/// snapshots is one trajectory, so this bounds from above), and shows the most snapshots
+/// whose sum is within [`MEMORY_BUDGET`].
+fn chosen(
+    files: &[(u64, bool, PathBuf)],
+    snapshots: Snapshots,
+    shape: SensoryShape,
+    models: &[(u64, PathBuf)],
+) -> Result<Vec<(u64, bool, PathBuf)>> {
+    let n = files.len();
+    let k = match snapshots {
+        Snapshots::All => n,
+        Snapshots::AtMost(k) => k,
+        Snapshots::Fit => {
+            let bytes = files
+                .iter()
+                .map(|(g, _, path)| {
+                    let text = std::fs::read(path)
+                        .with_context(|| format!("cannot read {}", path.display()))?;
+                    let rows = text
+                        .iter()
+                        .filter(|&&b| b == b'\n')
+                        .count()
+                        .saturating_sub(1);
+                    let copies = 1 + usize::from(models.iter().any(|(m, _)| m <= g));
+                    Ok(rows * copies * shape.len() * std::mem::size_of::<f64>())
+                })
+                .collect::<Result<Vec<usize>>>()?;
+            (1..=n)
+                .rev()
+                .find(|&k| spread(n, k).iter().map(|&i| bytes[i]).sum::<usize>() <= MEMORY_BUDGET)
+                .unwrap_or(1)
+        }
+    };
+    Ok(spread(n, k).into_iter().map(|i| files[i].clone()).collect())
+}
+
+/// The distinct genotypes (in order of first appearance), each snapshot row's genotype
+/// index, and each genotype's trajectory: a built-in `task`'s simulated again from the
+/// genes, a caller's task's read from the sensory data its run saved beside each archive.
 #[allow(clippy::type_complexity)]
 fn trajectories(
     dir: &Path,
-    id: &RunIdentity,
     files: &[(u64, bool, PathBuf)],
     snapshots: &[(u64, bool, Archive)],
-) -> Result<(SensoryShape, Vec<Vec<f64>>, Vec<Vec<u32>>, Vec<Vec<f64>>)> {
+    shape: SensoryShape,
+    task: Option<&dyn Task>,
+    models: &[(u64, PathBuf)],
+    bar: &ProgressBar,
+) -> Result<(Vec<Vec<f64>>, Vec<Vec<u32>>, Vec<Vec<f64>>)> {
     let mut index: HashMap<Vec<u64>, u32> = HashMap::new();
     let mut genotypes: Vec<Vec<f64>> = Vec::new();
     // (snapshot, row) where each genotype first appears.
@@ -273,13 +446,17 @@ fn trajectories(
                 .collect()
         })
         .collect();
-    let (shape, sensory) = match &id.own_task {
-        Some(own) => {
-            let shape = SensoryShape {
-                steps: own.steps,
-                channels: own.channels,
-                layout: own.layout,
-            };
+    // The work ahead: the members to simulate again (a built-in task's), and the rows of
+    // every snapshot with a model in force.
+    let reconstructed: usize = snapshots
+        .iter()
+        .filter(|(g, _, _)| models.iter().any(|(m, _)| m <= g))
+        .map(|(_, _, archive)| archive.genes.len())
+        .sum();
+    let simulated = if task.is_some() { genotypes.len() } else { 0 };
+    bar.set_length((simulated + reconstructed) as u64);
+    let sensory = match task {
+        None => {
             let saved: Vec<Vec<Vec<f64>>> = files
                 .iter()
                 .zip(snapshots)
@@ -307,20 +484,17 @@ fn trajectories(
                     Ok(rows)
                 })
                 .collect::<Result<_>>()?;
-            let sensory = first
+            first
                 .iter()
                 .map(|&(s, row)| saved[s][row].clone())
-                .collect();
-            (shape, sensory)
+                .collect()
         }
-        None => {
-            let path = dir.join("config.toml");
-            let text = std::fs::read_to_string(&path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
-            let config =
-                Config::parse(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?;
-            let task = config.task();
-            let sensory = genotypes
+        Some(task) => {
+            bar.set_message(format!(
+                "simulating the {} distinct members again",
+                genotypes.len()
+            ));
+            genotypes
                 .par_iter()
                 .zip(&first)
                 .map(|(genes, &(s, row))| {
@@ -331,13 +505,13 @@ fn trajectories(
                             row + 2
                         )
                     })?;
+                    bar.inc(1);
                     Ok(evaluation.sensory)
                 })
-                .collect::<Result<Vec<_>>>()?;
-            (task.sensory_shape(), sensory)
+                .collect::<Result<Vec<_>>>()?
         }
     };
-    Ok((shape, genotypes, uids, sensory))
+    Ok((genotypes, uids, sensory))
 }
 
 /// `value` as JSON to sit inside a `<script>` element: `</` would end the element, and `<\/`
@@ -456,6 +630,7 @@ impl SnapshotData {
         model: Option<(u64, &Model)>,
         shape: SensoryShape,
         path: &Path,
+        bar: &ProgressBar,
     ) -> Result<(Self, Option<Quantised>)> {
         let (reconstruction, rmse) = match model {
             Some((_, model)) => {
@@ -467,7 +642,9 @@ impl SnapshotData {
                             .iter()
                             .map(|&u| sensory[u as usize].as_slice())
                             .collect();
-                        model.reconstruct_with_error(&rows)
+                        let passes = model.reconstruct_with_error(&rows);
+                        bar.inc(chunk.len() as u64);
+                        passes
                     })
                     .collect();
                 let (rebuilt, errors): (Vec<Vec<f64>>, Vec<f64>) = passes.into_iter().unzip();
@@ -624,5 +801,52 @@ impl Quantised {
             count,
             deltas: Packed(z.finish().expect("writing to memory cannot fail")),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_keeps_the_ends_and_rounds_between() {
+        assert_eq!(spread(46, 2), [0, 45]);
+        assert_eq!(spread(10, 4), [0, 3, 6, 9]); // 0, 3, 6, 9 exactly
+        assert_eq!(spread(5, 3), [0, 2, 4]);
+        assert_eq!(spread(6, 3), [0, 3, 5]); // 2.5 rounds up
+        assert_eq!(spread(7, 1), [6]);
+        assert_eq!(spread(3, 5), [0, 1, 2]);
+    }
+
+    #[test]
+    fn fit_keeps_the_most_snapshots_within_the_memory_budget() {
+        let t = tempfile::tempdir().unwrap();
+        // A maze top view (7500 values) per member: 60 000 bytes a row, or 120 000 with a
+        // model; the budget of 2e9 holds 16 666 rows with a model.
+        let shape = SensoryShape::image(50, 50, 3);
+        let files: Vec<(u64, bool, PathBuf)> = [100usize, 10_000, 10_000, 10_000]
+            .iter()
+            .enumerate()
+            .map(|(i, &rows)| {
+                let path = t.path().join(format!("g{i}.csv"));
+                std::fs::write(&path, "header\n".to_string() + &"1\n".repeat(rows)).unwrap();
+                (i as u64, i == 3, path)
+            })
+            .collect();
+        let generations = |models: &[(u64, PathBuf)]| -> Vec<u64> {
+            chosen(&files, Snapshots::Fit, shape, models)
+                .unwrap()
+                .iter()
+                .map(|f| f.0)
+                .collect()
+        };
+        // With a model from generation 0: 100 + 10 000 rows (1.21e9) fit, 20 100 do not.
+        assert_eq!(generations(&[(0, PathBuf::new())]), [0, 3]);
+        // Without one, half as much a row: all four, 30 100 rows (1.806e9), fit.
+        assert_eq!(generations(&[]), [0, 1, 2, 3]);
+        // A model from generation 2 only: the first two cost 60 000 a row, the others
+        // twice that: all four 0.606e9 + 2.4e9 are over; three (0, 2, 3) 2.406e9 over;
+        // two (0, 3) 1.206e9 within.
+        assert_eq!(generations(&[(2, PathBuf::new())]), [0, 3]);
     }
 }
