@@ -62,11 +62,15 @@ pub enum Moment<'a> {
     Redescribed(&'a [&'a [f64]]),
     /// Generation `generation` is complete and the archive holds `size` members.
     Generation { generation: u64, size: usize },
+    /// The AURORA code's container update is about to re-insert `size` members of a learned
+    /// descriptor (`reinsertion = "container-update"`).
+    ContainerUpdate { size: usize },
 }
 
 impl Schedule {
     /// l after `moment`, from l before it: VAT sets it from descriptors, container-size
-    /// control steps it every `csc_period` generations; otherwise it stays.
+    /// control steps it every `csc_period` generations and at each container update;
+    /// otherwise it stays.
     pub fn next(&self, l: f64, moment: Moment) -> f64 {
         match (self.rule, moment) {
             (ThresholdRule::Vat, Moment::Initial(d) | Moment::Redescribed(d)) => {
@@ -75,6 +79,9 @@ impl Schedule {
             (ThresholdRule::Csc, Moment::Generation { generation, size })
                 if (generation + 1).is_multiple_of(self.csc_period) =>
             {
+                container_size_control(l, size, self.csc_alpha, self.csc_target)
+            }
+            (ThresholdRule::Csc, Moment::ContainerUpdate { size }) => {
                 container_size_control(l, size, self.csc_alpha, self.csc_target)
             }
             _ => l,

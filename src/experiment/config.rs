@@ -181,9 +181,8 @@ impl Config {
             .get("network")
             .and_then(|n| n.get("latent"))
             .and_then(toml::Value::as_integer);
-        let given = flags.contains_key("initial_threshold")
-            || file_table.contains_key("initial_threshold")
-            || file_table.contains_key("vat_k");
+        let listed = |key: &str| flags.contains_key(key) || file_table.contains_key(key);
+        let given = listed("initial_threshold") || file_table.contains_key("vat_k");
         // The preset's own latent size for this variant and encoder (aurora-csc's is 10).
         let default_latent = defaults
             .get("network")
@@ -194,6 +193,15 @@ impl Config {
         }
         if written_before_precision(&file_table) && !names_precision(&flags) {
             insert_precision(&mut table, "f64");
+        }
+        // Likewise a run's own config.toml written before `reinsertion` existed (it lists
+        // `rebuild_period` and `vat_k`, but not this one) re-inserts as it did then.
+        if ["rebuild_period", "vat_k"]
+            .iter()
+            .all(|k| file_table.contains_key(*k))
+            && !listed("reinsertion")
+        {
+            table.insert("reinsertion".into(), "plain".into());
         }
         // Counts are unsigned: name a negative one plainly rather than as a type error.
         for key in COUNT_KEYS {
@@ -792,6 +800,8 @@ mod tests {
             (s.csc_alpha, s.csc_target, s.rebuild_period),
             (5e-6, 10_000, 10)
         );
+        // Every re-insertion is the AURORA code's container update (at 0.9·l).
+        assert_eq!(s.reinsertion, crate::search::Reinsertion::ContainerUpdate);
         assert_eq!(
             (s.rule, s.novelty_neighbours, s.epsilon),
             (Rule::Cully2019, 15, 0.1)
@@ -888,6 +898,35 @@ mod tests {
         let c = Config::parse(&text("encoder = \"seq2seq\"")).unwrap();
         assert!(c.to_toml().contains("precision = \"f32\""));
         assert_eq!(Config::parse(&c.to_toml()).unwrap(), c);
+    }
+
+    #[test]
+    fn aurora_csc_reinserts_as_the_container_update_and_older_run_files_as_before() {
+        use crate::search::Reinsertion;
+        let reinsertion = |file: &str| Config::parse(file).unwrap().search.reinsertion;
+        let paper = "task = \"maze\"\npreset = \"aurora-csc\"\nvariant = \"incremental\"\n";
+        assert_eq!(reinsertion(paper), Reinsertion::ContainerUpdate);
+        assert_eq!(reinsertion("variant = \"incremental\""), Reinsertion::Plain);
+        // A run's own config.toml from before the key lists every search key but this one,
+        // and re-inserted plainly.
+        let written = Config::parse(paper).unwrap().to_toml();
+        assert!(
+            written.contains("reinsertion = \"container-update\""),
+            "{written}"
+        );
+        let before: String = written
+            .lines()
+            .filter(|l| !l.starts_with("reinsertion"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert_eq!(reinsertion(&before), Reinsertion::Plain);
+        // A file that sets a few keys, or names the key, is read as it says.
+        let some = format!("{paper}rebuild_period = 5\n");
+        assert_eq!(reinsertion(&some), Reinsertion::ContainerUpdate);
+        assert_eq!(
+            Config::parse(&written).unwrap(),
+            Config::parse(paper).unwrap()
+        );
     }
 
     #[test]
@@ -988,6 +1027,7 @@ mod properties {
         "csc_period",
         "csc_target",
         "rebuild_period",
+        "reinsertion",
         "curiosity",
         "mutation",
         "mutation_eta",

@@ -37,7 +37,7 @@ use crate::metrics::{Coverage, Tracker};
 use crate::task::{Evaluation, FitnessBounds, Task};
 use curiosity::{PENALTY, REWARD};
 pub use selector::Selector;
-pub use settings::{CuriosityCredit, InitialThreshold, Initialisation, Settings};
+pub use settings::{CuriosityCredit, InitialThreshold, Initialisation, Reinsertion, Settings};
 
 /// The share of l a container rebuild re-inserts at (`rebuild_period`; the AURORA code's
 /// `dimensionality_reduction.hpp:339-362`).
@@ -1042,21 +1042,23 @@ impl Search {
             .map(|m| m.curiosity)
             .fold(f64::INFINITY, f64::min);
 
-        self.archive.threshold = self.schedule.next(
-            self.archive.threshold,
-            Moment::Generation {
-                generation: self.generation,
-                size: self.archive.len(),
-            },
-        );
+        // The AURORA code's container updates come before its size-control step.
+        let update_first = self.settings.reinsertion == Reinsertion::ContainerUpdate;
+        if !update_first {
+            self.step_threshold();
+        }
         self.phases.insert += start.elapsed();
         let dropped = self.after_generation();
         let period = self.settings.rebuild_period;
+        let start = Instant::now();
         if dropped.is_none() && period > 0 && (self.generation + 1).is_multiple_of(period) {
-            let start = Instant::now();
-            self.rebuild();
-            self.phases.insert += start.elapsed();
+            let members = self.archive.take_members();
+            self.reinsert(members, true);
         }
+        if update_first {
+            self.step_threshold();
+        }
+        self.phases.insert += start.elapsed();
 
         let stats = GenerationStats {
             generation: self.generation,
@@ -1077,12 +1079,33 @@ impl Search {
         stats
     }
 
-    /// Re-inserts every member, in archive order, at [`REBUILD_FACTOR`]·l, then restores l
-    /// (`rebuild_period`).
-    fn rebuild(&mut self) {
+    /// The generation's own threshold-rule step (container-size control).
+    fn step_threshold(&mut self) {
+        self.archive.threshold = self.schedule.next(
+            self.archive.threshold,
+            Moment::Generation {
+                generation: self.generation,
+                size: self.archive.len(),
+            },
+        );
+    }
+
+    /// Re-inserts `members`, one after another in archive order, as `reinsertion` says: a
+    /// rebuild (`rebuild_period`) or any container update at [`REBUILD_FACTOR`]·l with l
+    /// restored after, a container update of a learned descriptor after one size-control
+    /// step, and a plain re-insertion after a retraining at l.
+    fn reinsert(&mut self, members: Vec<Individual>, rebuild: bool) {
+        let update = self.settings.reinsertion == Reinsertion::ContainerUpdate;
+        if update && self.settings.variant.is_learned() && self.generation > 1 {
+            let size = members.len();
+            self.archive.threshold = self
+                .schedule
+                .next(self.archive.threshold, Moment::ContainerUpdate { size });
+        }
         let l = self.archive.threshold;
-        let members = self.archive.take_members();
-        self.archive.threshold = REBUILD_FACTOR * l;
+        if rebuild || update {
+            self.archive.threshold = REBUILD_FACTOR * l;
+        }
         self.archive.insert_batch(members, Batch::Sequential);
         self.archive.threshold = l;
         self.reset_observers();
@@ -1115,8 +1138,7 @@ impl Search {
             self.archive.threshold = self
                 .schedule
                 .next(self.archive.threshold, Moment::Redescribed(&descriptors));
-            self.archive.insert_batch(members, Batch::Sequential);
-            self.reset_observers();
+            self.reinsert(members, false);
         }
         self.phases.reencode += start.elapsed();
         let dropped = before - self.archive.len();
@@ -1374,6 +1396,66 @@ mod tests {
         let size = rebuilt.archive.len();
         let stats = rebuilt.step().unwrap();
         assert_eq!(stats.size, size + stats.added);
+    }
+
+    #[test]
+    fn a_container_update_rebuilds_before_the_generations_size_control_step() {
+        use crate::archive::threshold::container_size_control;
+        let mut config = Config::preset(Preset::AuroraCsc, Variant::Handcoded);
+        config.search.threshold = 0.02;
+        let mut update = search(&config);
+        config.search.reinsertion = Reinsertion::Plain;
+        let mut plain = search(&config);
+        // Generations 0-8 have no rebuild, and the two orders agree.
+        for _ in 0..9 {
+            assert_eq!(plain.step(), update.step());
+        }
+        // l triples, so that the rebuild thins the archive out.
+        plain.archive.threshold *= 3.0;
+        update.archive.threshold *= 3.0;
+        let (l, size) = (plain.archive.threshold, plain.archive.len());
+        let (p, u) = (plain.step().unwrap(), update.step().unwrap());
+        assert_eq!(p.added, u.added);
+        let step = |n| container_size_control(l, n, 5e-6, 10_000);
+        // Plain steps l from the size the offspring left, then rebuilds at 0.9 of it; the
+        // container update rebuilds at 0.9·l first (a hand-coded descriptor's update steps
+        // nothing) and steps from the size the rebuild left.
+        assert_eq!(plain.archive.threshold, step(size + p.added));
+        assert_eq!(update.archive.threshold, step(update.archive.len()));
+        assert!(update.archive.len() < size + u.added);
+        assert_ne!(plain.archive.threshold, update.archive.threshold);
+    }
+
+    #[test]
+    fn a_learned_descriptors_container_update_steps_l_then_reinserts_at_nine_tenths() {
+        use crate::archive::threshold::container_size_control;
+        let mut config = Config::preset(Preset::AuroraCsc, Variant::Incremental);
+        config.search.training.epochs = 2;
+        let mut s = search(&config);
+        for _ in 0..3 {
+            s.step();
+        }
+        s.archive.threshold *= 4.0;
+        let l = s.archive.threshold;
+        let members = s.archive.members().to_vec();
+        let stepped = container_size_control(l, members.len(), 5e-6, 10_000);
+        let mut by_hand =
+            crate::archive::Archive::new(2, s.settings.rule_params(), REBUILD_FACTOR * stepped);
+        by_hand.insert_batch(members.clone(), Batch::Sequential);
+        let taken = s.archive.take_members();
+        s.reinsert(taken, false);
+        assert_eq!(s.archive.members(), by_hand.members());
+        assert_eq!(s.archive.threshold, stepped);
+        assert!(s.archive.len() < members.len());
+        // Plainly, a retraining's re-insertion is at l itself, which stays.
+        s.settings.reinsertion = Reinsertion::Plain;
+        s.archive.threshold = l;
+        let mut at_l = crate::archive::Archive::new(2, s.settings.rule_params(), l);
+        at_l.insert_batch(members.clone(), Batch::Sequential);
+        s.archive.take_members();
+        s.reinsert(members, false);
+        assert_eq!(s.archive.members(), at_l.members());
+        assert_eq!(s.archive.threshold, l);
     }
 
     #[test]

@@ -63,6 +63,27 @@ pub enum CuriosityCredit {
     Slot,
 }
 
+/// How the whole archive goes back in after a retraining and at a container rebuild
+/// (`rebuild_period`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reinsertion {
+    /// After a retraining, every member is re-inserted at the threshold rule's l (spec
+    /// section 8); a rebuild re-inserts at 0.9·l and leaves l as it was (earlier versions).
+    #[default]
+    Plain,
+    /// Both are the AURORA code's container update (`dimensionality_reduction.hpp`,
+    /// `update_container`, which follows every training there): every member is
+    /// re-inserted at 0.9·l and l is restored. For a learned descriptor under the `csc` rule,
+    /// l first takes one size-control step from the archive's size (after generation 1,
+    /// as the original steps l only from its generation 2); the AURORA code's hand-coded
+    /// container update steps nothing, its step reading the emptied container. A
+    /// generation that updates the container does so before the generation's own
+    /// size-control step, as the original's modifier runs before it steps l for the
+    /// offspring.
+    ContainerUpdate,
+}
+
 /// How the initial population enters the archive (spec section 7).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -147,9 +168,13 @@ pub struct Settings {
     /// every member is taken out and re-inserted, one after another, at 0.9·l, and l is
     /// restored (the AURORA code's `T_UPDATE`, which lets container-size control shrink
     /// the archive, not only slow its growth). A generation that retrained re-inserts
-    /// anyway and does not rebuild again.
+    /// anyway ([`Reinsertion`]) and does not rebuild again.
     #[serde(default)]
     pub rebuild_period: u64,
+    /// How the archive is re-inserted after a retraining and at a rebuild (absent in
+    /// earlier files: `plain`).
+    #[serde(default)]
+    pub reinsertion: Reinsertion,
     /// Curiosity wheel weights (spec section 5).
     pub curiosity: Weights,
     /// Mutation bounding (spec section 6).
@@ -259,6 +284,11 @@ impl Settings {
             csc_period: if paper { 1 } else { 10 },
             csc_target: 10000,
             rebuild_period: if paper { 10 } else { 0 },
+            reinsertion: if paper {
+                Reinsertion::ContainerUpdate
+            } else {
+                Reinsertion::Plain
+            },
             curiosity: if thesis {
                 Weights::Thesis
             } else {
