@@ -1,7 +1,8 @@
 //! `scripts/results.py`, the results page's numbers, checked against aurora's own: its
 //! medians and quartiles against `aurora compare`'s summary, its dead-throw share against
 //! the task's own verdict on each member's genes, its encoder analyses' cells against the
-//! medians and quartiles of `aurora analyse`'s own reports.
+//! medians and quartiles of `aurora analyse`'s own reports; and the hand-made maze tables
+//! of the page and the README against the metrics files committed beside them.
 
 mod common;
 
@@ -240,4 +241,101 @@ fn the_results_script_agrees_with_compare_and_with_the_task() {
     analyses_agree_with_aurora(&numbers, &learned);
     // The figures of the set are copied beside the numbers.
     assert!(out.join("ae500-thesis-code/size.png").is_file());
+}
+
+/// A number as the results page writes it: a real minus sign, and thousands set off by a
+/// space from 10 000 on.
+fn page_number(x: f64, digits: usize) -> String {
+    let plain = format!("{:.digits$}", x.abs());
+    let (int, frac) = plain.split_once('.').unwrap_or((&plain, ""));
+    let int = if int.len() > 4 {
+        let cut = int.len() - 3;
+        format!("{} {}", &int[..cut], &int[cut..])
+    } else {
+        int.to_string()
+    };
+    let sign = if x < 0.0 && plain.bytes().any(|b| b.is_ascii_digit() && b != b'0') {
+        "−"
+    } else {
+        ""
+    };
+    match frac {
+        "" => format!("{sign}{int}"),
+        _ => format!("{sign}{int}.{frac}"),
+    }
+}
+
+/// Columns of a committed maze metrics file, by generation.
+fn maze_metrics(file: &str) -> std::collections::BTreeMap<u64, [f64; 3]> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/results/maze-csc-10k");
+    let text = read(&dir, file);
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let cols = [at("grid_coverage"), at("grid_mean_fitness"), at("size")];
+    lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (v[0].parse().unwrap(), cols.map(|c| v[c].parse().unwrap()))
+        })
+        .collect()
+}
+
+/// The maze tables of `docs/results.md` and the README, against the metrics files they were
+/// made from: each group's median [IQR] of coverage, grid mean fitness and archive size at
+/// generations 1000, 2000, 5000 and 10 000 (and the README's medians at 10 000), worked out
+/// here from the files.
+#[test]
+fn the_maze_tables_are_the_committed_metrics_files() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let page = read(root, "docs/results.md");
+    let readme = read(root, "README.md");
+    let groups: [(&str, &[u32]); 3] = [
+        ("hc", &[1, 2, 3, 4, 5]),
+        ("aurora", &[1, 2, 4]),
+        ("aurora-container-update", &[1, 2]),
+    ];
+    for (name, seeds) in groups {
+        let runs: Vec<_> = seeds
+            .iter()
+            .map(|s| maze_metrics(&format!("metrics-{name}-seed{s}.csv")))
+            .collect();
+        for (generation, label) in [
+            (1000, "1000"),
+            (2000, "2000"),
+            (5000, "5000"),
+            (9999, "10 000"),
+        ] {
+            let values = |c: usize| runs.iter().map(|r| r[&generation][c]).collect::<Vec<_>>();
+            let cells = if seeds.len() >= 3 {
+                let page_cell = |c, digits| {
+                    let mut v = values(c);
+                    v.sort_by(f64::total_cmp);
+                    let q = |p| page_number(quantile(&v, p), digits);
+                    format!("{} [{}, {}]", q(0.5), q(0.25), q(0.75))
+                };
+                [page_cell(0, 3), page_cell(1, 0), page_cell(2, 0)]
+            } else {
+                let list = |c, digits| {
+                    let v: Vec<String> =
+                        values(c).iter().map(|x| page_number(*x, digits)).collect();
+                    v.join(", ")
+                };
+                [list(0, 3), list(1, 0), list(2, 0)]
+            };
+            let expected = format!("| {label} | {} | {} | {} |", cells[0], cells[1], cells[2]);
+            assert!(
+                page.contains(&expected),
+                "results.md lacks {name}'s row {expected}"
+            );
+            if generation == 9999 {
+                let head = |c: &String| match seeds.len() {
+                    n if n >= 3 => c.split(" [").next().unwrap().to_string(),
+                    _ => c.clone(),
+                };
+                let row = format!("| {} | {}", head(&cells[0]), head(&cells[1]));
+                assert!(readme.contains(&row), "README lacks {name}'s {row}");
+            }
+        }
+    }
 }
