@@ -930,6 +930,35 @@ mod tests {
     }
 
     #[test]
+    fn the_reinsertion_order_is_the_slots_unless_a_file_names_birth() {
+        use crate::search::ReinsertionOrder;
+        let order = |file: &str| Config::parse(file).unwrap().search.reinsertion_order;
+        let paper = "task = \"maze\"\npreset = \"aurora-csc\"\nvariant = \"incremental\"\n";
+        assert_eq!(order(paper), ReinsertionOrder::Slot);
+        assert_eq!(order("preset = \"thesis-code\""), ReinsertionOrder::Slot);
+        let birth = format!("{paper}reinsertion_order = \"birth\"\n");
+        assert_eq!(order(&birth), ReinsertionOrder::Birth);
+        let written = Config::parse(&birth).unwrap().to_toml();
+        assert!(
+            written.contains("reinsertion_order = \"birth\""),
+            "{written}"
+        );
+        // A run's own config.toml from before the key re-inserts in slot order.
+        let before: String = written
+            .lines()
+            .filter(|l| !l.starts_with("reinsertion_order"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert_eq!(order(&before), ReinsertionOrder::Slot);
+        let bad = format!("{paper}reinsertion_order = \"age\"\n");
+        let msg = Config::parse(&bad).unwrap_err().to_string();
+        assert!(
+            msg.contains("reinsertion_order") && !msg.contains('\n'),
+            "{msg}"
+        );
+    }
+
+    #[test]
     fn unknown_keys_are_refused_at_every_level() {
         let err =
             |pairs: &[(&str, toml::Value)]| Config::resolve(None, flags(pairs)).unwrap_err().0;
@@ -1028,6 +1057,7 @@ mod properties {
         "csc_target",
         "rebuild_period",
         "reinsertion",
+        "reinsertion_order",
         "curiosity",
         "mutation",
         "mutation_eta",

@@ -37,7 +37,9 @@ use crate::metrics::{Coverage, Tracker};
 use crate::task::{Evaluation, FitnessBounds, Task};
 use curiosity::{PENALTY, REWARD};
 pub use selector::Selector;
-pub use settings::{CuriosityCredit, InitialThreshold, Initialisation, Reinsertion, Settings};
+pub use settings::{
+    CuriosityCredit, InitialThreshold, Initialisation, Reinsertion, ReinsertionOrder, Settings,
+};
 
 /// The share of l a container rebuild re-inserts at (`rebuild_period`; the AURORA code's
 /// `dimensionality_reduction.hpp:339-362`).
@@ -1090,11 +1092,15 @@ impl Search {
         );
     }
 
-    /// Re-inserts `members`, one after another in archive order, as `reinsertion` says: a
-    /// rebuild (`rebuild_period`) or any container update at [`REBUILD_FACTOR`]·l with l
-    /// restored after, a container update of a learned descriptor after one size-control
-    /// step, and a plain re-insertion after a retraining at l.
-    fn reinsert(&mut self, members: Vec<Individual>, rebuild: bool) {
+    /// Re-inserts `members`, one after another in the order `reinsertion_order` says, as
+    /// `reinsertion` says: a rebuild (`rebuild_period`) or any container update at
+    /// [`REBUILD_FACTOR`]·l with l restored after, a container update of a learned
+    /// descriptor after one size-control step, and a plain re-insertion after a retraining
+    /// at l.
+    fn reinsert(&mut self, mut members: Vec<Individual>, rebuild: bool) {
+        if self.settings.reinsertion_order == ReinsertionOrder::Birth {
+            members.sort_unstable_by_key(|m| m.id);
+        }
         let update = self.settings.reinsertion == Reinsertion::ContainerUpdate;
         if update && self.settings.variant.is_learned() && self.generation > 1 {
             let size = members.len();
@@ -1455,6 +1461,31 @@ mod tests {
         s.archive.take_members();
         s.reinsert(members, false);
         assert_eq!(s.archive.members(), at_l.members());
+        assert_eq!(s.archive.threshold, l);
+    }
+
+    #[test]
+    fn a_birth_order_rebuild_keeps_the_older_of_two_crowded_members() {
+        let config = Config::preset(Preset::AuroraCsc, Variant::Handcoded);
+        let mut s = search(&config);
+        s.step();
+        // Two members 0.5·l apart, the younger (id 7) in the first slot, as after a
+        // replacement. At 0.9·l the second to go back has the first within the threshold
+        // and no other member to be compared with, so it is rejected.
+        let l = s.archive.threshold;
+        let mut members = s.archive.take_members();
+        members.truncate(2);
+        for (m, (id, x)) in members.iter_mut().zip([(7, 0.0), (3, 0.5 * l)]) {
+            m.id = id;
+            m.descriptor = vec![x, 0.0];
+        }
+        let ids = |s: &Search| s.archive.members().iter().map(|m| m.id).collect::<Vec<_>>();
+        s.reinsert(members.clone(), true);
+        assert_eq!(ids(&s), [7]);
+        s.settings.reinsertion_order = ReinsertionOrder::Birth;
+        s.archive.take_members();
+        s.reinsert(members, true);
+        assert_eq!(ids(&s), [3]);
         assert_eq!(s.archive.threshold, l);
     }
 

@@ -84,6 +84,24 @@ pub enum Reinsertion {
     ContainerUpdate,
 }
 
+/// The order in which the whole archive goes back in (after a retraining and at a
+/// rebuild). Under the `cully2019` rule the first of two members too close together is the
+/// one kept, so the order decides which survive.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReinsertionOrder {
+    /// The archive's own order, in which a member that replaces another takes the evicted
+    /// member's slot (earlier versions; every preset).
+    #[default]
+    Slot,
+    /// Birth order (by `id`), oldest first: the order the AURORA code's learned containers
+    /// keep (`general_sort_based_storage.hpp`, where a replacement removes the evicted
+    /// member and appends the newcomer), so a member that has just won a replacement goes
+    /// back last, not in an old member's place. (Its hand-coded container keeps a kd-tree
+    /// and re-inserts in spatial order, which neither order is.)
+    Birth,
+}
+
 /// How the initial population enters the archive (spec section 7).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -175,6 +193,9 @@ pub struct Settings {
     /// earlier files: `plain`).
     #[serde(default)]
     pub reinsertion: Reinsertion,
+    /// The order of those re-insertions (absent in earlier files: `slot`).
+    #[serde(default)]
+    pub reinsertion_order: ReinsertionOrder,
     /// Curiosity wheel weights (spec section 5).
     pub curiosity: Weights,
     /// Mutation bounding (spec section 6).
@@ -289,6 +310,7 @@ impl Settings {
             } else {
                 Reinsertion::Plain
             },
+            reinsertion_order: ReinsertionOrder::Slot,
             curiosity: if thesis {
                 Weights::Thesis
             } else {
