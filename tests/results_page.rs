@@ -283,8 +283,8 @@ fn maze_metrics(file: &str) -> std::collections::BTreeMap<u64, [f64; 3]> {
 
 /// The maze tables of `docs/results.md` and the README, against the metrics files they were
 /// made from: each group's median [IQR] of coverage, grid mean fitness and archive size at
-/// generations 1000, 2000, 5000 and 10 000 (and the README's medians at 10 000), worked out
-/// here from the files.
+/// generations 1000, 2000, 5000 and 10 000, its seeds' own values at 10 000, and the
+/// README's medians, all worked out here from the files.
 #[test]
 fn the_maze_tables_are_the_committed_metrics_files() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -293,8 +293,9 @@ fn the_maze_tables_are_the_committed_metrics_files() {
     let groups: [(&str, &[u32]); 3] = [
         ("hc", &[1, 2, 3, 4, 5]),
         ("aurora", &[1, 2, 4]),
-        ("aurora-container-update", &[1, 2]),
+        ("aurora-container-update", &[1, 2, 3, 4, 5]),
     ];
+    let digits = [3, 0, 0];
     for (name, seeds) in groups {
         let runs: Vec<_> = seeds
             .iter()
@@ -306,34 +307,35 @@ fn the_maze_tables_are_the_committed_metrics_files() {
             (5000, "5000"),
             (9999, "10 000"),
         ] {
-            let values = |c: usize| runs.iter().map(|r| r[&generation][c]).collect::<Vec<_>>();
-            let cells = if seeds.len() >= 3 {
-                let page_cell = |c, digits| {
-                    let mut v = values(c);
-                    v.sort_by(f64::total_cmp);
-                    let q = |p| page_number(quantile(&v, p), digits);
-                    format!("{} [{}, {}]", q(0.5), q(0.25), q(0.75))
-                };
-                [page_cell(0, 3), page_cell(1, 0), page_cell(2, 0)]
-            } else {
-                let list = |c, digits| {
-                    let v: Vec<String> =
-                        values(c).iter().map(|x| page_number(*x, digits)).collect();
-                    v.join(", ")
-                };
-                [list(0, 3), list(1, 0), list(2, 0)]
-            };
-            let expected = format!("| {label} | {} | {} | {} |", cells[0], cells[1], cells[2]);
+            let values = |c: usize| runs.iter().map(|r| r[&generation][c]).collect::<Vec<f64>>();
+            let medians = [0, 1, 2].map(|c| {
+                let mut v = values(c);
+                v.sort_by(f64::total_cmp);
+                let q = |p| page_number(quantile(&v, p), digits[c]);
+                [q(0.5), q(0.25), q(0.75)]
+            });
+            let cells = medians
+                .clone()
+                .map(|[m, q1, q3]| format!("{m} [{q1}, {q3}]"));
+            let expected = format!("| {label} | {} |", cells.join(" | "));
             assert!(
                 page.contains(&expected),
-                "results.md lacks {name}'s row {expected}"
+                "results.md lacks {name}'s {expected}"
             );
             if generation == 9999 {
-                let head = |c: &String| match seeds.len() {
-                    n if n >= 3 => c.split(" [").next().unwrap().to_string(),
-                    _ => c.clone(),
-                };
-                let row = format!("| {} | {}", head(&cells[0]), head(&cells[1]));
+                let lists = [0, 1, 2].map(|c| {
+                    let v: Vec<String> = values(c)
+                        .iter()
+                        .map(|x| page_number(*x, digits[c]))
+                        .collect();
+                    v.join(", ")
+                });
+                let expected = format!("| {label} | {} |", lists.join(" | "));
+                assert!(
+                    page.contains(&expected),
+                    "results.md lacks {name}'s {expected}"
+                );
+                let row = format!("| {} | {}", medians[0][0], medians[1][0]);
                 assert!(readme.contains(&row), "README lacks {name}'s {row}");
             }
         }
