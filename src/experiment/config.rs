@@ -900,6 +900,15 @@ mod tests {
         assert_eq!(Config::parse(&c.to_toml()).unwrap(), c);
     }
 
+    /// `text` without its lines that start with `prefix`: a run's own config.toml as it was
+    /// written before the keys so named existed.
+    fn without_lines(text: &str, prefix: &str) -> String {
+        text.lines()
+            .filter(|l| !l.starts_with(prefix))
+            .map(|l| format!("{l}\n"))
+            .collect()
+    }
+
     #[test]
     fn aurora_csc_reinserts_as_the_container_update_and_older_run_files_as_before() {
         use crate::search::Reinsertion;
@@ -914,11 +923,7 @@ mod tests {
             written.contains("reinsertion = \"container-update\""),
             "{written}"
         );
-        let before: String = written
-            .lines()
-            .filter(|l| !l.starts_with("reinsertion"))
-            .map(|l| format!("{l}\n"))
-            .collect();
+        let before = without_lines(&written, "reinsertion");
         assert_eq!(reinsertion(&before), Reinsertion::Plain);
         // A file that sets a few keys, or names the key, is read as it says.
         let some = format!("{paper}rebuild_period = 5\n");
@@ -944,11 +949,7 @@ mod tests {
             "{written}"
         );
         // A run's own config.toml from before the key re-inserts in slot order.
-        let before: String = written
-            .lines()
-            .filter(|l| !l.starts_with("reinsertion_order"))
-            .map(|l| format!("{l}\n"))
-            .collect();
+        let before = without_lines(&written, "reinsertion_order");
         assert_eq!(order(&before), ReinsertionOrder::Slot);
         let bad = format!("{paper}reinsertion_order = \"age\"\n");
         let msg = Config::parse(&bad).unwrap_err().to_string();
